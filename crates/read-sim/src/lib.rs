@@ -1,0 +1,10 @@
+//! read-sim (work in progress).
+#![deny(missing_docs)]
+
+mod error;
+pub mod render;
+pub mod robot;
+pub mod scene;
+pub mod task;
+
+pub use error::SimError;

@@ -1,0 +1,654 @@
+//! The Franka Emika Panda: modified-DH kinematics, limits, damped-least-squares IK and the
+//! collision geometry of its links and gripper.
+//!
+//! Frames follow Craig's modified Denavit-Hartenberg convention as published by Franka
+//! Emika: `T_i = RotX(alpha_{i-1}) TransX(a_{i-1}) RotZ(q_i) TransZ(d_i)`. The flange is
+//! 0.107 m along joint 7's axis; the hand is rotated -45 deg about that axis and the tool
+//! centre point (TCP, between the fingertips) is 0.1034 m past the flange.
+
+use nalgebra::{Isometry3, Matrix6, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
+
+use crate::error::SimError;
+
+/// Number of arm joints.
+pub const DOF: usize = 7;
+
+/// A joint configuration in radians.
+pub type Joints = [f64; DOF];
+
+/// Modified-DH `a_{i-1}` (metres) of joints 1..7.
+pub const DH_A: Joints = [0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088];
+/// Modified-DH `d_i` (metres) of joints 1..7.
+pub const DH_D: Joints = [0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0];
+/// Modified-DH `alpha_{i-1}` (radians) of joints 1..7.
+pub const DH_ALPHA: Joints = [0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2];
+/// Distance from joint 7's frame to the flange along its z axis (metres).
+pub const FLANGE_D: f64 = 0.107;
+/// Distance from the flange to the TCP along the hand's z axis (metres).
+pub const TCP_OFFSET: f64 = 0.1034;
+/// The hand's rotation about the flange's z axis (radians).
+pub const HAND_YAW: f64 = -FRAC_PI_4;
+
+/// Franka's published lower joint position limits (radians).
+pub const Q_MIN: Joints = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973];
+/// Franka's published upper joint position limits (radians).
+pub const Q_MAX: Joints = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
+/// Franka's published joint velocity limits (rad/s).
+pub const QD_MAX: Joints = [2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100];
+
+/// The "ready" posture every episode starts from: the hand points straight down in front of
+/// the robot.
+pub const READY: Joints = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
+
+/// Largest gripper opening: distance between the fingers' inner faces (metres).
+pub const GRIPPER_MAX_OPENING: f64 = 0.08;
+
+/// The link frames of one configuration, as computed by [`Panda::forward`].
+#[derive(Debug, Clone)]
+pub struct LinkFrames {
+    /// World-from-frame-i for i = 1..7 (index 0 is joint 1's frame).
+    pub joints: [Isometry3<f64>; DOF],
+    /// World-from-flange.
+    pub flange: Isometry3<f64>,
+    /// World-from-hand (flange rotated by [`HAND_YAW`]).
+    pub hand: Isometry3<f64>,
+    /// World-from-TCP (hand translated by [`TCP_OFFSET`]).
+    pub tcp: Isometry3<f64>,
+}
+
+/// Settings of the damped-least-squares IK solver.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IkConfig {
+    /// Maximum number of iterations per solve.
+    pub max_iterations: usize,
+    /// Damping factor lambda of `J^T (J J^T + lambda^2 I)^-1`.
+    pub damping: f64,
+    /// Weight of the rotation error (metres per radian) in the stacked error.
+    pub rotation_weight: f64,
+    /// Largest joint change per iteration (radians), for stability far from the target.
+    pub max_step: f64,
+    /// Converged when the position error is below this (metres) ...
+    pub position_tolerance: f64,
+    /// ... and the angle error below this (radians).
+    pub angle_tolerance: f64,
+}
+
+impl IkConfig {
+    /// The settings execution uses.
+    pub fn standard() -> Self {
+        Self {
+            max_iterations: 150,
+            damping: 0.02,
+            rotation_weight: 0.3,
+            max_step: 0.2,
+            position_tolerance: 1e-4,
+            angle_tolerance: 1e-3,
+        }
+    }
+}
+
+impl Default for IkConfig {
+    fn default() -> Self {
+        Self::standard()
+    }
+}
+
+/// The result of one IK solve: the best configuration found and how far it misses.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IkSolution {
+    /// The joint configuration (always within the position limits).
+    pub joints: Joints,
+    /// Distance between the achieved and the requested TCP position (metres).
+    pub position_error: f64,
+    /// Geodesic angle between the achieved and the requested TCP rotation (radians).
+    pub angle_error: f64,
+    /// Iterations used.
+    pub iterations: usize,
+}
+
+impl IkSolution {
+    /// Whether the solution is within the given tolerances.
+    pub fn within(&self, position_tolerance: f64, angle_tolerance: f64) -> bool {
+        self.position_error <= position_tolerance && self.angle_error <= angle_tolerance
+    }
+}
+
+/// One of the arm's collision capsules: a segment between two points, each fixed in a
+/// link frame, and a radius.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LinkCapsule {
+    /// Name, for collision reports.
+    pub name: &'static str,
+    /// Frame of the first end point: 0 = base, 1..=7 = joint frames, 8 = flange.
+    pub frame_a: usize,
+    /// First end point in `frame_a`.
+    pub point_a: [f64; 3],
+    /// Frame of the second end point.
+    pub frame_b: usize,
+    /// Second end point in `frame_b`.
+    pub point_b: [f64; 3],
+    /// Radius (metres).
+    pub radius: f64,
+    /// Whether this capsule rests on the table by design (the base), so table contact is
+    /// not a collision.
+    pub on_table: bool,
+}
+
+/// The arm's collision capsules, from the base to the flange. Radii follow the Panda's
+/// link castings (about 6 cm near the shoulder, 4.5 cm at the flange).
+pub const LINK_CAPSULES: [LinkCapsule; 6] = [
+    LinkCapsule {
+        name: "link0-1",
+        frame_a: 0,
+        point_a: [0.0, 0.0, 0.05],
+        frame_b: 1,
+        point_b: [0.0, 0.0, 0.0],
+        radius: 0.07,
+        on_table: true,
+    },
+    LinkCapsule {
+        name: "link2-3",
+        frame_a: 2,
+        point_a: [0.0, 0.0, 0.0],
+        frame_b: 3,
+        point_b: [0.0, 0.0, 0.0],
+        radius: 0.06,
+        on_table: false,
+    },
+    LinkCapsule {
+        name: "link4",
+        frame_a: 3,
+        point_a: [0.0, 0.0, 0.0],
+        frame_b: 4,
+        point_b: [0.0, 0.0, 0.0],
+        radius: 0.06,
+        on_table: false,
+    },
+    LinkCapsule {
+        name: "link5",
+        frame_a: 4,
+        point_a: [0.0, 0.0, 0.0],
+        frame_b: 5,
+        point_b: [0.0, 0.0, 0.0],
+        radius: 0.055,
+        on_table: false,
+    },
+    LinkCapsule {
+        name: "link6",
+        frame_a: 6,
+        point_a: [0.0, 0.0, 0.0],
+        frame_b: 7,
+        point_b: [0.0, 0.0, 0.0],
+        radius: 0.05,
+        on_table: false,
+    },
+    LinkCapsule {
+        name: "link7",
+        frame_a: 7,
+        point_a: [0.0, 0.0, 0.0],
+        frame_b: 8,
+        point_b: [0.0, 0.0, -0.01],
+        radius: 0.045,
+        on_table: false,
+    },
+];
+
+/// Half extents of the hand's box (hand frame: y is the finger-opening axis).
+pub const HAND_HALF_EXTENTS: [f64; 3] = [0.03, 0.09, 0.029];
+/// Centre of the hand's box along the hand's z axis (metres past the flange).
+pub const HAND_CENTRE_Z: f64 = 0.029;
+/// Half extents of one finger box (hand frame).
+pub const FINGER_HALF_EXTENTS: [f64; 3] = [0.01, 0.006, 0.025];
+/// Centre of the finger boxes along the hand's z axis; the tips end 5 mm past the TCP.
+pub const FINGER_CENTRE_Z: f64 = TCP_OFFSET + 0.005 - 0.025;
+
+/// Hand-from-finger transforms for a given opening (distance between the inner faces).
+pub fn finger_offsets(opening: f64) -> [Isometry3<f64>; 2] {
+    let w = opening.clamp(0.0, GRIPPER_MAX_OPENING);
+    let y = w / 2.0 + FINGER_HALF_EXTENTS[1];
+    [
+        Isometry3::translation(0.0, y, FINGER_CENTRE_Z),
+        Isometry3::translation(0.0, -y, FINGER_CENTRE_Z),
+    ]
+}
+
+/// The Panda arm: kinematics, limits and IK.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Panda;
+
+fn dh_transform(a: f64, alpha: f64, d: f64, theta: f64) -> Isometry3<f64> {
+    let rot_x = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), alpha),
+    );
+    let trans_x = Isometry3::translation(a, 0.0, 0.0);
+    let rot_z = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), theta),
+    );
+    let trans_z = Isometry3::translation(0.0, 0.0, d);
+    rot_x * trans_x * rot_z * trans_z
+}
+
+/// Checks length-free joint values for finiteness.
+pub fn check_joints(q: &Joints) -> Result<(), SimError> {
+    for (i, v) in q.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(SimError::InvalidJoints(format!("joint {} is {v}", i + 1)));
+        }
+    }
+    Ok(())
+}
+
+/// Clamps a configuration into the position limits.
+pub fn clamp_to_limits(q: &mut Joints) {
+    for i in 0..DOF {
+        q[i] = q[i].clamp(Q_MIN[i], Q_MAX[i]);
+    }
+}
+
+/// The geodesic angle between two rotations (radians, in [0, pi]).
+pub fn rotation_angle_between(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
+    (a.inverse() * b).angle()
+}
+
+impl Panda {
+    /// World-from-frame transforms of every joint, the flange, the hand and the TCP.
+    pub fn forward(&self, q: &Joints) -> LinkFrames {
+        let mut joints = [Isometry3::identity(); DOF];
+        let mut t = Isometry3::identity();
+        for i in 0..DOF {
+            t *= dh_transform(DH_A[i], DH_ALPHA[i], DH_D[i], q[i]);
+            joints[i] = t;
+        }
+        let flange = t * Isometry3::translation(0.0, 0.0, FLANGE_D);
+        let hand = flange
+            * Isometry3::from_parts(
+                Translation3::identity(),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), HAND_YAW),
+            );
+        let tcp = hand * Isometry3::translation(0.0, 0.0, TCP_OFFSET);
+        LinkFrames { joints, flange, hand, tcp }
+    }
+
+    /// World-from-TCP of a configuration.
+    pub fn tcp(&self, q: &Joints) -> Isometry3<f64> {
+        self.forward(q).tcp
+    }
+
+    /// The world frame a capsule end point is expressed in (0 = base, 1..=7 joints, 8 flange).
+    pub fn frame(frames: &LinkFrames, index: usize) -> Isometry3<f64> {
+        match index {
+            0 => Isometry3::identity(),
+            1..=7 => frames.joints[index - 1],
+            _ => frames.flange,
+        }
+    }
+
+    /// World end points of every link capsule for a configuration.
+    pub fn capsule_segments(&self, frames: &LinkFrames) -> Vec<(Point3<f64>, Point3<f64>)> {
+        LINK_CAPSULES
+            .iter()
+            .map(|c| {
+                let a = Self::frame(frames, c.frame_a) * Point3::from(c.point_a);
+                let b = Self::frame(frames, c.frame_b) * Point3::from(c.point_b);
+                (a, b)
+            })
+            .collect()
+    }
+
+    /// The 6x7 geometric Jacobian of the TCP (rows: linear velocity, angular velocity).
+    pub fn jacobian(&self, frames: &LinkFrames) -> nalgebra::Matrix6xX<f64> {
+        let p = frames.tcp.translation.vector;
+        let mut j = nalgebra::Matrix6xX::zeros(DOF);
+        for i in 0..DOF {
+            let z = frames.joints[i].rotation * Vector3::z();
+            let o = frames.joints[i].translation.vector;
+            let v = z.cross(&(p - o));
+            for r in 0..3 {
+                j[(r, i)] = v[r];
+                j[(r + 3, i)] = z[r];
+            }
+        }
+        j
+    }
+
+    /// Damped-least-squares IK for a TCP pose, warm-started from `start`, staying within
+    /// the joint position limits. Always returns the best configuration found; check
+    /// [`IkSolution::within`] for success.
+    pub fn inverse(&self, target: &Isometry3<f64>, start: &Joints, cfg: &IkConfig) -> IkSolution {
+        let mut q = *start;
+        clamp_to_limits(&mut q);
+        let target_rot = target.rotation.to_rotation_matrix();
+        let mut best = IkSolution {
+            joints: q,
+            position_error: f64::INFINITY,
+            angle_error: f64::INFINITY,
+            iterations: 0,
+        };
+        let mut damping = cfg.damping;
+        let mut best_cost = f64::INFINITY;
+        for iteration in 0..=cfg.max_iterations {
+            let frames = self.forward(&q);
+            let pos_err = target.translation.vector - frames.tcp.translation.vector;
+            let current_rot = frames.tcp.rotation.to_rotation_matrix();
+            let rot_err = (target_rot * current_rot.inverse()).scaled_axis();
+            let position_error = pos_err.norm();
+            let angle_error = rot_err.norm();
+            let cost = position_error + cfg.rotation_weight * angle_error;
+            if cost < best_cost {
+                best_cost = cost;
+                best = IkSolution { joints: q, position_error, angle_error, iterations: iteration };
+                damping = (damping * 0.7).max(cfg.damping * 0.1);
+            } else {
+                // The last step made things worse: go back to the best point, damp harder.
+                q = best.joints;
+                damping = (damping * 4.0).min(1.0);
+                if iteration == cfg.max_iterations {
+                    break;
+                }
+                continue;
+            }
+            if position_error <= cfg.position_tolerance && angle_error <= cfg.angle_tolerance {
+                break;
+            }
+            if iteration == cfg.max_iterations {
+                break;
+            }
+            let mut e = nalgebra::Vector6::zeros();
+            for r in 0..3 {
+                e[r] = pos_err[r];
+                e[r + 3] = cfg.rotation_weight * rot_err[r];
+            }
+            let mut j = self.jacobian(&frames);
+            for c in 0..DOF {
+                for r in 3..6 {
+                    j[(r, c)] *= cfg.rotation_weight;
+                }
+            }
+            let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
+            let Some(inv) = jjt.try_inverse() else { break };
+            let dq = j.transpose() * (inv * e);
+            let largest = dq.amax();
+            let scale = if largest > cfg.max_step { cfg.max_step / largest } else { 1.0 };
+            for i in 0..DOF {
+                q[i] += dq[i] * scale;
+            }
+            clamp_to_limits(&mut q);
+        }
+        best
+    }
+}
+
+/// Which part of the arm a collision shape belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ArmPart {
+    /// One of the link capsules (index into [`LINK_CAPSULES`]).
+    Link(usize),
+    /// The hand's box.
+    Hand,
+    /// The left (+y) or right (-y) finger.
+    Finger(usize),
+}
+
+impl ArmPart {
+    /// A short name for collision reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            ArmPart::Link(i) => LINK_CAPSULES[*i].name,
+            ArmPart::Hand => "hand",
+            ArmPart::Finger(0) => "left finger",
+            ArmPart::Finger(_) => "right finger",
+        }
+    }
+
+    /// Whether the part rests on the table by design.
+    pub fn on_table(&self) -> bool {
+        matches!(self, ArmPart::Link(i) if LINK_CAPSULES[*i].on_table)
+    }
+}
+
+/// One world-frame collision shape of the arm.
+#[derive(Clone)]
+pub struct ArmShape {
+    /// Which part it is.
+    pub part: ArmPart,
+    /// The parry shape.
+    pub shape: parry3d::shape::SharedShape,
+    /// Its world pose.
+    pub pose: Isometry3<f64>,
+}
+
+/// The arm's collision shapes (link capsules, hand box, finger boxes) for a configuration
+/// and gripper opening, in the world frame.
+pub fn arm_shapes(frames: &LinkFrames, opening: f64) -> Vec<ArmShape> {
+    use parry3d::math::Vec3;
+    use parry3d::shape::SharedShape;
+    let mut out = Vec::with_capacity(LINK_CAPSULES.len() + 3);
+    for (i, c) in LINK_CAPSULES.iter().enumerate() {
+        let a = Panda::frame(frames, c.frame_a) * Point3::from(c.point_a);
+        let b = Panda::frame(frames, c.frame_b) * Point3::from(c.point_b);
+        let shape = SharedShape::capsule(
+            Vec3::new(a.x as f32, a.y as f32, a.z as f32),
+            Vec3::new(b.x as f32, b.y as f32, b.z as f32),
+            c.radius as f32,
+        );
+        out.push(ArmShape { part: ArmPart::Link(i), shape, pose: Isometry3::identity() });
+    }
+    let h = HAND_HALF_EXTENTS;
+    out.push(ArmShape {
+        part: ArmPart::Hand,
+        shape: SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
+        pose: frames.hand * Isometry3::translation(0.0, 0.0, HAND_CENTRE_Z),
+    });
+    let f = FINGER_HALF_EXTENTS;
+    for (i, offset) in finger_offsets(opening).iter().enumerate() {
+        out.push(ArmShape {
+            part: ArmPart::Finger(i),
+            shape: SharedShape::cuboid(f[0] as f32, f[1] as f32, f[2] as f32),
+            pose: frames.hand * offset,
+        });
+    }
+    out
+}
+
+/// Wraps an angle into (-pi, pi].
+pub fn wrap_angle(a: f64) -> f64 {
+    let mut x = (a + PI).rem_euclid(2.0 * PI) - PI;
+    if x <= -PI {
+        x += 2.0 * PI;
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// With q1 = q3 = q5 = 0 the arm lies in the x-z plane, so its TCP follows from
+    /// planar trigonometry, independently of the DH chain.
+    fn planar_tcp(q2: f64, q4: f64, q6: f64) -> (f64, f64) {
+        // Shoulder at height 0.333; upper arm 0.316 tilted by q2 from vertical.
+        let (mut x, mut z) = (0.0, 0.333);
+        let mut heading = q2; // angle from +z towards +x
+        x += 0.316 * heading.sin();
+        z += 0.316 * heading.cos();
+        // Elbow offset 0.0825 perpendicular (towards +x at q2 = 0).
+        x += 0.0825 * heading.cos();
+        z -= 0.0825 * heading.sin();
+        // Joint 4 bends in the plane (negative q4 folds the forearm forward).
+        heading -= q4;
+        x -= 0.0825 * heading.cos();
+        z += 0.0825 * heading.sin();
+        x += 0.384 * heading.sin();
+        z += 0.384 * heading.cos();
+        // Joint 6 (its zero is perpendicular to the forearm), then the 0.088 offset and the
+        // flange + TCP along the last axis.
+        heading -= q6;
+        x += 0.088 * heading.cos();
+        z -= 0.088 * heading.sin();
+        let reach = FLANGE_D + TCP_OFFSET;
+        x -= reach * heading.sin();
+        z -= reach * heading.cos();
+        (x, z)
+    }
+
+    #[test]
+    fn ready_pose_matches_published_tcp() {
+        let t = Panda.tcp(&READY);
+        // Franka's ready pose puts the TCP at about (0.307, 0, 0.487), pointing down. By hand:
+        // x = -0.316 s + 0.0825 s + 0.384 + 0.088 and z = 0.333 + 0.316 s + 0.0825 s + 0.0825
+        // - 0.2104 with s = sin(pi/4).
+        let s = FRAC_PI_4.sin();
+        assert_relative_eq!(t.translation.x, -0.316 * s + 0.0825 * s + 0.384 + 0.088, epsilon = 1e-12);
+        assert_relative_eq!(t.translation.x, 0.30689, epsilon = 1e-4);
+        assert_relative_eq!(t.translation.y, 0.0, epsilon = 1e-9);
+        assert_relative_eq!(t.translation.z, 0.333 + 0.316 * s + 0.0825 * s + 0.0825 - 0.2104, epsilon = 1e-12);
+        assert_relative_eq!(t.translation.z, 0.48689, epsilon = 1e-4);
+        let r = t.rotation.to_rotation_matrix();
+        let down = r * Vector3::z();
+        assert!((down + Vector3::z()).norm() < 1e-9);
+        // The fingers open along world y (the hand's y axis is world -y or +y).
+        assert_relative_eq!((r * Vector3::y()).y.abs(), 1.0, epsilon = 1e-9);
+    }
+
+    #[test]
+    fn zero_pose_is_straight_up() {
+        let t = Panda.tcp(&[0.0; DOF]);
+        // Straight up: z = 0.333 + 0.316 + 0.384 - 0.107 - 0.1034 (the last link points
+        // down from the 0.088 offset at the top).
+        assert_relative_eq!(t.translation.x, 0.088, epsilon = 1e-12);
+        assert_relative_eq!(t.translation.z, 0.333 + 0.316 + 0.384 - 0.107 - 0.1034, epsilon = 1e-12);
+    }
+
+    #[test]
+    fn planar_configurations_match_independent_geometry() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..50 {
+            let q2 = rng.random_range(Q_MIN[1]..Q_MAX[1]);
+            let q4 = rng.random_range(Q_MIN[3]..Q_MAX[3]);
+            let q6 = rng.random_range(Q_MIN[5]..Q_MAX[5]);
+            let t = Panda.tcp(&[0.0, q2, 0.0, q4, 0.0, q6, 0.3]);
+            let (x, z) = planar_tcp(q2, q4, q6);
+            assert_relative_eq!(t.translation.x, x, epsilon = 1e-9);
+            assert_relative_eq!(t.translation.y, 0.0, epsilon = 1e-9);
+            assert_relative_eq!(t.translation.z, z, epsilon = 1e-9);
+        }
+    }
+
+    #[test]
+    fn joint_one_rotates_about_the_base_axis() {
+        let a = Panda.tcp(&READY);
+        let mut q = READY;
+        q[0] = 0.7;
+        let b = Panda.tcp(&q);
+        let expected = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7) * a.translation.vector;
+        assert!((b.translation.vector - expected).norm() < 1e-12);
+    }
+
+    #[test]
+    fn jacobian_matches_finite_differences() {
+        let q = [0.3, -0.5, 0.2, -2.0, 0.4, 1.8, 0.1];
+        let frames = Panda.forward(&q);
+        let j = Panda.jacobian(&frames);
+        let h = 1e-6;
+        for i in 0..DOF {
+            let mut qp = q;
+            qp[i] += h;
+            let tp = Panda.tcp(&qp);
+            let dp = (tp.translation.vector - frames.tcp.translation.vector) / h;
+            let dr = (tp.rotation * frames.tcp.rotation.inverse()).scaled_axis() / h;
+            for r in 0..3 {
+                assert_relative_eq!(j[(r, i)], dp[r], epsilon = 1e-5);
+                assert_relative_eq!(j[(r + 3, i)], dr[r], epsilon = 1e-5);
+            }
+        }
+    }
+
+    fn random_config(rng: &mut ChaCha8Rng) -> Joints {
+        let mut q = [0.0; DOF];
+        for i in 0..DOF {
+            let margin = 0.15 * (Q_MAX[i] - Q_MIN[i]);
+            q[i] = rng.random_range(Q_MIN[i] + margin..Q_MAX[i] - margin);
+        }
+        q
+    }
+
+    #[test]
+    fn ik_round_trips_random_reachable_poses() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let cfg = IkConfig::standard();
+        let mut solved = 0;
+        let trials = 60;
+        for _ in 0..trials {
+            let q_true = random_config(&mut rng);
+            let target = Panda.tcp(&q_true);
+            // Warm start near the answer, as execution does from the previous pose.
+            let mut start = q_true;
+            for v in start.iter_mut() {
+                *v += rng.random_range(-0.25..0.25);
+            }
+            let sol = Panda.inverse(&target, &start, &cfg);
+            let achieved = Panda.tcp(&sol.joints);
+            // Recompute the errors independently of the solver's bookkeeping.
+            let dp = (achieved.translation.vector - target.translation.vector).norm();
+            let da = achieved.rotation.angle_to(&target.rotation);
+            assert_relative_eq!(dp, sol.position_error, epsilon = 1e-9);
+            if dp < 1e-3 && da < 0.5f64.to_radians() {
+                solved += 1;
+            }
+            for i in 0..DOF {
+                assert!(sol.joints[i] >= Q_MIN[i] && sol.joints[i] <= Q_MAX[i]);
+            }
+        }
+        assert_eq!(solved, trials, "IK solved {solved}/{trials}");
+    }
+
+    #[test]
+    fn ik_from_ready_reaches_workspace_poses() {
+        // Top-down poses over the table, from the ready posture (no hint).
+        let cfg = IkConfig::standard();
+        let down = READY_ROTATION();
+        for &(x, y, z) in &[(0.5, 0.0, 0.1), (0.4, 0.25, 0.05), (0.6, -0.2, 0.3), (0.35, -0.3, 0.2)] {
+            let target = Isometry3::from_parts(Translation3::new(x, y, z), down);
+            let sol = Panda.inverse(&target, &READY, &cfg);
+            assert!(sol.within(1e-3, 0.5f64.to_radians()), "({x},{y},{z}): {sol:?}");
+        }
+    }
+
+    #[allow(non_snake_case)]
+    fn READY_ROTATION() -> UnitQuaternion<f64> {
+        Panda.tcp(&READY).rotation
+    }
+
+    #[test]
+    fn unreachable_pose_reports_failure() {
+        let cfg = IkConfig::standard();
+        let target = Isometry3::from_parts(Translation3::new(1.5, 0.0, 0.3), READY_ROTATION());
+        let sol = Panda.inverse(&target, &READY, &cfg);
+        assert!(!sol.within(0.01, 5f64.to_radians()));
+        assert!(sol.position_error > 0.3);
+    }
+
+    #[test]
+    fn finger_offsets_follow_opening() {
+        let [l, r] = finger_offsets(0.04);
+        assert_relative_eq!(l.translation.y - r.translation.y, 0.04 + 2.0 * FINGER_HALF_EXTENTS[1]);
+        let [l, _] = finger_offsets(1.0);
+        assert_relative_eq!(l.translation.y, GRIPPER_MAX_OPENING / 2.0 + FINGER_HALF_EXTENTS[1]);
+    }
+
+    #[test]
+    fn wrap_angle_is_in_range() {
+        for a in [-7.0, -PI, 0.0, PI, 3.5, 10.0] {
+            let w = wrap_angle(a);
+            assert!(w > -PI && w <= PI);
+            assert_relative_eq!(w.sin(), a.sin(), epsilon = 1e-12);
+        }
+    }
+}
