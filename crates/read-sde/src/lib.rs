@@ -79,7 +79,7 @@
 //! - [`ddpm`]: the discrete DDPM schedule and posterior.
 //! - [`grid`]: reverse time grids.
 //! - [`ode`]: the adaptive RKF45 solver.
-//! - [`error`]: [`SdeError`].
+//! - [`error`]: the crate's one error type, [`SdeError`].
 
 #![deny(missing_docs)]
 
