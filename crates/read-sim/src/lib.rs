@@ -2,6 +2,9 @@
 #![deny(missing_docs)]
 
 mod error;
+pub mod execute;
+pub mod expert;
+pub mod physics;
 pub mod render;
 pub mod robot;
 pub mod scene;

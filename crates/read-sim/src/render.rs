@@ -5,7 +5,7 @@ use nalgebra::{Isometry3, Vector3};
 use parry3d::bounding_volume::Aabb;
 use parry3d::math::Vec3;
 use parry3d::partitioning::{Bvh, BvhBuildStrategy};
-use parry3d::query::{Ray, RayCast as _};
+use parry3d::query::Ray;
 use parry3d::shape::SharedShape;
 use rayon::prelude::*;
 use read_motion::Camera;

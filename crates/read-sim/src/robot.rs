@@ -69,6 +69,8 @@ pub struct IkConfig {
     pub rotation_weight: f64,
     /// Largest joint change per iteration (radians), for stability far from the target.
     pub max_step: f64,
+    /// Gain of the null-space pull towards the middle of the joint ranges (0 for none).
+    pub posture_gain: f64,
     /// Converged when the position error is below this (metres) ...
     pub position_tolerance: f64,
     /// ... and the angle error below this (radians).
@@ -83,6 +85,7 @@ impl IkConfig {
             damping: 0.02,
             rotation_weight: 0.3,
             max_step: 0.2,
+            posture_gain: 0.1,
             position_tolerance: 1e-4,
             angle_tolerance: 1e-3,
         }
@@ -368,9 +371,42 @@ impl Panda {
                     j[(r, c)] *= cfg.rotation_weight;
                 }
             }
-            let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
-            let Some(inv) = jjt.try_inverse() else { break };
-            let dq = j.transpose() * (inv * e);
+            // Joints pinned at a limit and pushed further out are taken out of the
+            // Jacobian and the step is solved again with the rest (an active set).
+            let mut dq = nalgebra::DVector::zeros(DOF);
+            for _ in 0..3 {
+                let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
+                let Some(inv) = jjt.try_inverse() else { break };
+                dq = j.transpose() * (inv * e);
+                let mut pinned = false;
+                for i in 0..DOF {
+                    let at_low = q[i] <= Q_MIN[i] + 1e-9 && dq[i] < 0.0;
+                    let at_high = q[i] >= Q_MAX[i] - 1e-9 && dq[i] > 0.0;
+                    if (at_low || at_high) && j.column(i).iter().any(|v| *v != 0.0) {
+                        j.column_mut(i).fill(0.0);
+                        pinned = true;
+                    }
+                }
+                if !pinned {
+                    break;
+                }
+            }
+            // Self-motion in the null space of the (damped) task Jacobian steers the
+            // redundant degree of freedom towards the middle of the joint ranges, away from
+            // the limits where the arm would otherwise get stuck.
+            if cfg.posture_gain > 0.0 {
+                let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
+                if let Some(inv) = jjt.try_inverse() {
+                    let mut g = nalgebra::DVector::zeros(DOF);
+                    for i in 0..DOF {
+                        let mid = 0.5 * (Q_MIN[i] + Q_MAX[i]);
+                        let half = 0.5 * (Q_MAX[i] - Q_MIN[i]);
+                        g[i] = cfg.posture_gain * (mid - q[i]) / half;
+                    }
+                    let projected = &g - j.transpose() * (inv * (&j * &g));
+                    dq += projected;
+                }
+            }
             let largest = dq.amax();
             let scale = if largest > cfg.max_step { cfg.max_step / largest } else { 1.0 };
             for i in 0..DOF {
@@ -421,37 +457,76 @@ pub struct ArmShape {
     pub pose: Isometry3<f64>,
 }
 
+/// The arm's collision shapes in their own frames, built once: link capsules (rigid in
+/// their first end point's frame), the hand box and the two finger boxes.
+#[derive(Clone)]
+pub struct ArmGeometry {
+    /// (part, shape) in the order [`ArmGeometry::world_poses`] returns poses.
+    pub shapes: Vec<(ArmPart, parry3d::shape::SharedShape)>,
+}
+
+impl Default for ArmGeometry {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl ArmGeometry {
+    /// Builds the shapes (the capsules' second end points are fixed in their first end
+    /// point's frame because a joint's origin does not move in its parent's frame).
+    pub fn new() -> Self {
+        use parry3d::math::Vec3;
+        use parry3d::shape::SharedShape;
+        let frames = Panda.forward(&READY);
+        let mut shapes = Vec::with_capacity(LINK_CAPSULES.len() + 3);
+        for (i, c) in LINK_CAPSULES.iter().enumerate() {
+            let frame_a = Panda::frame(&frames, c.frame_a);
+            let b_world = Panda::frame(&frames, c.frame_b) * Point3::from(c.point_b);
+            let b = frame_a.inverse_transform_point(&b_world);
+            let shape = SharedShape::capsule(
+                Vec3::new(c.point_a[0] as f32, c.point_a[1] as f32, c.point_a[2] as f32),
+                Vec3::new(b.x as f32, b.y as f32, b.z as f32),
+                c.radius as f32,
+            );
+            shapes.push((ArmPart::Link(i), shape));
+        }
+        let h = HAND_HALF_EXTENTS;
+        shapes.push((ArmPart::Hand, SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32)));
+        let f = FINGER_HALF_EXTENTS;
+        for i in 0..2 {
+            shapes.push((ArmPart::Finger(i), SharedShape::cuboid(f[0] as f32, f[1] as f32, f[2] as f32)));
+        }
+        ArmGeometry { shapes }
+    }
+
+    /// World poses of the shapes for a configuration's frames and a gripper opening.
+    pub fn world_poses(frames: &LinkFrames, opening: f64) -> Vec<Isometry3<f64>> {
+        let mut poses: Vec<Isometry3<f64>> =
+            LINK_CAPSULES.iter().map(|c| Panda::frame(frames, c.frame_a)).collect();
+        poses.push(frames.hand * Isometry3::translation(0.0, 0.0, HAND_CENTRE_Z));
+        for offset in finger_offsets(opening) {
+            poses.push(frames.hand * offset);
+        }
+        poses
+    }
+
+    /// Hand-from-shape poses of the hand box and fingers (the shapes after the capsules).
+    pub fn hand_local_poses(opening: f64) -> [Isometry3<f64>; 3] {
+        let [l, r] = finger_offsets(opening);
+        [Isometry3::translation(0.0, 0.0, HAND_CENTRE_Z), l, r]
+    }
+}
+
 /// The arm's collision shapes (link capsules, hand box, finger boxes) for a configuration
 /// and gripper opening, in the world frame.
 pub fn arm_shapes(frames: &LinkFrames, opening: f64) -> Vec<ArmShape> {
-    use parry3d::math::Vec3;
-    use parry3d::shape::SharedShape;
-    let mut out = Vec::with_capacity(LINK_CAPSULES.len() + 3);
-    for (i, c) in LINK_CAPSULES.iter().enumerate() {
-        let a = Panda::frame(frames, c.frame_a) * Point3::from(c.point_a);
-        let b = Panda::frame(frames, c.frame_b) * Point3::from(c.point_b);
-        let shape = SharedShape::capsule(
-            Vec3::new(a.x as f32, a.y as f32, a.z as f32),
-            Vec3::new(b.x as f32, b.y as f32, b.z as f32),
-            c.radius as f32,
-        );
-        out.push(ArmShape { part: ArmPart::Link(i), shape, pose: Isometry3::identity() });
-    }
-    let h = HAND_HALF_EXTENTS;
-    out.push(ArmShape {
-        part: ArmPart::Hand,
-        shape: SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
-        pose: frames.hand * Isometry3::translation(0.0, 0.0, HAND_CENTRE_Z),
-    });
-    let f = FINGER_HALF_EXTENTS;
-    for (i, offset) in finger_offsets(opening).iter().enumerate() {
-        out.push(ArmShape {
-            part: ArmPart::Finger(i),
-            shape: SharedShape::cuboid(f[0] as f32, f[1] as f32, f[2] as f32),
-            pose: frames.hand * offset,
-        });
-    }
-    out
+    let geometry = ArmGeometry::new();
+    geometry
+        .shapes
+        .into_iter()
+        .zip(ArmGeometry::world_poses(frames, opening))
+        .map(|((part, shape), pose)| ArmShape { part, shape, pose })
+        .collect()
 }
 
 /// Wraps an angle into (-pi, pi].

@@ -385,14 +385,16 @@ fn sample_put_in_bin(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
 pub const WALL_HALF_THICKNESS: f64 = 0.01;
 
 fn sample_reach_around_wall(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
+    // A wall too tall for the forearm to pass over stands between the robot and the
+    // target: the arm has to reach around its left or right end.
     let wall_x = rng.random_range(0.40..0.44);
     let wall_y = rng.random_range(-0.02..0.02);
-    let half_width = rng.random_range(0.09..0.11);
-    let height = rng.random_range(0.24..0.28);
+    let half_width = rng.random_range(0.08..0.10);
+    let height = rng.random_range(WALL_MIN_HEIGHT..WALL_MIN_HEIGHT + 0.05);
     let target = Vector3::new(
-        wall_x + rng.random_range(0.09..0.12),
-        wall_y + rng.random_range(-0.04..0.04),
-        rng.random_range(0.08..0.12),
+        wall_x + rng.random_range(0.11..0.14),
+        wall_y + rng.random_range(-0.03..0.03),
+        rng.random_range(0.12..0.2),
     );
     let wall = SceneObject {
         name: "wall".into(),
@@ -414,28 +416,35 @@ fn sample_reach_around_wall(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal
     (vec![target, wall], TaskGoal::Touch { object: 0, radius: TOUCH_RADIUS })
 }
 
+/// The lowest wall of reach_around_wall (metres).
+pub const WALL_MIN_HEIGHT: f64 = 0.5;
+
 /// How far the drawer must be pulled out.
 pub const DRAWER_OPEN_DISTANCE: f64 = 0.12;
 /// Height of the drawer handle's centre above the table.
-pub const HANDLE_HEIGHT: f64 = 0.14;
-/// How far the handle bar's centre stands out of the drawer front.
-pub const HANDLE_STANDOFF: f64 = 0.035;
+pub const HANDLE_HEIGHT: f64 = 0.10;
+/// How far the handle bar's centre stands out of the drawer front (room for a finger
+/// between bar and front).
+pub const HANDLE_STANDOFF: f64 = 0.06;
 /// Drawer travel limit.
-pub const DRAWER_TRAVEL: f64 = 0.18;
+pub const DRAWER_TRAVEL: f64 = 0.16;
+/// Height of the cabinet's top face: 3 cm above the handle, so a top-down hand clears it.
+pub const CABINET_HEIGHT: f64 = HANDLE_HEIGHT + 0.03;
 
 fn sample_open_drawer(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
     // Cabinet frame: origin at the bottom centre of the front face, x = outward front
     // normal (towards the robot, turned by up to 25 deg), z up.
-    let front_x = rng.random_range(0.46..0.54);
+    let front_x = rng.random_range(0.6..0.66);
     let front_y = rng.random_range(-0.12..0.12);
     let turn = PI + rng.random_range(-25f64..25.0).to_radians();
     let frame = Isometry3::from_parts(Translation3::new(front_x, front_y, 0.0), yaw(turn));
+    let h = CABINET_HEIGHT / 2.0;
     let cabinet = SceneObject {
         name: "cabinet".into(),
         pose: frame,
         parts: vec![Part {
-            shape: Shape::Cuboid { half_extents: [0.1, 0.15, 0.1] },
-            local: Isometry3::translation(-0.1, 0.0, 0.1),
+            shape: Shape::Cuboid { half_extents: [0.08, 0.15, h] },
+            local: Isometry3::translation(-0.08, 0.0, h),
             colour: colours::CABINET,
         }],
         dynamics: Dynamics::Static,
@@ -448,10 +457,11 @@ fn sample_open_drawer(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
         pose: drawer_pose,
         parts: vec![
             Part {
-                shape: Shape::Cuboid { half_extents: [0.095, 0.13, 0.035] },
-                local: Isometry3::translation(-0.093, 0.0, 0.0),
+                shape: Shape::Cuboid { half_extents: [0.075, 0.13, 0.025] },
+                local: Isometry3::translation(-0.073, 0.0, 0.0),
                 colour: colours::DRAWER,
             },
+            // A horizontal bar on two standoffs, grasped from above.
             Part {
                 shape: Shape::Cuboid { half_extents: [0.008, 0.06, 0.008] },
                 local: Isometry3::translation(HANDLE_STANDOFF, 0.0, 0.0),
@@ -459,12 +469,12 @@ fn sample_open_drawer(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
             },
             Part {
                 shape: Shape::Cuboid { half_extents: [HANDLE_STANDOFF / 2.0, 0.006, 0.006] },
-                local: Isometry3::translation(HANDLE_STANDOFF / 2.0, 0.05, 0.0),
+                local: Isometry3::translation(HANDLE_STANDOFF / 2.0, 0.054, 0.0),
                 colour: colours::HANDLE,
             },
             Part {
                 shape: Shape::Cuboid { half_extents: [HANDLE_STANDOFF / 2.0, 0.006, 0.006] },
-                local: Isometry3::translation(HANDLE_STANDOFF / 2.0, -0.05, 0.0),
+                local: Isometry3::translation(HANDLE_STANDOFF / 2.0, -0.054, 0.0),
                 colour: colours::HANDLE,
             },
         ],
@@ -478,7 +488,7 @@ fn sample_open_drawer(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
         },
         grasp: Some(GraspRegion {
             local: Isometry3::translation(HANDLE_STANDOFF, 0.0, 0.0),
-            half_extents: [0.015, 0.04, 0.012],
+            half_extents: [0.01, 0.04, 0.012],
             width: 0.016,
         }),
     };

@@ -1,0 +1,340 @@
+//! The rapier3d world of an episode: the table, static obstacles, dynamic and articulated
+//! objects, the arm as kinematic bodies, and grasping by fixed joints.
+
+use nalgebra::{Isometry3, Vector3};
+use parry3d::query::intersection_test;
+use parry3d::shape::SharedShape;
+use rapier3d::prelude::{
+    ActiveCollisionTypes, ColliderBuilder, ColliderHandle, FixedJointBuilder, Group,
+    ImpulseJointHandle, InteractionGroups, InteractionTestMode, MotorModel, PhysicsWorld,
+    PrismaticJointBuilder, RigidBodyBuilder, RigidBodyHandle,
+};
+
+use crate::robot::{ArmGeometry, ArmPart, Joints, LinkFrames, Panda};
+use crate::scene::{
+    Dynamics, Scene, Shape, TABLE_CENTRE, TABLE_HALF_EXTENTS, from_parry_pose, to_parry_pose,
+    world_parts,
+};
+use crate::task::WorldState;
+
+const GROUP_STATIC: Group = Group::GROUP_1;
+const GROUP_DYNAMIC: Group = Group::GROUP_2;
+const GROUP_ARTICULATED: Group = Group::GROUP_3;
+const GROUP_ARM: Group = Group::GROUP_4;
+
+fn groups(member: Group, filter: Group) -> InteractionGroups {
+    InteractionGroups::new(member, filter, InteractionTestMode::And)
+}
+
+fn v3(v: &Vector3<f64>) -> rapier3d::math::Vector {
+    rapier3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+/// What the arm touched: which part and which obstacle.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Contact {
+    /// The arm part.
+    pub part: &'static str,
+    /// The obstacle's name ("table" or a scene object's name).
+    pub obstacle: String,
+}
+
+/// A static obstacle for the arm-collision test.
+struct Obstacle {
+    shape: SharedShape,
+    pose: parry3d::math::Pose,
+    /// `None` for the table, else the scene object index.
+    object: Option<usize>,
+}
+
+/// The physics of one episode.
+pub struct Simulation {
+    world: PhysicsWorld,
+    names: Vec<String>,
+    object_bodies: Vec<Option<RigidBodyHandle>>,
+    prismatic_axes: Vec<Option<Vector3<f64>>>,
+    grasp_regions: Vec<Option<crate::scene::GraspRegion>>,
+    start_poses: Vec<Isometry3<f64>>,
+    link_bodies: Vec<RigidBodyHandle>,
+    hand_body: RigidBodyHandle,
+    finger_colliders: [ColliderHandle; 2],
+    obstacles: Vec<Obstacle>,
+    geometry: ArmGeometry,
+    grasp: Option<(usize, ImpulseJointHandle)>,
+}
+
+impl Simulation {
+    /// Builds the world of a scene with the arm at `joints` and the gripper at `opening`,
+    /// stepping with time step `dt` (seconds).
+    pub fn new(scene: &Scene, joints: &Joints, opening: f64, dt: f64) -> Self {
+        let mut world = PhysicsWorld::new();
+        world.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
+        world.integration_parameters.dt = dt as f32;
+        let mut obstacles = Vec::new();
+
+        let table_pose = Isometry3::translation(TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_CENTRE[2]);
+        let (table_shape, _) = Shape::Cuboid { half_extents: TABLE_HALF_EXTENTS }.to_parry();
+        let table = world.insert_body(RigidBodyBuilder::fixed().pose(to_parry_pose(&table_pose)));
+        world.insert_collider(
+            ColliderBuilder::new(table_shape.clone())
+                .friction(0.8)
+                .collision_groups(groups(GROUP_STATIC, GROUP_DYNAMIC)),
+            Some(table),
+        );
+        obstacles.push(Obstacle { shape: table_shape, pose: to_parry_pose(&table_pose), object: None });
+
+        let mut object_bodies = Vec::new();
+        let mut prismatic_axes = Vec::new();
+        for (index, object) in scene.objects.iter().enumerate() {
+            let pose = to_parry_pose(&object.pose);
+            let mut axis_out = None;
+            let body = match object.dynamics {
+                Dynamics::Marker => None,
+                Dynamics::Static => {
+                    let body = world.insert_body(RigidBodyBuilder::fixed().pose(pose));
+                    for part in &object.parts {
+                        let (shape, fix) = part.shape.to_parry();
+                        world.insert_collider(
+                            ColliderBuilder::new(shape)
+                                .position(to_parry_pose(&(part.local * fix)))
+                                .friction(0.6)
+                                .collision_groups(groups(GROUP_STATIC, GROUP_DYNAMIC)),
+                            Some(body),
+                        );
+                    }
+                    for (shape, world_pose, _) in world_parts(&object.pose, &object.parts) {
+                        obstacles.push(Obstacle {
+                            shape,
+                            pose: to_parry_pose(&world_pose),
+                            object: Some(index),
+                        });
+                    }
+                    Some(body)
+                }
+                Dynamics::Dynamic { mass, friction } => {
+                    // Pushable: never asleep, or the kinematic arm would tunnel through it.
+                    let body = world.insert_body(
+                        RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).ccd_enabled(true),
+                    );
+                    let per_part = mass / object.parts.len() as f64;
+                    for part in &object.parts {
+                        let (shape, fix) = part.shape.to_parry();
+                        world.insert_collider(
+                            ColliderBuilder::new(shape)
+                                .position(to_parry_pose(&(part.local * fix)))
+                                .mass(per_part as f32)
+                                .friction(friction as f32)
+                                .collision_groups(groups(GROUP_DYNAMIC, Group::ALL)),
+                            Some(body),
+                        );
+                    }
+                    Some(body)
+                }
+                Dynamics::Prismatic { axis, lower, upper, mass, damping, stiffness } => {
+                    let axis_world = Vector3::from(axis).normalize();
+                    axis_out = Some(axis_world);
+                    // Springs and dampers carry the load; gravity would only sag the spring.
+                    let body = world.insert_body(
+                        RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).gravity_scale(0.0),
+                    );
+                    let per_part = mass / object.parts.len() as f64;
+                    for part in &object.parts {
+                        let (shape, fix) = part.shape.to_parry();
+                        world.insert_collider(
+                            ColliderBuilder::new(shape)
+                                .position(to_parry_pose(&(part.local * fix)))
+                                .mass(per_part as f32)
+                                .friction(0.5)
+                                .collision_groups(groups(GROUP_ARTICULATED, GROUP_DYNAMIC | GROUP_ARM)),
+                            Some(body),
+                        );
+                    }
+                    // The anchor sits where the object starts, with the same orientation, so
+                    // both joint frames coincide at travel 0.
+                    let anchor = world.insert_body(RigidBodyBuilder::fixed().pose(pose));
+                    let local_axis = object.pose.rotation.inverse() * axis_world;
+                    let joint = PrismaticJointBuilder::new(v3(&local_axis))
+                        .limits([lower as f32, upper as f32])
+                        .motor_model(MotorModel::ForceBased)
+                        .motor_position(0.0, stiffness as f32, damping as f32)
+                        .contacts_enabled(false);
+                    world.impulse_joints.insert(anchor, body, joint, true);
+                    Some(body)
+                }
+            };
+            object_bodies.push(body);
+            prismatic_axes.push(axis_out);
+        }
+
+        let geometry = ArmGeometry::new();
+        let frames = Panda.forward(joints);
+        let poses = ArmGeometry::world_poses(&frames, opening);
+        let arm_groups = groups(GROUP_ARM, GROUP_DYNAMIC | GROUP_ARTICULATED);
+        let mut link_bodies = Vec::new();
+        let mut hand_parts = Vec::new();
+        for ((part, shape), pose) in geometry.shapes.iter().zip(&poses) {
+            match part {
+                ArmPart::Link(_) => {
+                    let body = world.insert_body(
+                        RigidBodyBuilder::kinematic_position_based().pose(to_parry_pose(pose)),
+                    );
+                    world.insert_collider(
+                        ColliderBuilder::new(shape.clone())
+                            .friction(0.8)
+                            .collision_groups(arm_groups)
+                            .active_collision_types(ActiveCollisionTypes::default()),
+                        Some(body),
+                    );
+                    link_bodies.push(body);
+                }
+                _ => hand_parts.push(shape.clone()),
+            }
+        }
+        let hand_body = world
+            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_parry_pose(&frames.hand)));
+        let local = ArmGeometry::hand_local_poses(opening);
+        let mut handles = Vec::new();
+        for (shape, local) in hand_parts.into_iter().zip(local) {
+            handles.push(world.insert_collider(
+                ColliderBuilder::new(shape)
+                    .position(to_parry_pose(&local))
+                    .friction(1.0)
+                    .collision_groups(arm_groups),
+                Some(hand_body),
+            ));
+        }
+        let finger_colliders = [handles[1], handles[2]];
+
+        Simulation {
+            world,
+            names: scene.objects.iter().map(|o| o.name.clone()).collect(),
+            object_bodies,
+            prismatic_axes,
+            grasp_regions: scene.objects.iter().map(|o| o.grasp).collect(),
+            start_poses: scene.objects.iter().map(|o| o.pose).collect(),
+            link_bodies,
+            hand_body,
+            finger_colliders,
+            obstacles,
+            geometry,
+            grasp: None,
+        }
+    }
+
+    /// Moves the arm's kinematic bodies to a configuration (reached at the end of the next
+    /// step) and the fingers to an opening.
+    pub fn set_arm(&mut self, frames: &LinkFrames, opening: f64) {
+        let poses = ArmGeometry::world_poses(frames, opening);
+        for (body, pose) in self.link_bodies.iter().zip(&poses) {
+            if let Some(b) = self.world.bodies.get_mut(*body) {
+                b.set_next_kinematic_position(to_parry_pose(pose));
+            }
+        }
+        if let Some(b) = self.world.bodies.get_mut(self.hand_body) {
+            b.set_next_kinematic_position(to_parry_pose(&frames.hand));
+        }
+        let local = ArmGeometry::hand_local_poses(opening);
+        for (i, handle) in self.finger_colliders.iter().enumerate() {
+            if let Some(c) = self.world.colliders.get_mut(*handle) {
+                c.set_position_wrt_parent(to_parry_pose(&local[i + 1]));
+            }
+        }
+    }
+
+    /// Advances the world by one time step.
+    pub fn step(&mut self) {
+        self.world.step();
+    }
+
+    /// The current world pose of object `index` (its start pose for markers).
+    pub fn object_pose(&self, index: usize) -> Isometry3<f64> {
+        match self.object_bodies[index].and_then(|h| self.world.bodies.get(h)) {
+            Some(body) => from_parry_pose(body.position()),
+            None => self.start_poses[index],
+        }
+    }
+
+    /// The object held by the gripper, if any.
+    pub fn grasped(&self) -> Option<usize> {
+        self.grasp.map(|(i, _)| i)
+    }
+
+    /// The grasp width of the object whose grasp region contains the TCP, if any.
+    pub fn graspable_at(&self, tcp: &Isometry3<f64>) -> Option<(usize, f64)> {
+        let p = nalgebra::Point3::from(tcp.translation.vector);
+        (0..self.names.len()).find_map(|i| {
+            let region = self.grasp_regions[i]?;
+            self.object_bodies[i]?;
+            region.contains(&self.object_pose(i), &p).then_some((i, region.width))
+        })
+    }
+
+    /// Attaches object `index` to the hand with a fixed joint at their current relative
+    /// pose (contacts between hand and object off while held).
+    pub fn attach(&mut self, index: usize, hand: &Isometry3<f64>) {
+        let Some(body) = self.object_bodies[index] else { return };
+        if self.grasp.is_some() {
+            return;
+        }
+        let hand_from_object = hand.inverse() * self.object_pose(index);
+        let joint = FixedJointBuilder::new()
+            .local_frame1(to_parry_pose(&hand_from_object))
+            .local_frame2(rapier3d::math::Pose::IDENTITY)
+            .contacts_enabled(false);
+        let handle = self.world.impulse_joints.insert(self.hand_body, body, joint, true);
+        self.grasp = Some((index, handle));
+    }
+
+    /// Releases the held object, if any.
+    pub fn release(&mut self) {
+        if let Some((_, handle)) = self.grasp.take() {
+            self.world.impulse_joints.remove(handle, true);
+        }
+    }
+
+    /// The first contact between the arm (at `frames`, gripper at `opening`) and a static
+    /// obstacle: the table (below z = 0) for every part but the base, walls, bins, cabinets.
+    pub fn static_contact(&self, frames: &LinkFrames, opening: f64) -> Option<Contact> {
+        let poses = ArmGeometry::world_poses(frames, opening);
+        for ((part, shape), pose) in self.geometry.shapes.iter().zip(&poses) {
+            let arm_pose = to_parry_pose(pose);
+            for obstacle in &self.obstacles {
+                if obstacle.object.is_none() && part.on_table() {
+                    continue;
+                }
+                let hit = intersection_test(&arm_pose, shape.as_ref(), &obstacle.pose, obstacle.shape.as_ref())
+                    .map(|r| r.intersecting)
+                    .unwrap_or(false);
+                if hit {
+                    let name = match obstacle.object {
+                        None => "table".to_string(),
+                        Some(i) => self.names[i].clone(),
+                    };
+                    return Some(Contact { part: part.name(), obstacle: name });
+                }
+            }
+        }
+        None
+    }
+
+    /// The state a success condition needs, with the TCP at `tcp`.
+    pub fn state(&self, tcp: &Isometry3<f64>) -> WorldState {
+        let object_poses: Vec<_> = (0..self.names.len()).map(|i| self.object_pose(i)).collect();
+        let joint_travel = (0..self.names.len())
+            .map(|i| match self.prismatic_axes[i] {
+                Some(axis) => {
+                    (object_poses[i].translation.vector - self.start_poses[i].translation.vector)
+                        .dot(&axis)
+                }
+                None => 0.0,
+            })
+            .collect();
+        WorldState {
+            tcp: *tcp,
+            object_poses,
+            start_poses: self.start_poses.clone(),
+            joint_travel,
+            grasped: self.grasped(),
+        }
+    }
+}
