@@ -114,8 +114,10 @@ impl Dataset {
         if let Some(&index) = indices.iter().find(|&&i| i >= self.len()) {
             return Err(DatasetError::EpisodeOutOfRange { index, count: self.len() });
         }
-        let order: Vec<usize> =
-            epoch_order(indices.len(), options.order, epoch).into_iter().map(|i| indices[i]).collect();
+        let order: Vec<usize> = epoch_order(indices.len(), options.order, epoch)
+            .into_iter()
+            .map(|i| indices[i])
+            .collect();
         let end = match options.remainder {
             Remainder::Keep => order.len(),
             Remainder::Drop => order.len() - order.len() % options.batch_size,

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use ndarray::ArrayView2;
-use read_motion::{Camera, MotionError, POSE_DIM, Pose, PoseField, WorldPose};
+use read_motion::{Camera, Motion, MotionError, Pose, PoseField, WorldMotion};
 
 use crate::DatasetError;
 use crate::shard::{DEPTH, MOTION, MOTION_WORLD};
@@ -51,34 +51,34 @@ pub(crate) fn check_episode_values(
         episode,
         source,
     };
-    let poses = camera_poses(motion);
+    let poses = camera_motion(motion);
     if let Err(e) = &poses {
         problems.push(motion_error(MOTION, e.clone()));
     }
-    let world = world_poses(motion_world);
+    let world = world_motion(motion_world);
     if let Err(e) = &world {
         problems.push(motion_error(MOTION_WORLD, e.clone()));
     }
     let (Ok(poses), Ok(world)) = (poses, world) else { return };
-    for (index, (stored, world)) in poses.iter().zip(&world).enumerate() {
-        let projected = match camera.pose_from_world(world) {
-            Ok(p) => p,
-            Err(source) => {
-                problems.push(motion_error(MOTION_WORLD, in_pose(source, index)));
-                return;
-            }
-        };
-        if let Some((field, stored, expected)) = first_frame_difference(stored, &projected) {
-            problems.push(DatasetError::FrameMismatch {
-                file: file.to_path_buf(),
-                episode,
-                pose: index,
-                field,
-                stored,
-                expected,
-            });
+    let projected = match world.to_camera(camera) {
+        Ok(projected) => projected,
+        Err(source) => {
+            problems.push(motion_error(MOTION_WORLD, source));
             return;
         }
+    };
+    let mut pairs = poses.poses().iter().zip(projected.poses()).enumerate();
+    if let Some((pose, (field, stored, expected))) =
+        pairs.find_map(|(i, (s, p))| first_frame_difference(s, p).map(|d| (i, d)))
+    {
+        problems.push(DatasetError::FrameMismatch {
+            file: file.to_path_buf(),
+            episode,
+            pose,
+            field,
+            stored,
+            expected,
+        });
     }
 }
 
@@ -100,47 +100,16 @@ fn first_depth_problem(depth: ArrayView2<'_, f32>) -> Option<crate::ValueProblem
     })
 }
 
-fn row_f64(row: ndarray::ArrayView1<'_, f32>) -> [f64; POSE_DIM] {
-    let mut a = [0.0; POSE_DIM];
-    for (x, &v) in a.iter_mut().zip(row.iter()) {
-        *x = f64::from(v);
-    }
-    a
+/// The validated camera-frame motion of a `[S, 10]` array.
+pub(crate) fn camera_motion(motion: ArrayView2<'_, f32>) -> Result<Motion, MotionError> {
+    let flat = motion.as_standard_layout();
+    Motion::from_flat(flat.as_slice().expect("standard layout"), motion.nrows())
 }
 
-/// The camera-frame poses of a `[S, 10]` array, each validated.
-pub(crate) fn camera_poses(motion: ArrayView2<'_, f32>) -> Result<Vec<Pose>, MotionError> {
-    motion
-        .rows()
-        .into_iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let pose = Pose::from_array(&row_f64(row));
-            pose.validate(i).map(|()| pose)
-        })
-        .collect()
-}
-
-/// The world poses of a `[S, 10]` array, each validated.
-pub(crate) fn world_poses(motion_world: ArrayView2<'_, f32>) -> Result<Vec<WorldPose>, MotionError> {
-    motion_world
-        .rows()
-        .into_iter()
-        .enumerate()
-        .map(|(i, row)| WorldPose::from_array(&row_f64(row), i))
-        .collect()
-}
-
-/// A projection error of a lone point, restated as an error of pose `index`'s depth.
-fn in_pose(error: MotionError, index: usize) -> MotionError {
-    match error {
-        MotionError::BehindCamera { z, .. } => MotionError::InvalidPose {
-            index,
-            field: PoseField::Z,
-            problem: read_motion::PoseProblem::BehindCamera(z),
-        },
-        other => other,
-    }
+/// The validated world-frame motion of a `[S, 10]` array.
+pub(crate) fn world_motion(motion_world: ArrayView2<'_, f32>) -> Result<WorldMotion, MotionError> {
+    let flat = motion_world.as_standard_layout();
+    WorldMotion::from_flat(flat.as_slice().expect("standard layout"), motion_world.nrows())
 }
 
 fn first_frame_difference(stored: &Pose, projected: &Pose) -> Option<(PoseField, f64, f64)> {
@@ -149,9 +118,8 @@ fn first_frame_difference(stored: &Pose, projected: &Pose) -> Option<(PoseField,
         (PoseField::V, stored.v, projected.v, FRAME_TOLERANCE_UV),
         (PoseField::Z, stored.z, projected.z, FRAME_TOLERANCE_Z),
     ];
-    let rotation = (0..6).map(|i| {
-        (PoseField::Rot6d(i), stored.rot6d[i], projected.rot6d[i], FRAME_TOLERANCE_ROT6D)
-    });
+    let rotation = (0..6)
+        .map(|i| (PoseField::Rot6d(i), stored.rot6d[i], projected.rot6d[i], FRAME_TOLERANCE_ROT6D));
     let grip = [(PoseField::Grip, stored.grip, projected.grip, FRAME_TOLERANCE_GRIP)];
     scalar
         .into_iter()

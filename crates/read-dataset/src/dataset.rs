@@ -3,9 +3,9 @@
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array3, ArrayView2, ArrayView3, ArrayViewMut3};
-use read_motion::{Camera, MotionError, Pose, WorldPose};
+use read_motion::{Camera, Motion, MotionError, WorldMotion};
 
-use crate::check::{camera_poses, check_episode_values, world_poses};
+use crate::check::{camera_motion, check_episode_values, world_motion};
 use crate::shard::{MOTION, MOTION_WORLD, Shard};
 use crate::{
     DatasetError, DatasetHeader, DepthRange, Episode, EpisodeRecord, ImageSize, Manifest, Result,
@@ -223,7 +223,8 @@ impl EpisodeView<'_> {
         let (h, w) = self.depth.dim();
         assert_eq!(out.dim(), (4, h, w), "network input must be [4, H, W]");
         let range = self.depth_range;
-        const SCALE: f32 = 1.0 / 255.0;
+        // Divide (not multiply by 1/255) so values equal numpy's and PyTorch's `x / 255`.
+        const FULL_SCALE: f32 = 255.0;
         if let (Some(out), Some(rgb), Some(depth)) =
             (out.as_slice_mut(), self.rgb.as_slice(), self.depth.as_slice())
         {
@@ -232,9 +233,9 @@ impl EpisodeView<'_> {
             let (g, rest) = rest.split_at_mut(pixels);
             let (b, d) = rest.split_at_mut(pixels);
             for (i, px) in rgb.chunks_exact(3).enumerate() {
-                r[i] = f32::from(px[0]) * SCALE;
-                g[i] = f32::from(px[1]) * SCALE;
-                b[i] = f32::from(px[2]) * SCALE;
+                r[i] = f32::from(px[0]) / FULL_SCALE;
+                g[i] = f32::from(px[1]) / FULL_SCALE;
+                b[i] = f32::from(px[2]) / FULL_SCALE;
             }
             for (o, &z) in d.iter_mut().zip(depth) {
                 *o = range.normalise(z);
@@ -242,23 +243,25 @@ impl EpisodeView<'_> {
             return;
         }
         for c in 0..3 {
-            out.index_axis_mut(ndarray::Axis(0), c)
-                .zip_mut_with(&self.rgb.index_axis(ndarray::Axis(2), c), |o, &v| {
-                    *o = f32::from(v) * SCALE;
-                });
+            out.index_axis_mut(ndarray::Axis(0), c).zip_mut_with(
+                &self.rgb.index_axis(ndarray::Axis(2), c),
+                |o, &v| {
+                    *o = f32::from(v) / FULL_SCALE;
+                },
+            );
         }
         out.index_axis_mut(ndarray::Axis(0), 3)
             .zip_mut_with(&self.depth, |o, &z| *o = range.normalise(z));
     }
 
-    /// The camera-frame poses, each validated.
-    pub fn poses(&self) -> std::result::Result<Vec<Pose>, MotionError> {
-        camera_poses(self.motion)
+    /// The camera-frame motion, every pose validated.
+    pub fn camera_motion(&self) -> std::result::Result<Motion, MotionError> {
+        camera_motion(self.motion)
     }
 
-    /// The world-frame poses, each validated.
-    pub fn world_poses(&self) -> std::result::Result<Vec<WorldPose>, MotionError> {
-        world_poses(self.motion_world)
+    /// The world-frame motion, every pose validated.
+    pub fn world_motion(&self) -> std::result::Result<WorldMotion, MotionError> {
+        world_motion(self.motion_world)
     }
 
     /// An owned copy.

@@ -121,7 +121,9 @@ pub enum DatasetError {
         found: u64,
     },
     /// A shard's CRC-32 differs from the manifest's record: its bytes changed.
-    #[error("{file}: CRC-32 is {found:08x}, manifest.json says {expected:08x}: the shard's bytes changed")]
+    #[error(
+        "{file}: CRC-32 is {found:08x}, manifest.json says {expected:08x}: the shard's bytes changed"
+    )]
     ShardChecksum {
         /// The shard.
         file: PathBuf,
@@ -148,7 +150,9 @@ pub enum DatasetError {
         tensor: &'static str,
     },
     /// A shard holds a tensor this format does not define.
-    #[error("{file}: tensor `{tensor}` is not part of the format (expected rgb, depth, motion, motion_world)")]
+    #[error(
+        "{file}: tensor `{tensor}` is not part of the format (expected rgb, depth, motion, motion_world)"
+    )]
     UnexpectedTensor {
         /// The shard.
         file: PathBuf,
@@ -258,9 +262,7 @@ pub enum DatasetError {
         count: usize,
     },
     /// The writer's target directory already holds files.
-    #[error(
-        "{path}: directory is not empty; choose another directory or ExistingFiles::Replace"
-    )]
+    #[error("{path}: directory is not empty; choose another directory or ExistingFiles::Replace")]
     AlreadyExists {
         /// The directory.
         path: PathBuf,

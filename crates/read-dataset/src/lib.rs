@@ -47,7 +47,7 @@
 //!     BatchOptions, Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, Split,
 //!     WriterOptions,
 //! };
-//! use read_motion::{Camera, WorldPose};
+//! use read_motion::{Camera, WorldMotion, WorldPose};
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let camera = Camera::look_at(
@@ -65,7 +65,7 @@
 //! let mut writer = DatasetWriter::create(dir.path(), header, options)?;
 //! for seed in 0..3u64 {
 //!     // A straight reach towards the table, gripper open.
-//!     let poses: Vec<WorldPose> = (0..5)
+//!     let poses = (0..5)
 //!         .map(|i| {
 //!             let x = 0.3 + 0.05 * i as f64 + 0.01 * seed as f64;
 //!             WorldPose::new(Point3::new(x, 0.0, 0.3), Rotation3::identity(), 1.0)
@@ -73,7 +73,7 @@
 //!         .collect();
 //!     let rgb = Array3::from_elem((12, 16, 3), 128u8);
 //!     let depth = Array2::from_elem((12, 16), 1.2f32);
-//!     let episode = Episode::from_world_poses(&camera, rgb, depth, &poses, seed, "one red sphere")?;
+//!     let episode = Episode::from_world_motion(&camera, rgb, depth, &WorldMotion::new(poses), seed, "one red sphere")?;
 //!     writer.push(&episode)?;
 //! }
 //! let manifest = writer.finish()?;

@@ -121,8 +121,8 @@ pub(crate) fn write_shard(
     let header_error =
         |source: SafeTensorError| DatasetError::ShardHeader { file: path.clone(), source };
     let metadata = Metadata::new(None, infos).map_err(header_error)?;
-    let mut header = serde_json::to_vec(&metadata)
-        .map_err(|e| header_error(SafeTensorError::JsonError(e)))?;
+    let mut header =
+        serde_json::to_vec(&metadata).map_err(|e| header_error(SafeTensorError::JsonError(e)))?;
     // Pad the header with spaces to 8 bytes, as the safetensors libraries do, so that
     // the data (and every f32 tensor, since they come first) starts aligned.
     header.resize(header.len().next_multiple_of(8), b' ');
@@ -145,10 +145,9 @@ pub(crate) fn write_shard(
     })();
     written.map_err(DatasetError::io(&temp))?;
     let Crc32Writer { inner, hasher, bytes } = out;
-    let file = inner.into_inner().map_err(|e| DatasetError::Io {
-        path: temp.clone(),
-        source: e.into_error(),
-    })?;
+    let file = inner
+        .into_inner()
+        .map_err(|e| DatasetError::Io { path: temp.clone(), source: e.into_error() })?;
     file.sync_all().map_err(io)?;
     drop(file);
     std::fs::rename(&temp, &path).map_err(DatasetError::io(&path))?;

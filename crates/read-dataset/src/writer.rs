@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
-use read_motion::{Camera, POSE_DIM, WorldPose};
+use read_motion::{Camera, POSE_DIM, WorldMotion};
 use serde::{Deserialize, Serialize};
 
 use crate::check::check_episode_values;
@@ -35,48 +35,40 @@ pub struct Episode {
 }
 
 impl Episode {
-    /// An episode from its image and its world-frame poses; the camera-frame motion is
-    /// computed through `camera`, so the two motions agree by construction.
+    /// An episode from its image and its world-frame motion; the camera-frame motion is
+    /// computed through `camera` ([`WorldMotion::to_camera`]), so the two agree by
+    /// construction. This is how a simulator streams episodes into a [`DatasetWriter`].
     ///
     /// # Errors
     /// A pose behind the camera, as [`DatasetError::InvalidMotion`] on `motion_world`
-    /// (episode index 0: the episode has no index yet).
-    pub fn from_world_poses(
+    /// (episode index 0 and no file: the episode belongs to no dataset yet).
+    pub fn from_world_motion(
         camera: &Camera,
         rgb: Array3<u8>,
         depth: Array2<f32>,
-        poses: &[WorldPose],
+        world: &WorldMotion,
         seed: u64,
         description: impl Into<String>,
     ) -> Result<Episode> {
-        let mut motion = Array2::zeros((poses.len(), POSE_DIM));
-        let mut motion_world = Array2::zeros((poses.len(), POSE_DIM));
-        for (i, world) in poses.iter().enumerate() {
-            let pose = camera.pose_from_world(world).map_err(|e| DatasetError::InvalidMotion {
+        let s = world.len();
+        let camera_motion =
+            world.to_camera(camera).map_err(|source| DatasetError::InvalidMotion {
                 file: PathBuf::new(),
                 tensor: MOTION_WORLD,
                 episode: 0,
-                source: pose_error(e, i),
+                source,
             })?;
-            for (dst, src) in motion.row_mut(i).iter_mut().zip(pose.to_array()) {
-                *dst = src as f32;
-            }
-            for (dst, src) in motion_world.row_mut(i).iter_mut().zip(world.to_array()) {
-                *dst = src as f32;
-            }
-        }
-        Ok(Episode { rgb, depth, motion, motion_world, seed, description: description.into() })
-    }
-}
-
-fn pose_error(error: read_motion::MotionError, index: usize) -> read_motion::MotionError {
-    match error {
-        read_motion::MotionError::BehindCamera { z, .. } => read_motion::MotionError::InvalidPose {
-            index,
-            field: read_motion::PoseField::Z,
-            problem: read_motion::PoseProblem::BehindCamera(z),
-        },
-        other => other,
+        let as_array = |flat: Vec<f32>| {
+            Array2::from_shape_vec((s, POSE_DIM), flat).expect("S poses of 10 numbers")
+        };
+        Ok(Episode {
+            rgb,
+            depth,
+            motion: as_array(camera_motion.to_flat()),
+            motion_world: as_array(world.to_flat()),
+            seed,
+            description: description.into(),
+        })
     }
 }
 

@@ -1,0 +1,57 @@
+//! `read-cli`: the read-rs command line.
+//!
+//! Each subcommand lives in its own module under `src/cmd/`, which provides
+//! `pub struct Args` (a `clap::Args`) and `pub fn run(args: Args) -> anyhow::Result<ExitCode>`.
+//! Adding one is one line in the `subcommands!` list below.
+//!
+//! Exit status: 0 on success, 1 when the command ran and found a problem (an invalid
+//! dataset, say) or failed with an error, 2 for a usage error (from clap).
+
+use std::process::ExitCode;
+
+use clap::Parser;
+
+/// Declares the modules under `src/cmd/`, the `Command` enum with one variant per
+/// module (its doc comment is the help text), and the dispatch to each `run`.
+macro_rules! subcommands {
+    ($($(#[doc = $doc:literal])* $variant:ident($module:ident)),* $(,)?) => {
+        mod cmd {
+            $(pub mod $module;)*
+        }
+
+        #[derive(clap::Subcommand)]
+        enum Command {
+            $($(#[doc = $doc])* $variant(cmd::$module::Args),)*
+        }
+
+        impl Command {
+            fn run(self) -> anyhow::Result<ExitCode> {
+                match self {
+                    $(Command::$variant(args) => cmd::$module::run(args),)*
+                }
+            }
+        }
+    };
+}
+
+subcommands! {
+    /// Inspect and validate datasets (the format: docs/dataset-format.md).
+    Dataset(dataset),
+}
+
+#[derive(Parser)]
+#[command(name = "read-cli", version, about = "READ: robot motion planning from RGB-D images")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+fn main() -> ExitCode {
+    match Cli::parse().command.run() {
+        Ok(code) => code,
+        Err(error) => {
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
