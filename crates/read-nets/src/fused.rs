@@ -1,0 +1,402 @@
+//! Fused CPU kernels with hand-written backward passes (`CustomOp1` / `CustomOp3`).
+//!
+//! Each op has a forward kernel over contiguous f32 rows and a backward kernel; the
+//! wrappers in [`crate::ops`] fall back to the primitive formulas for other dtypes and
+//! devices. Tests compare values and gradients with the primitive versions.
+
+use candle_core::{
+    CpuStorage, CustomOp1, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor, bail,
+};
+use rayon::prelude::*;
+
+/// Work below this many elements runs on the calling thread (spawning costs more).
+const PARALLEL_MIN: usize = 1 << 14;
+
+fn slice_of<'a>(storage: &'a CpuStorage, layout: &Layout) -> Result<&'a [f32]> {
+    let data = storage.as_slice::<f32>()?;
+    match layout.contiguous_offsets() {
+        Some((start, end)) => Ok(&data[start..end]),
+        None => bail!("fused op needs a contiguous input"),
+    }
+}
+
+/// Runs `f` on the contiguous f32 data of `t` (copying first if `t` is strided).
+fn with_data<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let t = t.contiguous()?;
+    let (storage, layout) = t.storage_and_layout();
+    match &*storage {
+        Storage::Cpu(cpu) => f(slice_of(cpu, layout)?),
+        _ => bail!("fused op: CPU tensors only"),
+    }
+}
+
+fn rows_per_task(row_len: usize) -> usize {
+    (PARALLEL_MIN / row_len.max(1)).max(1)
+}
+
+// ---------------------------------------------------------------- row normalisation
+
+/// Normalises rows of length `row_len` (mean 0, variance 1, biased) and applies a
+/// per-channel affine map, channel = flat index mod `channels`. Layer norm is
+/// `row_len == channels`; `GroupNorm(1, C)` on channels-last maps is `row_len = H W C`.
+#[derive(Debug, Clone, Copy)]
+pub struct RowNorm {
+    /// Values per normalised row.
+    pub row_len: usize,
+    /// Length of the weight and bias vectors.
+    pub channels: usize,
+    /// Added to the variance.
+    pub eps: f32,
+}
+
+impl RowNorm {
+    fn stats(&self, row: &[f32]) -> (f32, f32) {
+        let n = row.len() as f32;
+        let mean = row.iter().sum::<f32>() / n;
+        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        (mean, 1.0 / (var + self.eps).sqrt())
+    }
+
+    fn forward_rows(&self, x: &[f32], w: &[f32], b: &[f32], y: &mut [f32]) {
+        let c = self.channels;
+        for (xr, yr) in x.chunks(self.row_len).zip(y.chunks_mut(self.row_len)) {
+            let (mean, rstd) = self.stats(xr);
+            for (i, (xv, yv)) in xr.iter().zip(yr.iter_mut()).enumerate() {
+                let ch = i % c;
+                *yv = (xv - mean) * rstd * w[ch] + b[ch];
+            }
+        }
+    }
+
+    /// Returns dx and accumulates dw, db for a block of rows.
+    fn backward_rows(
+        &self,
+        x: &[f32],
+        w: &[f32],
+        dy: &[f32],
+        dx: &mut [f32],
+        dw: &mut [f32],
+        db: &mut [f32],
+    ) {
+        let c = self.channels;
+        let n = self.row_len as f32;
+        for ((xr, dyr), dxr) in
+            x.chunks(self.row_len).zip(dy.chunks(self.row_len)).zip(dx.chunks_mut(self.row_len))
+        {
+            let (mean, rstd) = self.stats(xr);
+            let mut sum_g = 0f32;
+            let mut sum_gx = 0f32;
+            for (i, (xv, g)) in xr.iter().zip(dyr).enumerate() {
+                let ch = i % c;
+                let xhat = (xv - mean) * rstd;
+                let gh = g * w[ch];
+                sum_g += gh;
+                sum_gx += gh * xhat;
+                dw[ch] += g * xhat;
+                db[ch] += g;
+            }
+            let (mg, mgx) = (sum_g / n, sum_gx / n);
+            for (i, ((xv, g), d)) in xr.iter().zip(dyr).zip(dxr.iter_mut()).enumerate() {
+                let xhat = (xv - mean) * rstd;
+                *d = rstd * (g * w[i % c] - mg - xhat * mgx);
+            }
+        }
+    }
+}
+
+impl CustomOp3 for RowNorm {
+    fn name(&self) -> &'static str {
+        "read-row-norm"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, w, b) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
+        let mut y = vec![0f32; x.len()];
+        let chunk = rows_per_task(self.row_len) * self.row_len;
+        if x.len() >= PARALLEL_MIN {
+            x.par_chunks(chunk)
+                .zip(y.par_chunks_mut(chunk))
+                .for_each(|(xc, yc)| self.forward_rows(xc, w, b, yc));
+        } else {
+            self.forward_rows(x, w, b, &mut y);
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let c = self.channels;
+        let (dx, dw, db) = with_data(x, |x| {
+            with_data(w, |w| {
+                with_data(grad, |dy| {
+                    let mut dx = vec![0f32; x.len()];
+                    let chunk = rows_per_task(self.row_len) * self.row_len;
+                    let (dw, db) = if x.len() >= PARALLEL_MIN {
+                        x.par_chunks(chunk)
+                            .zip(dy.par_chunks(chunk))
+                            .zip(dx.par_chunks_mut(chunk))
+                            .map(|((xc, gc), dc)| {
+                                let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
+                                self.backward_rows(xc, w, gc, dc, &mut dw, &mut db);
+                                (dw, db)
+                            })
+                            .reduce(
+                                || (vec![0f32; c], vec![0f32; c]),
+                                |(mut a, mut b), (x, y)| {
+                                    a.iter_mut().zip(x).for_each(|(p, q)| *p += q);
+                                    b.iter_mut().zip(y).for_each(|(p, q)| *p += q);
+                                    (a, b)
+                                },
+                            )
+                    } else {
+                        let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
+                        self.backward_rows(x, w, dy, &mut dx, &mut dw, &mut db);
+                        (dw, db)
+                    };
+                    Ok((dx, dw, db))
+                })
+            })
+        })?;
+        let device = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, x.shape(), device)?),
+            Some(Tensor::from_vec(dw, c, device)?),
+            Some(Tensor::from_vec(db, c, device)?),
+        ))
+    }
+}
+
+// ---------------------------------------------------------------- GELU
+
+const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
+
+fn phi_cdf(x: f32) -> f32 {
+    0.5 * (1.0 + candle_core::cpu::erf::erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+}
+
+/// Exact GELU `x Phi(x)` with derivative `Phi(x) + x phi(x)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Gelu;
+
+fn map_parallel(x: &[f32], f: impl Fn(f32) -> f32 + Sync) -> Vec<f32> {
+    if x.len() >= PARALLEL_MIN {
+        x.par_iter().with_min_len(PARALLEL_MIN / 4).map(|&v| f(v)).collect()
+    } else {
+        x.iter().map(|&v| f(v)).collect()
+    }
+}
+
+impl CustomOp1 for Gelu {
+    fn name(&self) -> &'static str {
+        "read-gelu"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = slice_of(storage, layout)?;
+        Ok((CpuStorage::F32(map_parallel(x, |v| v * phi_cdf(v))), layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let dx = with_data(arg, |x| {
+            with_data(grad, |g| {
+                let f = |(v, gv): (&f32, &f32)| {
+                    let pdf = FRAC_1_SQRT_2PI * (-0.5 * v * v).exp();
+                    gv * (phi_cdf(*v) + v * pdf)
+                };
+                Ok(if x.len() >= PARALLEL_MIN {
+                    x.par_iter().zip(g.par_iter()).with_min_len(PARALLEL_MIN / 4).map(f).collect()
+                } else {
+                    x.iter().zip(g.iter()).map(f).collect::<Vec<f32>>()
+                })
+            })
+        })?;
+        Ok(Some(Tensor::from_vec(dx, arg.shape(), arg.device())?))
+    }
+}
+
+// ---------------------------------------------------------------- softmax
+
+/// Softmax over the last dimension, backward `y (g - sum(g y))`.
+#[derive(Debug, Clone, Copy)]
+pub struct SoftmaxLast;
+
+fn softmax_rows(x: &[f32], y: &mut [f32], n: usize) {
+    for (xr, yr) in x.chunks(n).zip(y.chunks_mut(n)) {
+        let max = xr.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+        let mut sum = 0f32;
+        for (a, b) in xr.iter().zip(yr.iter_mut()) {
+            *b = (a - max).exp();
+            sum += *b;
+        }
+        let inv = 1.0 / sum;
+        yr.iter_mut().for_each(|v| *v *= inv);
+    }
+}
+
+fn softmax_backward_rows(y: &[f32], g: &[f32], dx: &mut [f32], n: usize) {
+    for ((yr, gr), dr) in y.chunks(n).zip(g.chunks(n)).zip(dx.chunks_mut(n)) {
+        let dot: f32 = yr.iter().zip(gr).map(|(a, b)| a * b).sum();
+        for ((a, b), d) in yr.iter().zip(gr).zip(dr.iter_mut()) {
+            *d = a * (b - dot);
+        }
+    }
+}
+
+impl CustomOp1 for SoftmaxLast {
+    fn name(&self) -> &'static str {
+        "read-softmax-last"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = slice_of(storage, layout)?;
+        let n = layout.shape().dims().last().copied().unwrap_or(1).max(1);
+        let mut y = vec![0f32; x.len()];
+        let chunk = rows_per_task(n) * n;
+        if x.len() >= PARALLEL_MIN {
+            x.par_chunks(chunk)
+                .zip(y.par_chunks_mut(chunk))
+                .for_each(|(a, b)| softmax_rows(a, b, n));
+        } else {
+            softmax_rows(x, &mut y, n);
+        }
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
+    }
+
+    fn bwd(&self, arg: &Tensor, res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let n = arg.dims().last().copied().unwrap_or(1).max(1);
+        let dx = with_data(res, |y| {
+            with_data(grad, |g| {
+                let mut dx = vec![0f32; y.len()];
+                let chunk = rows_per_task(n) * n;
+                if y.len() >= PARALLEL_MIN {
+                    y.par_chunks(chunk)
+                        .zip(g.par_chunks(chunk))
+                        .zip(dx.par_chunks_mut(chunk))
+                        .for_each(|((a, b), d)| softmax_backward_rows(a, b, d, n));
+                } else {
+                    softmax_backward_rows(y, g, &mut dx, n);
+                }
+                Ok(dx)
+            })
+        })?;
+        Ok(Some(Tensor::from_vec(dx, arg.shape(), arg.device())?))
+    }
+}
+
+// ---------------------------------------------------------------- im2col 3x3
+
+/// im2col for a 3x3, padding-1 convolution on channels-last `[B, H, W, C]`, giving
+/// `[B, H, W, 9 C]` (tap-major); backward is the matching col2im (sum of shifted taps).
+#[derive(Debug, Clone, Copy)]
+pub struct Im2Col3x3;
+
+fn im2col_rows(x: &[f32], out: &mut [f32], row0: usize, h: usize, w: usize, c: usize) {
+    // `out` holds whole output rows (b, y) starting at global row `row0`.
+    for (r, orow) in out.chunks_mut(w * 9 * c).enumerate() {
+        let gr = row0 + r;
+        let (b, y) = (gr / h, gr % h);
+        for xx in 0..w {
+            let cell = &mut orow[xx * 9 * c..(xx + 1) * 9 * c];
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    let tap = &mut cell[(dy * 3 + dx) * c..(dy * 3 + dx + 1) * c];
+                    let (sy, sx) = (y as isize + dy as isize - 1, xx as isize + dx as isize - 1);
+                    if sy < 0 || sx < 0 || sy >= h as isize || sx >= w as isize {
+                        tap.fill(0.0);
+                    } else {
+                        let src = ((b * h + sy as usize) * w + sx as usize) * c;
+                        tap.copy_from_slice(&x[src..src + c]);
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn col2im_rows(g: &[f32], dx: &mut [f32], row0: usize, h: usize, w: usize, c: usize) {
+    // `dx` holds whole input rows (b, y) starting at global row `row0`: gather every
+    // output cell whose tap reads this input pixel.
+    for (r, drow) in dx.chunks_mut(w * c).enumerate() {
+        let gr = row0 + r;
+        let (b, y) = (gr / h, gr % h);
+        drow.fill(0.0);
+        for dy in 0..3 {
+            // Output row oy reads input row oy + dy - 1 = y.
+            let oy = y as isize + 1 - dy as isize;
+            if oy < 0 || oy >= h as isize {
+                continue;
+            }
+            for dxk in 0..3 {
+                let tap = dy * 3 + dxk;
+                for xx in 0..w {
+                    let ox = xx as isize + 1 - dxk as isize;
+                    if ox < 0 || ox >= w as isize {
+                        continue;
+                    }
+                    let src = ((b * h + oy as usize) * w + ox as usize) * 9 * c + tap * c;
+                    let dst = &mut drow[xx * c..(xx + 1) * c];
+                    dst.iter_mut().zip(&g[src..src + c]).for_each(|(d, s)| *d += s);
+                }
+            }
+        }
+    }
+}
+
+impl CustomOp1 for Im2Col3x3 {
+    fn name(&self) -> &'static str {
+        "read-im2col3x3"
+    }
+
+    fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = slice_of(storage, layout)?;
+        let (b, h, w, c) = layout.shape().dims4()?;
+        let row = w * 9 * c;
+        let mut out = vec![0f32; b * h * row];
+        let rows = rows_per_task(row);
+        if out.len() >= PARALLEL_MIN {
+            out.par_chunks_mut(rows * row)
+                .enumerate()
+                .for_each(|(i, o)| im2col_rows(x, o, i * rows, h, w, c));
+        } else {
+            im2col_rows(x, &mut out, 0, h, w, c);
+        }
+        Ok((CpuStorage::F32(out), Shape::from((b, h, w, 9 * c))))
+    }
+
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
+        let (b, h, w, c) = arg.dims4()?;
+        let dx = with_data(grad, |g| {
+            let row = w * c;
+            let mut dx = vec![0f32; b * h * row];
+            let rows = rows_per_task(row * 9);
+            if dx.len() * 9 >= PARALLEL_MIN {
+                dx.par_chunks_mut(rows * row)
+                    .enumerate()
+                    .for_each(|(i, d)| col2im_rows(g, d, i * rows, h, w, c));
+            } else {
+                col2im_rows(g, &mut dx, 0, h, w, c);
+            }
+            Ok(dx)
+        })?;
+        Ok(Some(Tensor::from_vec(dx, arg.shape(), arg.device())?))
+    }
+}
+
+/// Whether the fused kernels can run on `t` (f32 on the CPU).
+pub fn supported(t: &Tensor) -> bool {
+    t.dtype() == DType::F32 && t.device().is_cpu()
+}

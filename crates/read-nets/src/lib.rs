@@ -1,0 +1,94 @@
+//! # read-nets: the networks of READ, in candle
+//!
+//! READ (Retrieval-Enhanced Asymmetric Diffusion, CVPR 2024) plans a robot motion from one
+//! RGB-D image: it retrieves a similar demonstration, diffuses it in the latent space of a
+//! motion VAE and denoises it in task space with an image-conditioned transformer. This
+//! crate holds every network that method and its variants need, written for candle's CPU
+//! backend and checked for correct gradients:
+//!
+//! - [`ImageEncoder`] (Enc^I): a ConvNeXt-style UNet that maps a channels-last RGB-D image
+//!   `[B, H, W, 4]` to a feature map `[B, H, W, C]` at the input's resolution.
+//! - [`sample_bilinear`]: STE sampling of that map at each pose's `(u, v)`
+//!   (align-corners, border clamp, differentiable in the features).
+//! - [`ReverseNet`]: Alg. 4's reverse network: tokens `[S pose, 1 time, S image]`, one
+//!   shared positional index for a pose and its image token, per-key output heads and a
+//!   skip connection from the input poses.
+//! - [`MotionVae`]: the ACTOR-style transformer VAE (Enc^M, Dec^M) and its weighted loss.
+//! - [`LatentReverseNet`]: READ-L's reverse network over VAE latents with pooled image
+//!   tokens.
+//! - Building blocks in candle-nn style ([`Dense`], [`LayerNorm`], [`Mlp`],
+//!   [`TransformerEncoder`], [`TransformerDecoder`], [`TimeEmbedding`], ...).
+//! - Configs with named presets ([`Preset`]: `tiny` for tests, `small` for a 2-core CPU,
+//!   `paper` for the authors' sizes), and checkpoints ([`save_checkpoint`],
+//!   [`load_checkpoint`]) that name any tensor that is missing or has the wrong shape.
+//!
+//! ## Why not candle-nn's layers
+//!
+//! Several fused candle 0.11 ops drop gradients without an error (`LayerNorm::forward` on
+//! contiguous input, `softmax_last_dim`, `ops::layer_norm`), and candle has no
+//! `grid_sample`. The layers here use primitives or this crate's custom ops ([`ops`]),
+//! and the tests check that every parameter of every network receives a finite, non-zero
+//! gradient. Image tensors are channels-last throughout, so 1x1 convolutions are plain
+//! matrix products and STE sampling is a row gather.
+//!
+//! ## Example
+//!
+//! ```
+//! use candle_core::{Device, Tensor};
+//! use read_nets::{Preset, ReverseNet, ReverseNetConfig, Trainable};
+//!
+//! # fn main() -> Result<(), read_nets::NetsError> {
+//! let cfg = ReverseNetConfig::preset(Preset::Tiny);
+//! let device = Device::Cpu;
+//! let net = Trainable::<ReverseNet>::new(&cfg, &device, 7)?.network;
+//! let [h, w] = cfg.image.image_size;
+//! let images = Tensor::zeros((2, h, w, 4), candle_core::DType::F32, &device)?;
+//! let poses = Tensor::zeros((2, cfg.horizon, read_nets::POSE_DIM), candle_core::DType::F32, &device)?;
+//! let t = Tensor::new(&[1.0f32, 0.5], &device)?;
+//! let clean = net.forward(&images, &poses, &t)?;
+//! assert_eq!(clean.dims(), &[2, cfg.horizon, 10]);
+//! # Ok(())
+//! # }
+//! ```
+#![deny(missing_docs)]
+
+mod checkpoint;
+mod config;
+mod encoding;
+mod error;
+pub mod fused;
+mod init;
+mod latent;
+mod layers;
+pub mod ops;
+mod reverse;
+mod rng;
+mod ste;
+mod transformer;
+mod unet;
+mod vae;
+
+pub use checkpoint::{
+    CHECKPOINT_FORMAT_VERSION, CheckpointPaths, Network, Trainable, load_checkpoint,
+    load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint, write_atomic,
+};
+pub use config::{
+    ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,
+    ReverseNetConfig, TransformerConfig, Validate,
+};
+pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
+pub use error::{NetsError, Result};
+pub use init::seeded_var_builder;
+pub use latent::{LatentReverseNet, pool_image_tokens};
+pub use layers::{
+    Activation, Conv3x3, Dense, GroupNorm1, LayerNorm, Mlp, PRelu, Patchify, Unpatchify,
+};
+pub use reverse::{PoseHeads, ReverseNet};
+pub use rng::{standard_normal, uniform};
+pub use ste::{BilinearTaps, bilinear_taps, sample_bilinear};
+pub use transformer::{
+    AttentionKind, DecoderLayer, EncoderLayer, MultiHeadAttention, TransformerDecoder,
+    TransformerEncoder, attention,
+};
+pub use unet::{BottleneckBlock, ImageEncoder};
+pub use vae::{MotionVae, VaeLoss};

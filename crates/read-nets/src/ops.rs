@@ -1,0 +1,330 @@
+//! The hot element-wise and normalisation operations, in one place so that the networks
+//! can use fused custom ops while tests compare them with the primitive formulas.
+//!
+//! [`primitive`] holds the reference formulas built from candle primitives (whose
+//! gradients candle derives); the functions at the top level are what the layers call.
+//! They use the fused CPU kernels of [`crate::fused`] (hand-written backward passes) for
+//! f32 CPU tensors when the kernel is enabled in [`set_fused_ops`], and the primitive
+//! formulas otherwise. The switch is process-wide and exists to measure what each
+//! kernel buys (`cargo xtask bench nets`); all kernels are on by default.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+
+use candle_core::{D, Result, Tensor};
+
+use crate::fused::{self, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
+
+/// A set of fused kernels (a bit set).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct FusedOps(u32);
+
+impl FusedOps {
+    /// No fused kernel: primitives only.
+    pub const NONE: FusedOps = FusedOps(0);
+    /// Layer norm over the last dimension.
+    pub const LAYER_NORM: FusedOps = FusedOps(1);
+    /// `GroupNorm(1, C)` on channels-last maps.
+    pub const GROUP_NORM: FusedOps = FusedOps(2);
+    /// Exact GELU.
+    pub const GELU: FusedOps = FusedOps(4);
+    /// Softmax over the last dimension (attention).
+    pub const SOFTMAX: FusedOps = FusedOps(8);
+    /// im2col / col2im of the 3x3 convolution.
+    pub const IM2COL: FusedOps = FusedOps(16);
+    /// Every fused kernel.
+    pub const ALL: FusedOps = FusedOps(31);
+
+    /// Both sets.
+    pub fn union(self, other: FusedOps) -> FusedOps {
+        FusedOps(self.0 | other.0)
+    }
+
+    /// Whether every kernel of `other` is in `self`.
+    pub fn contains(self, other: FusedOps) -> bool {
+        self.0 & other.0 == other.0
+    }
+}
+
+static FUSED: AtomicU32 = AtomicU32::new(FusedOps::ALL.0);
+
+/// Chooses the fused kernels used from now on, process-wide.
+pub fn set_fused_ops(ops: FusedOps) {
+    FUSED.store(ops.0, Ordering::Relaxed);
+}
+
+/// The fused kernels in use.
+pub fn fused_ops() -> FusedOps {
+    FusedOps(FUSED.load(Ordering::Relaxed))
+}
+
+fn use_fused(kind: FusedOps, t: &Tensor) -> bool {
+    fused_ops().contains(kind) && fused::supported(t)
+}
+
+/// Reference implementations made of candle primitives only.
+pub mod primitive {
+    use super::*;
+
+    /// Exact GELU `x * Phi(x)`.
+    pub fn gelu(x: &Tensor) -> Result<Tensor> {
+        x.gelu_erf()
+    }
+
+    /// Layer normalisation over the last dimension.
+    pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let centred = x.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        centred.broadcast_div(&(var + eps)?.sqrt()?)?.broadcast_mul(weight)?.broadcast_add(bias)
+    }
+
+    /// `GroupNorm(1, C)` on channels-last `[B, ..., C]`.
+    pub fn group_norm1(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let flat = x.reshape((dims[0], ()))?;
+        let mean = flat.mean_keepdim(D::Minus1)?;
+        let centred = flat.broadcast_sub(&mean)?;
+        let var = centred.sqr()?.mean_keepdim(D::Minus1)?;
+        centred
+            .broadcast_div(&(var + eps)?.sqrt()?)?
+            .reshape(dims)?
+            .broadcast_mul(weight)?
+            .broadcast_add(bias)
+    }
+
+    /// Softmax over the last dimension.
+    pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+        candle_nn::ops::softmax(x, D::Minus1)
+    }
+
+    /// im2col for a 3x3, padding-1 convolution of a channels-last map `[B, H, W, C]`:
+    /// returns `[B, H, W, 9 C]`, tap-major (`(dy, dx, c)`).
+    pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
+        let (_, h, w, _) = x.dims4()?;
+        let padded = x.pad_with_zeros(1, 1, 1)?.pad_with_zeros(2, 1, 1)?;
+        let mut taps = Vec::with_capacity(9);
+        for dy in 0..3 {
+            for dx in 0..3 {
+                taps.push(padded.narrow(1, dy, h)?.narrow(2, dx, w)?);
+            }
+        }
+        Tensor::cat(&taps, 3)
+    }
+}
+
+/// Exact GELU.
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::GELU, x) {
+        return x.contiguous()?.apply_op1(Gelu);
+    }
+    primitive::gelu(x)
+}
+
+/// Layer normalisation over the last dimension.
+pub fn layer_norm(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
+    if use_fused(FusedOps::LAYER_NORM, x) {
+        let d = x.dim(D::Minus1)?;
+        let op = RowNorm { row_len: d, channels: d, eps: eps as f32 };
+        return x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op);
+    }
+    primitive::layer_norm(x, weight, bias, eps)
+}
+
+/// `GroupNorm(1, C)` on a channels-last map `[B, ..., C]`: each sample normalised over all
+/// its values, then a per-channel affine map.
+pub fn group_norm1(x: &Tensor, weight: &Tensor, bias: &Tensor, eps: f64) -> Result<Tensor> {
+    if use_fused(FusedOps::GROUP_NORM, x) {
+        let b = x.dim(0)?;
+        let op = RowNorm {
+            row_len: x.elem_count() / b.max(1),
+            channels: weight.dim(0)?,
+            eps: eps as f32,
+        };
+        return x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op);
+    }
+    primitive::group_norm1(x, weight, bias, eps)
+}
+
+/// Softmax over the last dimension (attention weights).
+pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::SOFTMAX, x) {
+        return x.contiguous()?.apply_op1(SoftmaxLast);
+    }
+    primitive::softmax_last(x)
+}
+
+/// im2col for a 3x3 padding-1 convolution, channels-last.
+pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::IM2COL, x) {
+        return x.contiguous()?.apply_op1(Im2Col3x3);
+    }
+    primitive::im2col3x3(x)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::{Device, Var};
+    use proptest::prelude::*;
+
+    fn random(shape: &[usize], seed: u64) -> Tensor {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        crate::rng::standard_normal(shape, &mut rng, &Device::Cpu).unwrap()
+    }
+
+    fn values(t: &Tensor) -> Vec<f32> {
+        t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    }
+
+    fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
+        assert_eq!(a.len(), b.len(), "{what}: lengths");
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!(
+                (x - y).abs() <= tol * (1.0 + y.abs()),
+                "{what}[{i}]: fused {x} vs primitive {y}"
+            );
+        }
+    }
+
+    /// Runs `f` on fresh variables, backpropagates `sum(f(..) * probe)` and returns the
+    /// output and every input's gradient.
+    fn run(
+        inputs: &[Tensor],
+        probe: &Tensor,
+        f: impl Fn(&[Tensor]) -> Tensor,
+    ) -> (Vec<f32>, Vec<Vec<f32>>) {
+        let vars: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(t).unwrap()).collect();
+        let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
+        let out = f(&ts);
+        let grads = out.mul(probe).unwrap().sum_all().unwrap().backward().unwrap();
+        let g = vars.iter().map(|v| values(grads.get(v).expect("gradient"))).collect();
+        (values(&out), g)
+    }
+
+    fn compare(
+        inputs: &[Tensor],
+        fused: impl Fn(&[Tensor]) -> Tensor,
+        prim: impl Fn(&[Tensor]) -> Tensor,
+        what: &str,
+    ) {
+        let out_shape = prim(inputs).dims().to_vec();
+        let probe = random(&out_shape, 99);
+        let (fv, fg) = run(inputs, &probe, fused);
+        let (pv, pg) = run(inputs, &probe, prim);
+        assert_close(&fv, &pv, 1e-4, &format!("{what} value"));
+        for (i, (a, b)) in fg.iter().zip(&pg).enumerate() {
+            assert_close(a, b, 2e-3, &format!("{what} grad of input {i}"));
+        }
+    }
+
+    #[test]
+    fn fused_layer_norm_matches_primitive() {
+        // Large enough for the parallel path, and small.
+        for (rows, d, seed) in [(3, 16, 1), (600, 64, 2)] {
+            let inputs =
+                [random(&[rows, d], seed), random(&[d], seed + 10), random(&[d], seed + 20)];
+            compare(
+                &inputs,
+                |t| {
+                    t[0].apply_op3(&t[1], &t[2], RowNorm { row_len: d, channels: d, eps: 1e-5 })
+                        .unwrap()
+                },
+                |t| primitive::layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(),
+                "layer_norm",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_group_norm_matches_primitive() {
+        for (shape, seed) in [([2usize, 4, 4, 8], 3u64), ([3, 16, 16, 32], 4)] {
+            let c = shape[3];
+            let inputs = [random(&shape, seed), random(&[c], seed + 10), random(&[c], seed + 20)];
+            let row_len = shape[1] * shape[2] * c;
+            compare(
+                &inputs,
+                |t| {
+                    t[0].apply_op3(&t[1], &t[2], RowNorm { row_len, channels: c, eps: 1e-5 })
+                        .unwrap()
+                },
+                |t| primitive::group_norm1(&t[0], &t[1], &t[2], 1e-5).unwrap(),
+                "group_norm",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_gelu_matches_primitive() {
+        for (n, seed) in [(50usize, 5u64), (40_000, 6)] {
+            let inputs = [(random(&[n], seed) * 3.0).unwrap()];
+            compare(
+                &inputs,
+                |t| t[0].apply_op1(Gelu).unwrap(),
+                |t| primitive::gelu(&t[0]).unwrap(),
+                "gelu",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_softmax_matches_primitive() {
+        for (shape, seed) in [(vec![2usize, 3, 7], 7u64), (vec![8, 4, 203, 40], 8)] {
+            let inputs = [(random(&shape, seed) * 4.0).unwrap()];
+            compare(
+                &inputs,
+                |t| t[0].apply_op1(SoftmaxLast).unwrap(),
+                |t| primitive::softmax_last(&t[0]).unwrap(),
+                "softmax",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_im2col_matches_primitive() {
+        for (shape, seed) in [([1usize, 3, 4, 2], 9u64), ([2, 16, 16, 8], 10)] {
+            let inputs = [random(&shape, seed)];
+            compare(
+                &inputs,
+                |t| t[0].apply_op1(Im2Col3x3).unwrap(),
+                |t| primitive::im2col3x3(&t[0]).unwrap(),
+                "im2col",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_ops_switch() {
+        assert!(FusedOps::ALL.contains(FusedOps::GELU));
+        assert!(!FusedOps::NONE.contains(FusedOps::GELU));
+        assert_eq!(FusedOps::GELU.union(FusedOps::SOFTMAX).0, 12);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+        #[test]
+        fn softmax_rows_are_distributions(rows in 1usize..5, n in 1usize..40, seed in 0u64..1000, scale in 0.1f64..30.0) {
+            let x = (random(&[rows, n], seed) * scale).unwrap();
+            let y = x.apply_op1(SoftmaxLast).unwrap().to_vec2::<f32>().unwrap();
+            for row in y {
+                let s: f32 = row.iter().sum();
+                prop_assert!((s - 1.0).abs() < 1e-5);
+                prop_assert!(row.iter().all(|v| *v >= 0.0 && v.is_finite()));
+            }
+        }
+
+        #[test]
+        fn layer_norm_rows_are_standardised(rows in 1usize..6, d in 2usize..50, seed in 0u64..1000, shift in -100f64..100.0) {
+            let x = ((random(&[rows, d], seed) * 3.0).unwrap() + shift).unwrap();
+            let ones = Tensor::ones(d, candle_core::DType::F32, &Device::Cpu).unwrap();
+            let zeros = Tensor::zeros(d, candle_core::DType::F32, &Device::Cpu).unwrap();
+            let y = x.apply_op3(&ones, &zeros, RowNorm { row_len: d, channels: d, eps: 1e-5 }).unwrap();
+            for row in y.to_vec2::<f32>().unwrap() {
+                let mean: f32 = row.iter().sum::<f32>() / d as f32;
+                let var: f32 = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+                prop_assert!(mean.abs() < 1e-3);
+                prop_assert!((var - 1.0).abs() < 1e-2);
+            }
+        }
+    }
+}

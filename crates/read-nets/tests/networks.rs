@@ -1,0 +1,226 @@
+//! Shapes, gradients and behaviour of the three networks.
+
+mod common;
+
+use candle_core::{Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW};
+use common::*;
+use read_nets::{
+    LatentReverseConfig, LatentReverseNet, MotionVae, MotionVaeConfig, POSE_DIM, Preset,
+    ReverseNet, ReverseNetConfig, Trainable,
+};
+
+#[test]
+fn reverse_net_shapes_tiny_and_small() {
+    for preset in [Preset::Tiny, Preset::Small] {
+        let cfg = ReverseNetConfig::preset(preset);
+        let net = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 1).unwrap().network;
+        let b = 2;
+        let img = images(b, cfg.image.image_size, 2);
+        let features = net.encode_image(&img).unwrap();
+        let [h, w] = cfg.image.image_size;
+        assert_eq!(features.dims(), &[b, h, w, cfg.transformer.d_model]);
+        let out = net.forward(&img, &poses(b, cfg.horizon, 3), &times(b, 4)).unwrap();
+        assert_eq!(out.dims(), &[b, cfg.horizon, POSE_DIM]);
+    }
+}
+
+#[test]
+fn vae_and_latent_net_shapes_tiny_and_small() {
+    for preset in [Preset::Tiny, Preset::Small] {
+        let vcfg = MotionVaeConfig::preset(preset);
+        let vae = Trainable::<MotionVae>::new(&vcfg, &Device::Cpu, 1).unwrap().network;
+        let m = poses(3, vcfg.horizon, 5);
+        let (mu, logvar) = vae.encode_distribution(&m).unwrap();
+        assert_eq!(mu.dims(), &[3, vcfg.latent_dim]);
+        assert_eq!(logvar.dims(), &[3, vcfg.latent_dim]);
+        assert_eq!(vae.decode(&mu).unwrap().dims(), &[3, vcfg.horizon, POSE_DIM]);
+
+        let lcfg = LatentReverseConfig::preset(preset);
+        let net = Trainable::<LatentReverseNet>::new(&lcfg, &Device::Cpu, 1).unwrap().network;
+        let img = images(3, lcfg.image.image_size, 6);
+        let tokens = net.image_tokens(&img).unwrap();
+        assert_eq!(tokens.dims(), &[3, lcfg.pool_grid * lcfg.pool_grid, lcfg.transformer.d_model]);
+        let z = net.forward(&img, &mu, &times(3, 7)).unwrap();
+        assert_eq!(z.dims(), &[3, lcfg.latent_dim]);
+    }
+}
+
+/// Parameter counts of the presets (documented in docs/performance.md). The golden values
+/// were counted independently with the PyTorch mirror (`xtask/bench/nets_torch.py`), built
+/// from `torch.nn` layers. The paper preset is only constructed, not run.
+#[test]
+fn parameter_counts_match_the_pytorch_mirror() {
+    for (preset, reverse, vae) in [
+        (Preset::Tiny, 10_898, 9_614),
+        (Preset::Small, 349_978, 99_598),
+        (Preset::Paper, 10_761_450, 591_630),
+    ] {
+        let r = Trainable::<ReverseNet>::new(&ReverseNetConfig::preset(preset), &Device::Cpu, 0)
+            .unwrap();
+        assert_eq!(r.parameter_count(), reverse, "{preset} reverse network");
+        let v =
+            Trainable::<MotionVae>::new(&MotionVaeConfig::preset(preset), &Device::Cpu, 0).unwrap();
+        assert_eq!(v.parameter_count(), vae, "{preset} motion VAE");
+    }
+}
+
+#[test]
+fn same_seed_same_weights() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let a = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 9).unwrap();
+    let b = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 9).unwrap();
+    let c = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 10).unwrap();
+    let x = (images(1, cfg.image.image_size, 1), poses(1, cfg.horizon, 2), times(1, 3));
+    let run = |n: &ReverseNet| {
+        n.forward(&x.0, &x.1, &x.2).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap()
+    };
+    assert_eq!(run(&a.network), run(&b.network));
+    assert_ne!(run(&a.network), run(&c.network));
+}
+
+#[test]
+fn every_reverse_net_parameter_gets_a_gradient() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 11).unwrap();
+    let target = poses(2, cfg.horizon, 12);
+    let out = t
+        .network
+        .forward(&images(2, cfg.image.image_size, 13), &poses(2, cfg.horizon, 14), &times(2, 15))
+        .unwrap();
+    let loss = (out - target).unwrap().sqr().unwrap().mean_all().unwrap();
+    assert_every_parameter_learns(&t.varmap, &loss);
+}
+
+#[test]
+fn every_vae_parameter_gets_a_gradient() {
+    let cfg = MotionVaeConfig::preset(Preset::Tiny);
+    let t = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 21).unwrap();
+    let loss =
+        t.network.loss(&poses(4, cfg.horizon, 22), &normal((4, cfg.latent_dim), 23)).unwrap();
+    assert!(loss.kl > 0.0 && loss.mse.iter().all(|m| *m > 0.0));
+    // The decoder's memory is the single latent token, so the cross-attention softmax is
+    // over one key and always 1: its query projection cannot influence the output (its
+    // gradient is exactly zero in PyTorch too). Every other parameter must learn.
+    assert_every_parameter_learns_except(&t.varmap, &loss.total, &["cross_attn.q."]);
+}
+
+#[test]
+fn every_latent_net_parameter_gets_a_gradient() {
+    let cfg = LatentReverseConfig::preset(Preset::Tiny);
+    let t = Trainable::<LatentReverseNet>::new(&cfg, &Device::Cpu, 31).unwrap();
+    let z = normal((2, cfg.latent_dim), 32);
+    let out = t.network.forward(&images(2, cfg.image.image_size, 33), &z, &times(2, 34)).unwrap();
+    let loss = (out - normal((2, cfg.latent_dim), 35)).unwrap().sqr().unwrap().mean_all().unwrap();
+    assert_every_parameter_learns(&t.varmap, &loss);
+}
+
+fn zero_head_outputs(varmap: &candle_nn::VarMap, prefix: &str) {
+    let data = varmap.data().lock().unwrap();
+    let mut zeroed = 0;
+    for (name, var) in data.iter() {
+        // The last layer of each head MLP is layer `2` (d -> h -> h -> dim).
+        if name.starts_with(prefix) && name.contains(".2.") {
+            var.set(&var.as_tensor().zeros_like().unwrap()).unwrap();
+            zeroed += 1;
+        }
+    }
+    assert!(zeroed >= 2, "no head layers found under {prefix}");
+}
+
+#[test]
+fn zero_output_head_returns_the_input_poses() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 41).unwrap();
+    zero_head_outputs(&t.varmap, "heads.");
+    let input = poses(3, cfg.horizon, 42);
+    let out =
+        t.network.forward(&images(3, cfg.image.image_size, 43), &input, &times(3, 44)).unwrap();
+    let diff =
+        (out - &input).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    assert_eq!(diff, 0.0);
+    // And with the heads intact the output differs from the input.
+    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 41).unwrap();
+    let out =
+        t.network.forward(&images(3, cfg.image.image_size, 43), &input, &times(3, 44)).unwrap();
+    assert!(
+        (out - &input).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() > 0.0
+    );
+}
+
+#[test]
+fn zero_output_head_returns_the_input_latent() {
+    let cfg = LatentReverseConfig::preset(Preset::Tiny);
+    let t = Trainable::<LatentReverseNet>::new(&cfg, &Device::Cpu, 45).unwrap();
+    zero_head_outputs(&t.varmap, "head.");
+    let z = normal((2, cfg.latent_dim), 46);
+    let out = t.network.forward(&images(2, cfg.image.image_size, 47), &z, &times(2, 48)).unwrap();
+    assert_eq!(
+        (out - &z).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap(),
+        0.0
+    );
+}
+
+#[test]
+fn image_features_condition_the_prediction() {
+    // Two different images must give two different predictions (STE tokens reach the output).
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 51).unwrap();
+    let p = poses(1, cfg.horizon, 52);
+    let tt = times(1, 53);
+    let a = t.network.forward(&images(1, cfg.image.image_size, 54), &p, &tt).unwrap();
+    let b = t.network.forward(&images(1, cfg.image.image_size, 55), &p, &tt).unwrap();
+    assert!((a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() > 0.0);
+}
+
+/// Smooth synthetic motions: each sample is a random mix of a few slow sinusoids per channel.
+fn smooth_motions(n: usize, s: usize, seed: u64) -> Tensor {
+    use rand::Rng;
+    let mut r = rng(seed);
+    let mut v = Vec::with_capacity(n * s * POSE_DIM);
+    let params: Vec<[f32; 3]> = (0..n)
+        .map(|_| [r.random_range(-0.8..0.8), r.random_range(-0.8..0.8), r.random_range(0.0..1.0)])
+        .collect();
+    for p in &params {
+        for l in 0..s {
+            let x = l as f32 / (s - 1) as f32;
+            for k in 0..POSE_DIM {
+                let phase = k as f32 * 0.7;
+                v.push(
+                    p[0] * (x * 3.0 + phase).sin()
+                        + p[1] * x
+                        + 0.3 * p[2] * (phase - x * 2.0).cos(),
+                );
+            }
+        }
+    }
+    Tensor::from_vec(v, (n, s, POSE_DIM), &Device::Cpu).unwrap()
+}
+
+#[test]
+fn vae_learns_to_reconstruct_better_than_the_mean_motion() {
+    let cfg = MotionVaeConfig::preset(Preset::Tiny);
+    let data = smooth_motions(64, cfg.horizon, 61);
+    let t = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 62).unwrap();
+    let mut opt = AdamW::new(
+        t.varmap.all_vars(),
+        ParamsAdamW { lr: 3e-3, weight_decay: 0.0, ..Default::default() },
+    )
+    .unwrap();
+    let mut r = rng(63);
+    for step in 0..300 {
+        let start = (step * 16) % 64;
+        let batch = data.narrow(0, start, 16).unwrap();
+        let noise = read_nets::standard_normal((16, cfg.latent_dim), &mut r, &Device::Cpu).unwrap();
+        let loss = t.network.loss(&batch, &noise).unwrap();
+        opt.backward_step(&loss.total).unwrap();
+    }
+    let recon = t.network.reconstruct(&data).unwrap();
+    let mse = |a: &Tensor| {
+        (a - &data).unwrap().sqr().unwrap().mean_all().unwrap().to_scalar::<f32>().unwrap()
+    };
+    let mean =
+        data.mean_keepdim(0).unwrap().broadcast_as(data.shape()).unwrap().contiguous().unwrap();
+    let (vae_mse, mean_mse) = (mse(&recon), mse(&mean));
+    assert!(vae_mse < 0.5 * mean_mse, "VAE {vae_mse} vs mean motion {mean_mse}");
+}
