@@ -230,7 +230,7 @@ impl Shard {
                 });
             }
             let range = data_start + info.data_offsets.0..data_start + info.data_offsets.1;
-            if dtype == Dtype::F32 && (map.as_ptr() as usize + range.start) % 4 != 0 {
+            if dtype == Dtype::F32 && !(map.as_ptr() as usize + range.start).is_multiple_of(4) {
                 return Err(DatasetError::MisalignedTensor {
                     file: path,
                     tensor: name,

@@ -68,37 +68,34 @@ fn every_flipped_header_bit_is_detected() {
     let path = dir.path().join(&manifest.shards[0].file);
     let original = std::fs::read(&path).unwrap();
     let header_end = tensor_offset(&original, "depth");
-    let mut flips = 0;
+    assert!(header_end > 200, "the whole header is {header_end} bytes");
     for at in 0..header_end {
         // One bit per byte, cycling through all eight bit positions along the header.
-        for mask in [1u8 << (at % 8)] {
-            let mut bytes = original.clone();
-            bytes[at] ^= mask;
-            std::fs::write(&path, &bytes).unwrap();
-            // As found on disk: the checksum (or the structure) catches it.
-            let report = validate_dir(dir.path());
-            assert!(!report.is_valid(), "byte {at} ^ {mask:#x} went unnoticed");
-            // With a manifest resealed to the damaged file, the structure alone does.
-            reseal_shard(dir.path(), 0);
-            let error = open_error(dir.path());
-            assert!(
-                matches!(
-                    error,
-                    DatasetError::ShardHeader { .. }
-                        | DatasetError::MissingTensor { .. }
-                        | DatasetError::UnexpectedTensor { .. }
-                        | DatasetError::TensorDtype { .. }
-                        | DatasetError::TensorShape { .. }
-                ),
-                "byte {at} ^ {mask:#x}: {error}"
-            );
-            assert!(error.to_string().contains("shard-00000.safetensors"), "{error}");
-            std::fs::write(&path, &original).unwrap();
-            reseal_shard(dir.path(), 0);
-            flips += 1;
-        }
+        let mask = 1u8 << (at % 8);
+        let mut bytes = original.clone();
+        bytes[at] ^= mask;
+        std::fs::write(&path, &bytes).unwrap();
+        // As found on disk: the checksum (or the structure) catches it.
+        let report = validate_dir(dir.path());
+        assert!(!report.is_valid(), "byte {at} ^ {mask:#x} went unnoticed");
+        // With a manifest resealed to the damaged file, the structure alone does.
+        reseal_shard(dir.path(), 0);
+        let error = open_error(dir.path());
+        assert!(
+            matches!(
+                error,
+                DatasetError::ShardHeader { .. }
+                    | DatasetError::MissingTensor { .. }
+                    | DatasetError::UnexpectedTensor { .. }
+                    | DatasetError::TensorDtype { .. }
+                    | DatasetError::TensorShape { .. }
+            ),
+            "byte {at} ^ {mask:#x}: {error}"
+        );
+        assert!(error.to_string().contains("shard-00000.safetensors"), "{error}");
+        std::fs::write(&path, &original).unwrap();
+        reseal_shard(dir.path(), 0);
     }
-    assert!(flips > 200, "the header has {header_end} bytes");
 }
 
 #[test]
