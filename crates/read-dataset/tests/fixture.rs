@@ -7,12 +7,12 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Point3, Rotation3, Vector3};
+use nalgebra::{Isometry3, Point3, Quaternion, Rotation3, Translation3, UnitQuaternion};
 use ndarray::{Array2, Array3};
 use read_dataset::{
     Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, ExistingFiles, Split, WriterOptions,
 };
-use read_motion::{Camera, WorldMotion, WorldPose};
+use read_motion::{Camera, Intrinsics, WorldMotion, WorldPose};
 
 const FILES: [&str; 3] = ["manifest.json", "shard-00000.safetensors", "shard-00001.safetensors"];
 
@@ -20,16 +20,14 @@ fn fixture_dir() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tiny-v1")
 }
 
+/// A camera 1.5 m above (0.45, 0, 0) looking straight down, image x along world x: every
+/// number exact in binary, so the fixture does not hang on rounding in a look-at.
 fn camera() -> Camera {
-    Camera::look_at(
-        Point3::new(1.3, 0.0, 0.8),
-        Point3::new(0.45, 0.0, 0.1),
-        Vector3::z(),
-        45.0,
-        5,
-        4,
-    )
-    .unwrap()
+    let intrinsics = Intrinsics { fx: 4.0, fy: 4.0, cx: 2.0, cy: 1.5, width: 5, height: 4 };
+    // A half turn about world x: camera y (down in the image) is world -y, z is world -z.
+    let rotation = UnitQuaternion::new_unchecked(Quaternion::new(0.0, 1.0, 0.0, 0.0));
+    Camera::new(intrinsics, Isometry3::from_parts(Translation3::new(0.45, 0.0, 1.5), rotation))
+        .unwrap()
 }
 
 /// Two episodes of 4 x 5 pixels and 3 poses, every number a simple pattern.
@@ -46,7 +44,7 @@ fn write_fixture(dir: &Path) {
     for e in 0..2usize {
         let rgb = Array3::from_shape_fn((4, 5, 3), |(r, c, ch)| (10 * r + c + 100 * ch + e) as u8);
         let depth = Array2::from_shape_fn((4, 5), |(r, c)| 0.5 + 0.25 * (r * 5 + c) as f32);
-        // Pose 0 is the camera's look-at target; then up in z, closing the gripper.
+        // Pose 0 is straight below the camera; then up in z, closing the gripper.
         let poses = (0..3)
             .map(|i| {
                 let position = Point3::new(0.45, 0.1 * e as f64, 0.1 + 0.1 * i as f64);
@@ -81,11 +79,14 @@ fn the_committed_dataset_reads_with_known_values() {
         e1.motion_world.row(2).to_vec(),
         [0.45, 0.1, 0.3, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
     );
-    // Episode 0's first pose is the look-at target: the image centre, at the eye's distance.
+    // Episode 0's first pose is below the camera: the image centre, 1.4 m deep; the
+    // gripper's identity orientation is the camera's half turn, rows (1,0,0), (0,-1,0).
     let e0 = dataset.episode(0).unwrap();
-    let target_distance = (0.85f64 * 0.85 + 0.7 * 0.7).sqrt() as f32;
-    assert!(e0.motion[[0, 0]].abs() < 1e-6 && e0.motion[[0, 1]].abs() < 1e-6);
-    assert!((e0.motion[[0, 2]] - target_distance).abs() < 1e-6);
+    assert_eq!(e0.motion.row(0).to_vec(), [0.0, 0.0, 1.4, 1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0]);
+    // Pose 1 of episode 1 is at (0.45, 0.1, 0.2): x_cam 0, y_cam -0.1, z 1.3, so
+    // v_px = 4 * -0.1 / 1.3 + 1.5 and v = v_px / 3 * 2 - 1.
+    let v = ((4.0 * -0.1 / 1.3 + 1.5) / 3.0 * 2.0 - 1.0) as f32;
+    assert!((e1.motion[[1, 1]] - v).abs() < 1e-7, "{} vs {v}", e1.motion[[1, 1]]);
     assert_eq!(e0.motion[[1, 9]], 0.5);
     // Network input: depth 0.5 m in [0.25, 2.25] m is 0.125; red 13 is 13 / 255.
     let input = e0.network_input();
