@@ -93,6 +93,16 @@ pub enum RetrievalError {
         /// Size of the second.
         right: usize,
     },
+    /// Motions of different lengths cannot be compared by the motion distance.
+    #[error("motion {motion} has {found} poses, motion 0 has {expected}")]
+    HorizonMismatch {
+        /// The motion whose length differs.
+        motion: usize,
+        /// Poses in motion 0.
+        expected: usize,
+        /// Poses in this motion.
+        found: usize,
+    },
     /// A configuration value outside its valid range.
     #[error("invalid configuration: {field} = {value}: {reason}")]
     InvalidConfig {

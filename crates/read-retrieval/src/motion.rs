@@ -9,6 +9,9 @@
 //! Databases are tens of thousands of motions, so the neighbour lists are computed once,
 //! exactly, with the blocked parallel scan of [`ExactIndex`], and kept.
 
+use read_motion::distance::motion_features;
+use read_motion::{Camera, Motion};
+
 use crate::distance::Metric;
 use crate::error::{Result, RetrievalError};
 use crate::exact::ExactIndex;
@@ -55,6 +58,31 @@ impl MotionIndex {
             distances.extend(list.iter().map(|n| n.distance));
         }
         Ok(Self { features, k, neighbours, distances })
+    }
+
+    /// Builds the index from motions seen by one camera, with features from
+    /// [`read_motion::distance::motion_features`]. Every motion must have the same number of
+    /// poses.
+    pub fn from_motions(motions: &[Motion], camera: &Camera, k: usize) -> Result<Self> {
+        let Some(first) = motions.first() else {
+            return Err(RetrievalError::EmptyDatabase { what: "motion index" });
+        };
+        let expected = first.len();
+        let mut features = Vec::new();
+        for (motion, m) in motions.iter().enumerate() {
+            if m.len() != expected {
+                return Err(RetrievalError::HorizonMismatch { motion, expected, found: m.len() });
+            }
+            features.extend(motion_features(m, camera));
+        }
+        let feature_dim = features.len() / motions.len();
+        Self::build(&features, feature_dim, k)
+    }
+
+    /// The features of an arbitrary motion, as this index compares them (for
+    /// [`nearest_to`](Self::nearest_to)).
+    pub fn features_of(motion: &Motion, camera: &Camera) -> Vec<f32> {
+        motion_features(motion, camera)
     }
 
     /// Number of motions.
@@ -111,6 +139,64 @@ impl MotionIndex {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::{Point3, Vector3};
+    use read_motion::Pose;
+
+    fn camera() -> Camera {
+        Camera::look_at(
+            Point3::new(1.3, 0.0, 0.8),
+            Point3::new(0.45, 0.0, 0.1),
+            Vector3::z(),
+            45.0,
+            64,
+            64,
+        )
+        .unwrap()
+    }
+
+    /// A straight-line motion of `s` poses from (u0, 0) rightwards at depth `z`, identity-like rotation.
+    fn line(u0: f64, z: f64, s: usize) -> Motion {
+        let poses = (0..s)
+            .map(|i| Pose {
+                u: u0 + 0.01 * i as f64,
+                v: 0.0,
+                z,
+                rot6d: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
+                grip: 1.0,
+            })
+            .collect();
+        Motion::new(poses).unwrap()
+    }
+
+    #[test]
+    fn motions_are_compared_by_the_read_motion_distance() {
+        let camera = camera();
+        let motions = [line(0.0, 1.0, 5), line(0.02, 1.0, 5), line(0.5, 1.0, 5), line(0.0, 1.5, 5)];
+        let index = MotionIndex::from_motions(&motions, &camera, 3).unwrap();
+        assert_eq!(index.feature_dim(), 5 * 9);
+        for i in 0..motions.len() {
+            let ids = index.neighbours(i).unwrap();
+            let distances = index.neighbour_distances(i).unwrap();
+            for (&j, &d) in ids.iter().zip(distances) {
+                let expected = read_motion::distance::motion_distance(
+                    &motions[i],
+                    &motions[j as usize],
+                    &camera,
+                )
+                .unwrap();
+                assert!((f64::from(d) - expected).abs() < 1e-5, "{i}->{j}: {d} vs {expected}");
+            }
+        }
+        assert_eq!(index.neighbours(0).unwrap()[0], 1);
+        let query = MotionIndex::features_of(&line(0.49, 1.0, 5), &camera);
+        assert_eq!(index.nearest_to(&query, 1).unwrap()[0].index, 2);
+        let err = MotionIndex::from_motions(&[line(0.0, 1.0, 5), line(0.0, 1.0, 4)], &camera, 1)
+            .unwrap_err();
+        assert!(
+            matches!(err, RetrievalError::HorizonMismatch { motion: 1, expected: 5, found: 4 }),
+            "{err}"
+        );
+    }
 
     #[test]
     fn neighbours_on_a_line_exclude_the_motion_itself() {
