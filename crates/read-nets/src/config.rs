@@ -274,7 +274,7 @@ impl ReverseNetConfig {
                 (8, TransformerConfig { d_model: 16, heads: 2, layers: 1, ff_dim: 32 }, 8)
             }
             Preset::Small => {
-                (101, TransformerConfig { d_model: 64, heads: 4, layers: 3, ff_dim: 256 }, 32)
+                (101, TransformerConfig { d_model: 32, heads: 4, layers: 2, ff_dim: 128 }, 16)
             }
             Preset::Paper => {
                 (101, TransformerConfig { d_model: 128, heads: 4, layers: 8, ff_dim: 1024 }, 64)

@@ -396,6 +396,168 @@ impl CustomOp1 for Im2Col3x3 {
     }
 }
 
+// ---------------------------------------------------------------- attention
+
+/// Scaled dot-product attention per (batch x head) slice: `q [N, T, dh]`, `k, v [N, M, dh]`
+/// -> `softmax(q k^T * scale) v`, `[N, T, dh]`, without materialising the `T x M` weights
+/// (they are recomputed row by row in the backward pass).
+#[derive(Debug, Clone, Copy)]
+pub struct Attention {
+    /// Multiplier of the scores (`1 / sqrt(dh)`).
+    pub scale: f32,
+}
+
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
+    y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x);
+}
+
+impl Attention {
+    /// Normalised attention weights of query row `qi` into `p` (length M).
+    fn weights(&self, qi: &[f32], k: &[f32], dh: usize, p: &mut [f32]) {
+        let mut max = f32::NEG_INFINITY;
+        for (pj, kj) in p.iter_mut().zip(k.chunks(dh)) {
+            *pj = dot(qi, kj) * self.scale;
+            max = max.max(*pj);
+        }
+        let mut sum = 0f32;
+        p.iter_mut().for_each(|v| {
+            *v = (*v - max).exp();
+            sum += *v;
+        });
+        let inv = 1.0 / sum;
+        p.iter_mut().for_each(|v| *v *= inv);
+    }
+
+    fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
+        let m = k.len() / dh;
+        let mut p = vec![0f32; m];
+        for (qi, oi) in q.chunks(dh).zip(o.chunks_mut(dh)) {
+            self.weights(qi, k, dh, &mut p);
+            oi.fill(0.0);
+            for (pj, vj) in p.iter().zip(v.chunks(dh)) {
+                axpy(*pj, vj, oi);
+            }
+        }
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_slice(
+        &self,
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        go: &[f32],
+        dq: &mut [f32],
+        dk: &mut [f32],
+        dv: &mut [f32],
+        dh: usize,
+    ) {
+        let m = k.len() / dh;
+        let mut p = vec![0f32; m];
+        let mut ds = vec![0f32; m];
+        dk.fill(0.0);
+        dv.fill(0.0);
+        for ((qi, goi), dqi) in q.chunks(dh).zip(go.chunks(dh)).zip(dq.chunks_mut(dh)) {
+            self.weights(qi, k, dh, &mut p);
+            let mut pdp = 0f32;
+            for ((dsj, vj), pj) in ds.iter_mut().zip(v.chunks(dh)).zip(&p) {
+                *dsj = dot(goi, vj);
+                pdp += pj * *dsj;
+            }
+            dqi.fill(0.0);
+            for j in 0..m {
+                let dsj = p[j] * (ds[j] - pdp) * self.scale;
+                let kj = &k[j * dh..(j + 1) * dh];
+                axpy(dsj, kj, dqi);
+                axpy(dsj, qi, &mut dk[j * dh..(j + 1) * dh]);
+                axpy(p[j], goi, &mut dv[j * dh..(j + 1) * dh]);
+            }
+        }
+    }
+}
+
+fn dims3(shape: &Shape) -> Result<(usize, usize, usize)> {
+    shape.dims3()
+}
+
+impl CustomOp3 for Attention {
+    fn name(&self) -> &'static str {
+        "read-attention"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (q, k, v) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
+        let (n, t, dh) = dims3(l1.shape())?;
+        let (_, m, _) = dims3(l2.shape())?;
+        let mut o = vec![0f32; n * t * dh];
+        o.par_chunks_mut(t * dh).enumerate().for_each(|(i, oc)| {
+            let kv = i * m * dh..(i + 1) * m * dh;
+            self.forward_slice(&q[i * t * dh..(i + 1) * t * dh], &k[kv.clone()], &v[kv], oc, dh);
+        });
+        Ok((CpuStorage::F32(o), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (n, t, dh) = q.dims3()?;
+        let m = k.dim(1)?;
+        let (dq, dk, dv) = with_data(q, |qd| {
+            with_data(k, |kd| {
+                with_data(v, |vd| {
+                    with_data(grad, |gd| {
+                        let mut dq = vec![0f32; n * t * dh];
+                        let mut dk = vec![0f32; n * m * dh];
+                        let mut dv = vec![0f32; n * m * dh];
+                        dq.par_chunks_mut(t * dh)
+                            .zip(dk.par_chunks_mut(m * dh))
+                            .zip(dv.par_chunks_mut(m * dh))
+                            .enumerate()
+                            .for_each(|(i, ((dqc, dkc), dvc))| {
+                                let qs = i * t * dh..(i + 1) * t * dh;
+                                let ks = i * m * dh..(i + 1) * m * dh;
+                                self.backward_slice(
+                                    &qd[qs.clone()],
+                                    &kd[ks.clone()],
+                                    &vd[ks],
+                                    &gd[qs],
+                                    dqc,
+                                    dkc,
+                                    dvc,
+                                    dh,
+                                );
+                            });
+                        Ok((dq, dk, dv))
+                    })
+                })
+            })
+        })?;
+        let dev = q.device();
+        Ok((
+            Some(Tensor::from_vec(dq, q.shape(), dev)?),
+            Some(Tensor::from_vec(dk, k.shape(), dev)?),
+            Some(Tensor::from_vec(dv, v.shape(), dev)?),
+        ))
+    }
+}
+
 /// Whether the fused kernels can run on `t` (f32 on the CPU).
 pub fn supported(t: &Tensor) -> bool {
     t.dtype() == DType::F32 && t.device().is_cpu()

@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use candle_core::{D, Result, Tensor};
 
-use crate::fused::{self, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
+use crate::fused::{self, Attention, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
 
 /// A set of fused kernels (a bit set).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -31,8 +31,10 @@ impl FusedOps {
     pub const SOFTMAX: FusedOps = FusedOps(8);
     /// im2col / col2im of the 3x3 convolution.
     pub const IM2COL: FusedOps = FusedOps(16);
+    /// Scaled dot-product attention (scores, softmax and weighted sum in one kernel).
+    pub const ATTENTION: FusedOps = FusedOps(32);
     /// Every fused kernel.
-    pub const ALL: FusedOps = FusedOps(31);
+    pub const ALL: FusedOps = FusedOps(63);
 
     /// Both sets.
     pub fn union(self, other: FusedOps) -> FusedOps {
@@ -97,6 +99,13 @@ pub mod primitive {
         candle_nn::ops::softmax(x, D::Minus1)
     }
 
+    /// Scaled dot-product attention `softmax(q k^T / sqrt(dh)) v` on `[N, T, dh]` slices.
+    pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+        let dh = q.dim(D::Minus1)?;
+        let scores = (q.matmul(&k.t()?)? * (1.0 / (dh as f64).sqrt()))?;
+        super::softmax_last(&scores)?.matmul(v)
+    }
+
     /// im2col for a 3x3, padding-1 convolution of a channels-last map `[B, H, W, C]`:
     /// returns `[B, H, W, 9 C]`, tap-major (`(dy, dx, c)`).
     pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
@@ -151,6 +160,18 @@ pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
         return x.contiguous()?.apply_op1(SoftmaxLast);
     }
     primitive::softmax_last(x)
+}
+
+/// Scaled dot-product attention of `q [N, T, dh]`, `k, v [N, M, dh]` (N = batch x
+/// heads): `softmax(q k^T / sqrt(dh)) v`.
+pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+    let dh = q.dim(D::Minus1)?;
+    let scale = 1.0 / (dh as f64).sqrt();
+    if use_fused(FusedOps::ATTENTION, q) {
+        let op = Attention { scale: scale as f32 };
+        return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
+    }
+    primitive::attention(q, k, v)
 }
 
 /// im2col for a 3x3 padding-1 convolution, channels-last.
@@ -289,6 +310,32 @@ mod tests {
                 |t| t[0].apply_op1(Im2Col3x3).unwrap(),
                 |t| primitive::im2col3x3(&t[0]).unwrap(),
                 "im2col",
+            );
+        }
+    }
+
+    #[test]
+    fn fused_attention_matches_primitive() {
+        for (n, t, m, dh, seed) in
+            [(2usize, 5usize, 7usize, 4usize, 11u64), (8, 40, 40, 8, 12), (3, 6, 1, 4, 13)]
+        {
+            let inputs = [
+                random(&[n, t, dh], seed),
+                random(&[n, m, dh], seed + 1),
+                random(&[n, m, dh], seed + 2),
+            ];
+            compare(
+                &inputs,
+                |x| {
+                    x[0].apply_op3(&x[1], &x[2], Attention { scale: 1.0 / (dh as f32).sqrt() })
+                        .unwrap()
+                },
+                |x| {
+                    let s = (x[0].matmul(&x[1].t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
+                        .unwrap();
+                    primitive::softmax_last(&s).unwrap().matmul(&x[2]).unwrap()
+                },
+                "attention",
             );
         }
     }

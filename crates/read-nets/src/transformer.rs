@@ -107,11 +107,11 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Ten
     let (b, t, d) = q.dims3()?;
     let m = k.dim(1)?;
     let dh = d / heads;
-    let split = |x: &Tensor, n: usize| x.reshape((b, n, heads, dh))?.transpose(1, 2)?.contiguous();
+    let split = |x: &Tensor, n: usize| {
+        x.reshape((b, n, heads, dh))?.transpose(1, 2)?.contiguous()?.reshape((b * heads, n, dh))
+    };
     let (q, k, v) = (split(q, t)?, split(k, m)?, split(v, m)?);
-    let scores = (q.matmul(&k.t()?)? * (1.0 / (dh as f64).sqrt()))?;
-    let weights = ops::softmax_last(&scores)?;
-    weights.matmul(&v)?.transpose(1, 2)?.reshape((b, t, d))
+    ops::attention(&q, &k, &v)?.reshape((b, heads, t, dh))?.transpose(1, 2)?.reshape((b, t, d))
 }
 
 /// Feed-forward block `linear2(gelu(linear1(x)))`.

@@ -53,7 +53,7 @@ fn vae_and_latent_net_shapes_tiny_and_small() {
 fn parameter_counts_match_the_pytorch_mirror() {
     for (preset, reverse, vae) in [
         (Preset::Tiny, 10_898, 9_614),
-        (Preset::Small, 349_978, 99_598),
+        (Preset::Small, 179_482, 99_598),
         (Preset::Paper, 10_761_450, 591_630),
     ] {
         let r = Trainable::<ReverseNet>::new(&ReverseNetConfig::preset(preset), &Device::Cpu, 0)
