@@ -330,3 +330,14 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn datasets_and_writers_cross_threads() {
+    // Training shares one open dataset between data-loading threads; the simulator
+    // builds episodes on worker threads and hands them to one writer.
+    fn send_sync<T: Send + Sync>() {}
+    send_sync::<Dataset>();
+    send_sync::<DatasetWriter>();
+    send_sync::<Episode>();
+    send_sync::<DatasetError>();
+}
