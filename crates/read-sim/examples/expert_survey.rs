@@ -4,8 +4,8 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
-use read_sim::expert::{ExpertConfig, expert_rng, propose};
 use read_sim::execute::execute_world;
+use read_sim::expert::{ExpertConfig, expert_rng, propose};
 use read_sim::scene::Scene;
 use read_sim::task::Task;
 
@@ -32,10 +32,22 @@ fn main() {
             } else {
                 let key = format!("{} {}", outcome.reason(), variant);
                 let key = key.split('(').next().unwrap_or("").to_string()
-                    + if let read_sim::execute::Verdict::Collision { part, obstacle, .. } = &outcome.verdict { format!(" {part}/{obstacle}") } else { String::new() }.as_str();
+                    + if let read_sim::execute::Verdict::Collision { part, obstacle, .. } =
+                        &outcome.verdict
+                    {
+                        format!(" {part}/{obstacle}")
+                    } else {
+                        String::new()
+                    }
+                    .as_str();
                 *reasons.entry(key).or_default() += 1;
                 if seeds <= 30 {
-                    println!("  {task} seed {seed}: {} invalid={} {:?}", outcome.reason(), outcome.invalid_poses, outcome.invalid_details.first());
+                    println!(
+                        "  {task} seed {seed}: {} invalid={} {:?}",
+                        outcome.reason(),
+                        outcome.invalid_poses,
+                        outcome.invalid_details.first()
+                    );
                 }
             }
         }

@@ -7,8 +7,10 @@ fn main() {
     let args: Vec<f64> = std::env::args().skip(1).map(|s| s.parse().unwrap()).collect();
     let (x, y, z, pitch) = (args[0], args[1], args[2], args[3]);
     let down = Panda.tcp(&READY).rotation.to_rotation_matrix();
-    let r = Rotation3::from_axis_angle(&Vector3::y_axis(), -(std::f64::consts::FRAC_PI_2 - pitch)) * down;
-    let target = Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_rotation_matrix(&r));
+    let r = Rotation3::from_axis_angle(&Vector3::y_axis(), -(std::f64::consts::FRAC_PI_2 - pitch))
+        * down;
+    let target =
+        Isometry3::from_parts(Translation3::new(x, y, z), UnitQuaternion::from_rotation_matrix(&r));
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut found = 0;
     for _ in 0..300 {
@@ -19,7 +21,10 @@ fn main() {
         let sol = Panda.inverse(&target, &q, &IkConfig::standard());
         if sol.within(1e-3, 0.01) && found < 12 {
             found += 1;
-            println!("{:?}", sol.joints.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>());
+            println!(
+                "{:?}",
+                sol.joints.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()
+            );
         }
     }
 }

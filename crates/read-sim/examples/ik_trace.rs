@@ -18,11 +18,17 @@ fn main() {
             nalgebra::UnitQuaternion::from_rotation_matrix(&p.rotation),
         );
         let sol = Panda.inverse(&target, &q, &IkConfig::standard());
-        let at_limit: Vec<usize> =
-            (0..7).filter(|&j| sol.joints[j] <= Q_MIN[j] + 1e-6 || sol.joints[j] >= Q_MAX[j] - 1e-6).collect();
+        let at_limit: Vec<usize> = (0..7)
+            .filter(|&j| sol.joints[j] <= Q_MIN[j] + 1e-6 || sol.joints[j] >= Q_MAX[j] - 1e-6)
+            .collect();
         println!(
             "{i:3} p=({:.3},{:.3},{:.3}) err={:.4} ang={:.3} it={} q={:?} limits={at_limit:?}",
-            p.position.x, p.position.y, p.position.z, sol.position_error, sol.angle_error, sol.iterations,
+            p.position.x,
+            p.position.y,
+            p.position.z,
+            sol.position_error,
+            sol.angle_error,
+            sol.iterations,
             sol.joints.iter().map(|v| (v * 100.0).round() / 100.0).collect::<Vec<_>>()
         );
         q = sol.joints;

@@ -60,13 +60,22 @@ impl ExecuteConfig {
     /// A non-positive duration or zero substeps.
     pub fn validate(&self) -> Result<(), SimError> {
         if !(self.duration_s > 0.0 && self.duration_s.is_finite()) {
-            return Err(SimError::InvalidConfig { field: "duration_s", reason: format!("{} is not positive", self.duration_s) });
+            return Err(SimError::InvalidConfig {
+                field: "duration_s",
+                reason: format!("{} is not positive", self.duration_s),
+            });
         }
         if self.substeps_per_pose == 0 {
-            return Err(SimError::InvalidConfig { field: "substeps_per_pose", reason: "must be at least 1".into() });
+            return Err(SimError::InvalidConfig {
+                field: "substeps_per_pose",
+                reason: "must be at least 1".into(),
+            });
         }
         if !(self.settle_s >= 0.0 && self.settle_s.is_finite()) {
-            return Err(SimError::InvalidConfig { field: "settle_s", reason: format!("{} is negative", self.settle_s) });
+            return Err(SimError::InvalidConfig {
+                field: "settle_s",
+                reason: format!("{} is negative", self.settle_s),
+            });
         }
         Ok(())
     }
@@ -153,7 +162,9 @@ impl Outcome {
         match &self.verdict {
             Verdict::Success { pose: Some(p) } => format!("success(at pose {p})"),
             Verdict::Success { pose: None } => "success(after settle)".into(),
-            Verdict::Collision { pose, part, obstacle } => format!("collision({pose}, {part}, {obstacle})"),
+            Verdict::Collision { pose, part, obstacle } => {
+                format!("collision({pose}, {part}, {obstacle})")
+            }
             Verdict::OutOfControl { invalid } => format!("out-of-control({invalid})"),
             Verdict::ConditionNotMet => "condition-not-met".into(),
         }
@@ -191,12 +202,20 @@ pub fn execute(scene: &Scene, motion: &Motion, cfg: &ExecuteConfig) -> Result<Ou
 ///
 /// # Errors
 /// An empty motion or an invalid config.
-pub fn execute_world(scene: &Scene, poses: &[WorldPose], cfg: &ExecuteConfig) -> Result<Outcome, SimError> {
+pub fn execute_world(
+    scene: &Scene,
+    poses: &[WorldPose],
+    cfg: &ExecuteConfig,
+) -> Result<Outcome, SimError> {
     let world: Vec<Option<WorldPose>> = poses.iter().cloned().map(Some).collect();
     execute_poses(scene, &world, cfg)
 }
 
-fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig) -> Result<Outcome, SimError> {
+fn execute_poses(
+    scene: &Scene,
+    poses: &[Option<WorldPose>],
+    cfg: &ExecuteConfig,
+) -> Result<Outcome, SimError> {
     cfg.validate()?;
     if poses.is_empty() {
         return Err(SimError::InvalidMotion("the motion has no poses".into()));
@@ -211,7 +230,10 @@ fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig
     let mut executed = 0;
     let mut frames = Panda.forward(&q);
 
-    let finish = |verdict: Verdict, invalid_details: Vec<(usize, InvalidPose)>, executed: usize, tcp: &Isometry3<f64>| Outcome {
+    let finish = |verdict: Verdict,
+                  invalid_details: Vec<(usize, InvalidPose)>,
+                  executed: usize,
+                  tcp: &Isometry3<f64>| Outcome {
         verdict,
         invalid_poses: invalid_details.len(),
         invalid_details,
@@ -227,11 +249,18 @@ fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig
             Some(target) => {
                 let sol = Panda.inverse(&target, &q, &cfg.ik);
                 if !sol.within(cfg.ik_position_tolerance, cfg.ik_angle_tolerance) {
-                    Some(InvalidPose::IkMiss { position_error: sol.position_error, angle_error: sol.angle_error })
+                    Some(InvalidPose::IkMiss {
+                        position_error: sol.position_error,
+                        angle_error: sol.angle_error,
+                    })
                 } else {
-                    let too_fast = (0..DOF).find(|&j| (sol.joints[j] - q[j]).abs() > QD_MAX[j] * interval);
+                    let too_fast =
+                        (0..DOF).find(|&j| (sol.joints[j] - q[j]).abs() > QD_MAX[j] * interval);
                     match too_fast {
-                        Some(j) => Some(InvalidPose::TooFast { joint: j, speed: (sol.joints[j] - q[j]).abs() / interval }),
+                        Some(j) => Some(InvalidPose::TooFast {
+                            joint: j,
+                            speed: (sol.joints[j] - q[j]).abs() / interval,
+                        }),
                         None => {
                             target_q = Some(sol.joints);
                             None
@@ -244,7 +273,12 @@ fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig
             invalid_details.push((index, problem));
             if invalid_details.len() > cfg.max_invalid_poses {
                 let invalid = invalid_details.len();
-                return Ok(finish(Verdict::OutOfControl { invalid }, invalid_details, executed, &frames.tcp));
+                return Ok(finish(
+                    Verdict::OutOfControl { invalid },
+                    invalid_details,
+                    executed,
+                    &frames.tcp,
+                ));
             }
         }
         if let (Some(p), Some(_)) = (pose, target_q) {
@@ -268,7 +302,11 @@ fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig
             // 3. Contact with a static obstacle fails the episode.
             if let Some(contact) = sim.static_contact(&frames, opening) {
                 return Ok(finish(
-                    Verdict::Collision { pose: index, part: contact.part.to_string(), obstacle: contact.obstacle },
+                    Verdict::Collision {
+                        pose: index,
+                        part: contact.part.to_string(),
+                        obstacle: contact.obstacle,
+                    },
                     invalid_details,
                     executed,
                     &frames.tcp,
@@ -281,7 +319,12 @@ fn execute_poses(scene: &Scene, poses: &[Option<WorldPose>], cfg: &ExecuteConfig
         }
         // 5. Success at any pose boundary.
         if scene.goal.is_met(&sim.state(&frames.tcp)) {
-            return Ok(finish(Verdict::Success { pose: Some(index) }, invalid_details, executed, &frames.tcp));
+            return Ok(finish(
+                Verdict::Success { pose: Some(index) },
+                invalid_details,
+                executed,
+                &frames.tcp,
+            ));
         }
     }
 

@@ -12,9 +12,7 @@ use crate::error::SimError;
 use crate::execute::{ExecuteConfig, Outcome, execute_world};
 use crate::robot::Panda;
 use crate::scene::{Dynamics, Scene};
-use crate::task::{
-    BUTTON_CAP_HALF_HEIGHT, HANDLE_HEIGHT, HANDLE_STANDOFF, Task,
-};
+use crate::task::{BUTTON_CAP_HALF_HEIGHT, HANDLE_HEIGHT, HANDLE_STANDOFF, Task};
 
 /// A target of the scripted motion: where the TCP goes, how it is turned, the grip on the
 /// way, and how long the segment towards it takes (relative units).
@@ -42,7 +40,11 @@ pub fn min_jerk(t: f64) -> f64 {
 ///
 /// # Errors
 /// Fewer than one waypoint or a non-positive duration.
-pub fn min_jerk_motion(start: &WorldPose, waypoints: &[Waypoint], horizon: usize) -> Result<Vec<WorldPose>, SimError> {
+pub fn min_jerk_motion(
+    start: &WorldPose,
+    waypoints: &[Waypoint],
+    horizon: usize,
+) -> Result<Vec<WorldPose>, SimError> {
     const SAMPLES_PER_SEGMENT: usize = 24;
     if waypoints.is_empty() {
         return Err(SimError::InvalidMotion("an expert needs at least one waypoint".into()));
@@ -52,8 +54,11 @@ pub fn min_jerk_motion(start: &WorldPose, waypoints: &[Waypoint], horizon: usize
     let mut t0 = 0.0;
     let mut from = *start;
     for (i, w) in waypoints.iter().enumerate() {
-        if !(w.duration > 0.0) {
-            return Err(SimError::InvalidMotion(format!("waypoint {i} has duration {}", w.duration)));
+        if w.duration.is_nan() || w.duration <= 0.0 {
+            return Err(SimError::InvalidMotion(format!(
+                "waypoint {i} has duration {}",
+                w.duration
+            )));
         }
         for k in 1..=SAMPLES_PER_SEGMENT {
             let tau = k as f64 / SAMPLES_PER_SEGMENT as f64;
@@ -111,7 +116,11 @@ pub struct ExpertConfig {
 impl ExpertConfig {
     /// 101 poses, 3 attempts, standard execution.
     pub fn standard() -> Self {
-        Self { horizon: read_motion::DEFAULT_HORIZON, attempts: 3, execute: ExecuteConfig::standard() }
+        Self {
+            horizon: read_motion::DEFAULT_HORIZON,
+            attempts: 3,
+            execute: ExecuteConfig::standard(),
+        }
     }
 }
 
@@ -120,9 +129,17 @@ impl ExpertConfig {
 ///
 /// # Errors
 /// A scene whose objects do not match its task.
-pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(Vec<WorldPose>, &'static str), SimError> {
+pub fn propose(
+    scene: &Scene,
+    rng: &mut ChaCha8Rng,
+    horizon: usize,
+) -> Result<(Vec<WorldPose>, &'static str), SimError> {
     let start = start_pose(scene);
-    let fail = |reason: &str| SimError::ExpertFailed { task: scene.task.code(), seed: scene.seed, reason: reason.into() };
+    let fail = |reason: &str| SimError::ExpertFailed {
+        task: scene.task.code(),
+        seed: scene.seed,
+        reason: reason.into(),
+    };
     let pos = |name: &str| -> Result<Point3<f64>, SimError> {
         let i = scene.object_index(name).ok_or_else(|| fail(&format!("no object `{name}`")))?;
         Ok(Point3::from(scene.objects[i].pose.translation.vector))
@@ -133,29 +150,72 @@ pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(V
             let target = pos("target")?;
             let yaw = rng.random_range(-0.6..0.6);
             let r = down(scene, yaw);
-            let offset = Vector3::new(rng.random_range(-0.008..0.008), rng.random_range(-0.008..0.008), rng.random_range(-0.008..0.008));
+            let offset = Vector3::new(
+                rng.random_range(-0.008..0.008),
+                rng.random_range(-0.008..0.008),
+                rng.random_range(-0.008..0.008),
+            );
             let mut w = Vec::new();
             if rng.random_bool(0.5) {
                 let above = target + Vector3::new(0.0, 0.0, rng.random_range(0.05..0.12));
-                w.push(Waypoint { position: above, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 3.0) });
+                w.push(Waypoint {
+                    position: above,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 3.0),
+                });
             }
-            w.push(Waypoint { position: target + offset, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 3.0) });
-            w.push(Waypoint { position: target + offset, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 1.0) });
+            w.push(Waypoint {
+                position: target + offset,
+                rotation: r,
+                grip: GRIP_OPEN,
+                duration: jitter(rng, 3.0),
+            });
+            w.push(Waypoint {
+                position: target + offset,
+                rotation: r,
+                grip: GRIP_OPEN,
+                duration: jitter(rng, 1.0),
+            });
             w
         }
         Task::PB => {
             let cap = pos("button")?;
             let cap_top = cap.z + BUTTON_CAP_HALF_HEIGHT;
             let r = down(scene, rng.random_range(-FRAC_PI_2..FRAC_PI_2));
-            let xy = Vector3::new(cap.x + rng.random_range(-0.004..0.004), cap.y + rng.random_range(-0.004..0.004), 0.0);
+            let xy = Vector3::new(
+                cap.x + rng.random_range(-0.004..0.004),
+                cap.y + rng.random_range(-0.004..0.004),
+                0.0,
+            );
             let above = Point3::new(xy.x, xy.y, cap_top + rng.random_range(0.06..0.12));
             // The fingertips end 5 mm past the TCP: press them 10-13 mm into the cap's travel.
             let press = Point3::new(xy.x, xy.y, cap_top + 0.005 - rng.random_range(0.010..0.013));
             vec![
-                Waypoint { position: above, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 3.0) },
-                Waypoint { position: press, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 2.0) },
-                Waypoint { position: press, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.8) },
-                Waypoint { position: above, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 1.5) },
+                Waypoint {
+                    position: above,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 3.0),
+                },
+                Waypoint {
+                    position: press,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 2.0),
+                },
+                Waypoint {
+                    position: press,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.8),
+                },
+                Waypoint {
+                    position: above,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 1.5),
+                },
             ]
         }
         Task::PC => {
@@ -169,11 +229,36 @@ pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(V
             let pre = grasp - approach * rng.random_range(0.08..0.14);
             let lift = grasp + Vector3::new(0.0, 0.0, rng.random_range(0.15..0.2));
             vec![
-                Waypoint { position: pre, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 3.0) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 1.5) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.8) },
-                Waypoint { position: lift, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 2.0) },
-                Waypoint { position: lift, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.5) },
+                Waypoint {
+                    position: pre,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 3.0),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 1.5),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.8),
+                },
+                Waypoint {
+                    position: lift,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 2.0),
+                },
+                Waypoint {
+                    position: lift,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.5),
+                },
             ]
         }
         Task::PR => {
@@ -190,18 +275,62 @@ pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(V
             let above = grasp + Vector3::new(0.0, 0.0, rng.random_range(0.08..0.12));
             let carry = rng.random_range(0.2..0.26);
             let lift = Point3::new(grasp.x, grasp.y, carry);
-            let over = Point3::new(bin.x + rng.random_range(-0.02..0.02), bin.y + rng.random_range(-0.02..0.02), carry);
+            let over = Point3::new(
+                bin.x + rng.random_range(-0.02..0.02),
+                bin.y + rng.random_range(-0.02..0.02),
+                carry,
+            );
             let drop = Point3::new(over.x, over.y, rng.random_range(0.14..0.17));
             let r_drop = down(scene, yaw + rng.random_range(-0.3..0.3));
             vec![
-                Waypoint { position: above, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 2.5) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 1.2) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.7) },
-                Waypoint { position: lift, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 1.5) },
-                Waypoint { position: over, rotation: r_drop, grip: GRIP_CLOSED, duration: jitter(rng, 2.0) },
-                Waypoint { position: drop, rotation: r_drop, grip: GRIP_CLOSED, duration: jitter(rng, 1.0) },
-                Waypoint { position: drop, rotation: r_drop, grip: GRIP_OPEN, duration: jitter(rng, 0.6) },
-                Waypoint { position: drop + Vector3::new(0.0, 0.0, 0.08), rotation: r_drop, grip: GRIP_OPEN, duration: jitter(rng, 0.8) },
+                Waypoint {
+                    position: above,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 2.5),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 1.2),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.7),
+                },
+                Waypoint {
+                    position: lift,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 1.5),
+                },
+                Waypoint {
+                    position: over,
+                    rotation: r_drop,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 2.0),
+                },
+                Waypoint {
+                    position: drop,
+                    rotation: r_drop,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 1.0),
+                },
+                Waypoint {
+                    position: drop,
+                    rotation: r_drop,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 0.6),
+                },
+                Waypoint {
+                    position: drop + Vector3::new(0.0, 0.0, 0.08),
+                    rotation: r_drop,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 0.8),
+                },
             ]
         }
         Task::RW => {
@@ -232,12 +361,36 @@ pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(V
                 wall_y + side * (half_width + rng.random_range(0.16..0.2)),
                 target.z + rng.random_range(-0.01..0.02),
             );
-            let offset = Vector3::new(rng.random_range(-0.006..0.006), rng.random_range(-0.006..0.006), rng.random_range(-0.006..0.006));
+            let offset = Vector3::new(
+                rng.random_range(-0.006..0.006),
+                rng.random_range(-0.006..0.006),
+                rng.random_range(-0.006..0.006),
+            );
             vec![
-                Waypoint { position: before, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 4.5) },
-                Waypoint { position: after, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 2.0) },
-                Waypoint { position: target + offset, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 2.0) },
-                Waypoint { position: target + offset, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 0.8) },
+                Waypoint {
+                    position: before,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 4.5),
+                },
+                Waypoint {
+                    position: after,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 2.0),
+                },
+                Waypoint {
+                    position: target + offset,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 2.0),
+                },
+                Waypoint {
+                    position: target + offset,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 0.8),
+                },
             ]
         }
         Task::OD => {
@@ -254,15 +407,47 @@ pub fn propose(scene: &Scene, rng: &mut ChaCha8Rng, horizon: usize) -> Result<(V
             let yaw = (-out.x).atan2(out.y);
             let yaw = yaw + rng.random_range(-0.1..0.1);
             let r = down(scene, yaw);
-            let grasp = handle + out * rng.random_range(-0.003..0.003) + Vector3::new(0.0, 0.0, rng.random_range(-0.003..0.003));
-            let pre = grasp + Vector3::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01), rng.random_range(0.07..0.12));
+            let grasp = handle
+                + out * rng.random_range(-0.003..0.003)
+                + Vector3::new(0.0, 0.0, rng.random_range(-0.003..0.003));
+            let pre = grasp
+                + Vector3::new(
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(-0.01..0.01),
+                    rng.random_range(0.07..0.12),
+                );
             let pulled = grasp + out * rng.random_range(0.135..0.15);
             vec![
-                Waypoint { position: pre, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 3.0) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_OPEN, duration: jitter(rng, 1.5) },
-                Waypoint { position: grasp, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.7) },
-                Waypoint { position: pulled, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 2.5) },
-                Waypoint { position: pulled, rotation: r, grip: GRIP_CLOSED, duration: jitter(rng, 0.5) },
+                Waypoint {
+                    position: pre,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 3.0),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_OPEN,
+                    duration: jitter(rng, 1.5),
+                },
+                Waypoint {
+                    position: grasp,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.7),
+                },
+                Waypoint {
+                    position: pulled,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 2.5),
+                },
+                Waypoint {
+                    position: pulled,
+                    rotation: r,
+                    grip: GRIP_CLOSED,
+                    duration: jitter(rng, 0.5),
+                },
             ]
         }
     };
@@ -293,11 +478,20 @@ pub fn demonstrate(scene: &Scene, cfg: &ExpertConfig) -> Result<Demonstration, S
         let (poses, variant) = propose(scene, &mut rng, cfg.horizon)?;
         let outcome = execute_world(scene, &poses, &cfg.execute)?;
         if outcome.is_success() {
-            return Ok(Demonstration { motion: WorldMotion::new(poses), outcome, attempt, variant });
+            return Ok(Demonstration {
+                motion: WorldMotion::new(poses),
+                outcome,
+                attempt,
+                variant,
+            });
         }
         last = outcome.reason();
     }
-    Err(SimError::ExpertFailed { task: scene.task.code(), seed: scene.seed, reason: format!("{} attempts failed, last: {last}", cfg.attempts) })
+    Err(SimError::ExpertFailed {
+        task: scene.task.code(),
+        seed: scene.seed,
+        reason: format!("{} attempts failed, last: {last}", cfg.attempts),
+    })
 }
 
 #[cfg(test)]

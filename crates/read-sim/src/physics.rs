@@ -81,7 +81,11 @@ impl Simulation {
                 .collision_groups(groups(GROUP_STATIC, GROUP_DYNAMIC)),
             Some(table),
         );
-        obstacles.push(Obstacle { shape: table_shape, pose: to_parry_pose(&table_pose), object: None });
+        obstacles.push(Obstacle {
+            shape: table_shape,
+            pose: to_parry_pose(&table_pose),
+            object: None,
+        });
 
         let mut object_bodies = Vec::new();
         let mut prismatic_axes = Vec::new();
@@ -145,7 +149,10 @@ impl Simulation {
                                 .position(to_parry_pose(&(part.local * fix)))
                                 .mass(per_part as f32)
                                 .friction(0.5)
-                                .collision_groups(groups(GROUP_ARTICULATED, GROUP_DYNAMIC | GROUP_ARM)),
+                                .collision_groups(groups(
+                                    GROUP_ARTICULATED,
+                                    GROUP_DYNAMIC | GROUP_ARM,
+                                )),
                             Some(body),
                         );
                     }
@@ -190,18 +197,21 @@ impl Simulation {
                 _ => hand_parts.push(shape.clone()),
             }
         }
-        let hand_body = world
-            .insert_body(RigidBodyBuilder::kinematic_position_based().pose(to_parry_pose(&frames.hand)));
+        let hand_body = world.insert_body(
+            RigidBodyBuilder::kinematic_position_based().pose(to_parry_pose(&frames.hand)),
+        );
         let local = ArmGeometry::hand_local_poses(opening);
         let mut handles = Vec::new();
         for (shape, local) in hand_parts.into_iter().zip(local) {
-            handles.push(world.insert_collider(
-                ColliderBuilder::new(shape)
-                    .position(to_parry_pose(&local))
-                    .friction(1.0)
-                    .collision_groups(arm_groups),
-                Some(hand_body),
-            ));
+            handles.push(
+                world.insert_collider(
+                    ColliderBuilder::new(shape)
+                        .position(to_parry_pose(&local))
+                        .friction(1.0)
+                        .collision_groups(arm_groups),
+                    Some(hand_body),
+                ),
+            );
         }
         let finger_colliders = [handles[1], handles[2]];
 
@@ -302,9 +312,14 @@ impl Simulation {
                 if obstacle.object.is_none() && part.on_table() {
                     continue;
                 }
-                let hit = intersection_test(&arm_pose, shape.as_ref(), &obstacle.pose, obstacle.shape.as_ref())
-                    .map(|r| r.intersecting)
-                    .unwrap_or(false);
+                let hit = intersection_test(
+                    &arm_pose,
+                    shape.as_ref(),
+                    &obstacle.pose,
+                    obstacle.shape.as_ref(),
+                )
+                .map(|r| r.intersecting)
+                .unwrap_or(false);
                 if hit {
                     let name = match obstacle.object {
                         None => "table".to_string(),
@@ -322,10 +337,9 @@ impl Simulation {
         let object_poses: Vec<_> = (0..self.names.len()).map(|i| self.object_pose(i)).collect();
         let joint_travel = (0..self.names.len())
             .map(|i| match self.prismatic_axes[i] {
-                Some(axis) => {
-                    (object_poses[i].translation.vector - self.start_poses[i].translation.vector)
-                        .dot(&axis)
-                }
+                Some(axis) => (object_poses[i].translation.vector
+                    - self.start_poses[i].translation.vector)
+                    .dot(&axis),
                 None => 0.0,
             })
             .collect();

@@ -13,7 +13,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::SimError;
 use crate::robot::{GRIPPER_MAX_OPENING, Panda, arm_shapes};
-use crate::scene::{Scene, Shape, TABLE_CENTRE, TABLE_COLOUR, TABLE_HALF_EXTENTS, to_parry_pose, world_parts};
+use crate::scene::{
+    Scene, Shape, TABLE_CENTRE, TABLE_COLOUR, TABLE_HALF_EXTENTS, to_parry_pose, world_parts,
+};
 
 /// Colour of the arm's links and hand.
 pub const ARM_COLOUR: [f32; 3] = [0.9, 0.9, 0.92];
@@ -40,7 +42,7 @@ impl RenderConfig {
             light_direction: [0.4, 0.3, 1.0],
             ambient: 0.3,
             background: [0.08, 0.09, 0.12],
-            far_depth: 4.0,
+            far_depth: 3.0,
         }
     }
 }
@@ -88,7 +90,11 @@ impl RayScene {
         let mut items = Vec::new();
         let table = Shape::Cuboid { half_extents: TABLE_HALF_EXTENTS };
         let (table_shape, _) = table.to_parry();
-        items.push((table_shape, Isometry3::translation(TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_CENTRE[2]), TABLE_COLOUR));
+        items.push((
+            table_shape,
+            Isometry3::translation(TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_CENTRE[2]),
+            TABLE_COLOUR,
+        ));
         for object in &scene.objects {
             items.extend(world_parts(&object.pose, &object.parts));
         }
@@ -105,7 +111,12 @@ impl RayScene {
 
     /// The first hit of a world ray: (distance along the unit direction, shape index, unit
     /// world normal).
-    pub fn cast(&self, origin: Vec3, direction: Vec3, max_distance: f32) -> Option<(f32, usize, Vec3)> {
+    pub fn cast(
+        &self,
+        origin: Vec3,
+        direction: Vec3,
+        max_distance: f32,
+    ) -> Option<(f32, usize, Vec3)> {
         let ray = Ray::new(origin, direction);
         let (leaf, _) = self.bvh.cast_ray(&ray, max_distance, |leaf, best| {
             let (shape, pose, _) = &self.shapes[leaf as usize];
@@ -161,7 +172,7 @@ impl RayScene {
             rgb.extend(r);
             depth.extend(d);
         }
-        Observation { width, height, rgb, depth, camera: camera.clone() }
+        Observation { width, height, rgb, depth, camera: *camera }
     }
 }
 
@@ -174,7 +185,11 @@ pub fn render_scene(scene: &Scene, cfg: &RenderConfig) -> Observation {
 ///
 /// # Errors
 /// A zero resolution.
-pub fn render_scene_at(scene: &Scene, resolution: u32, cfg: &RenderConfig) -> Result<Observation, SimError> {
+pub fn render_scene_at(
+    scene: &Scene,
+    resolution: u32,
+    cfg: &RenderConfig,
+) -> Result<Observation, SimError> {
     let camera = crate::scene::front_camera(resolution)?;
     Ok(RayScene::from_scene(scene).render(&camera, cfg))
 }
@@ -186,13 +201,25 @@ mod tests {
     use nalgebra::Point3;
 
     fn sphere_scene() -> RayScene {
-        RayScene::new(vec![(SharedShape::ball(0.1), Isometry3::translation(0.0, 0.0, 0.0), [1.0, 0.0, 0.0])])
+        RayScene::new(vec![(
+            SharedShape::ball(0.1),
+            Isometry3::translation(0.0, 0.0, 0.0),
+            [1.0, 0.0, 0.0],
+        )])
     }
 
     #[test]
     fn depth_is_camera_z_of_the_hit() {
         // A camera 1 m from a sphere of radius 0.1 along world +x.
-        let cam = Camera::look_at(Point3::new(1.0, 0.0, 0.0), Point3::origin(), Vector3::z(), 40.0, 33, 33).unwrap();
+        let cam = Camera::look_at(
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::origin(),
+            Vector3::z(),
+            40.0,
+            33,
+            33,
+        )
+        .unwrap();
         let obs = sphere_scene().render(&cam, &RenderConfig::standard());
         let centre = (16 * 33 + 16) as usize;
         assert_relative_eq!(obs.depth[centre], 0.9, epsilon = 1e-5);
@@ -204,7 +231,8 @@ mod tests {
             let z = obs.depth[idx] as f64;
             assert!(z < 1.0);
             let (col, row) = ((idx % 33) as f64, (idx / 33) as f64);
-            let p = cam.unproject(cam.intrinsics.pixel_to_u(col), cam.intrinsics.pixel_to_v(row), z);
+            let p =
+                cam.unproject(cam.intrinsics.pixel_to_u(col), cam.intrinsics.pixel_to_v(row), z);
             assert_relative_eq!(p.coords.norm(), 0.1, epsilon = 1e-4);
         }
     }
@@ -212,7 +240,15 @@ mod tests {
     #[test]
     fn lambert_shading_follows_the_light() {
         let cfg = RenderConfig { light_direction: [1.0, 0.0, 0.0], ..RenderConfig::standard() };
-        let cam = Camera::look_at(Point3::new(1.0, 0.0, 0.0), Point3::origin(), Vector3::z(), 40.0, 33, 33).unwrap();
+        let cam = Camera::look_at(
+            Point3::new(1.0, 0.0, 0.0),
+            Point3::origin(),
+            Vector3::z(),
+            40.0,
+            33,
+            33,
+        )
+        .unwrap();
         let obs = sphere_scene().render(&cam, &cfg);
         let centre = (16 * 33 + 16) as usize;
         // Facing the light: full albedo; towards the rim: darker.

@@ -23,7 +23,8 @@ pub const DH_A: Joints = [0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088];
 /// Modified-DH `d_i` (metres) of joints 1..7.
 pub const DH_D: Joints = [0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0];
 /// Modified-DH `alpha_{i-1}` (radians) of joints 1..7.
-pub const DH_ALPHA: Joints = [0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2];
+pub const DH_ALPHA: Joints =
+    [0.0, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2, -FRAC_PI_2, FRAC_PI_2, FRAC_PI_2];
 /// Distance from joint 7's frame to the flange along its z axis (metres).
 pub const FLANGE_D: f64 = 0.107;
 /// Distance from the flange to the TCP along the hand's z axis (metres).
@@ -375,7 +376,8 @@ impl Panda {
             // Jacobian and the step is solved again with the rest (an active set).
             let mut dq = nalgebra::DVector::zeros(DOF);
             for _ in 0..3 {
-                let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
+                let jjt: Matrix6<f64> =
+                    &j * j.transpose() + Matrix6::identity() * damping * damping;
                 let Some(inv) = jjt.try_inverse() else { break };
                 dq = j.transpose() * (inv * e);
                 let mut pinned = false;
@@ -395,7 +397,8 @@ impl Panda {
             // redundant degree of freedom towards the middle of the joint ranges, away from
             // the limits where the arm would otherwise get stuck.
             if cfg.posture_gain > 0.0 {
-                let jjt: Matrix6<f64> = &j * j.transpose() + Matrix6::identity() * damping * damping;
+                let jjt: Matrix6<f64> =
+                    &j * j.transpose() + Matrix6::identity() * damping * damping;
                 if let Some(inv) = jjt.try_inverse() {
                     let mut g = nalgebra::DVector::zeros(DOF);
                     for i in 0..DOF {
@@ -494,7 +497,10 @@ impl ArmGeometry {
         shapes.push((ArmPart::Hand, SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32)));
         let f = FINGER_HALF_EXTENTS;
         for i in 0..2 {
-            shapes.push((ArmPart::Finger(i), SharedShape::cuboid(f[0] as f32, f[1] as f32, f[2] as f32)));
+            shapes.push((
+                ArmPart::Finger(i),
+                SharedShape::cuboid(f[0] as f32, f[1] as f32, f[2] as f32),
+            ));
         }
         ArmGeometry { shapes }
     }
@@ -580,10 +586,18 @@ mod tests {
         // x = -0.316 s + 0.0825 s + 0.384 + 0.088 and z = 0.333 + 0.316 s + 0.0825 s + 0.0825
         // - 0.2104 with s = sin(pi/4).
         let s = FRAC_PI_4.sin();
-        assert_relative_eq!(t.translation.x, -0.316 * s + 0.0825 * s + 0.384 + 0.088, epsilon = 1e-12);
+        assert_relative_eq!(
+            t.translation.x,
+            -0.316 * s + 0.0825 * s + 0.384 + 0.088,
+            epsilon = 1e-12
+        );
         assert_relative_eq!(t.translation.x, 0.30689, epsilon = 1e-4);
         assert_relative_eq!(t.translation.y, 0.0, epsilon = 1e-9);
-        assert_relative_eq!(t.translation.z, 0.333 + 0.316 * s + 0.0825 * s + 0.0825 - 0.2104, epsilon = 1e-12);
+        assert_relative_eq!(
+            t.translation.z,
+            0.333 + 0.316 * s + 0.0825 * s + 0.0825 - 0.2104,
+            epsilon = 1e-12
+        );
         assert_relative_eq!(t.translation.z, 0.48689, epsilon = 1e-4);
         let r = t.rotation.to_rotation_matrix();
         let down = r * Vector3::z();
@@ -598,7 +612,11 @@ mod tests {
         // Straight up: z = 0.333 + 0.316 + 0.384 - 0.107 - 0.1034 (the last link points
         // down from the 0.088 offset at the top).
         assert_relative_eq!(t.translation.x, 0.088, epsilon = 1e-12);
-        assert_relative_eq!(t.translation.z, 0.333 + 0.316 + 0.384 - 0.107 - 0.1034, epsilon = 1e-12);
+        assert_relative_eq!(
+            t.translation.z,
+            0.333 + 0.316 + 0.384 - 0.107 - 0.1034,
+            epsilon = 1e-12
+        );
     }
 
     #[test]
@@ -622,7 +640,8 @@ mod tests {
         let mut q = READY;
         q[0] = 0.7;
         let b = Panda.tcp(&q);
-        let expected = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7) * a.translation.vector;
+        let expected =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.7) * a.translation.vector;
         assert!((b.translation.vector - expected).norm() < 1e-12);
     }
 
@@ -689,7 +708,8 @@ mod tests {
         // Top-down poses over the table, from the ready posture (no hint).
         let cfg = IkConfig::standard();
         let down = READY_ROTATION();
-        for &(x, y, z) in &[(0.5, 0.0, 0.1), (0.4, 0.25, 0.05), (0.6, -0.2, 0.3), (0.35, -0.3, 0.2)] {
+        for &(x, y, z) in &[(0.5, 0.0, 0.1), (0.4, 0.25, 0.05), (0.6, -0.2, 0.3), (0.35, -0.3, 0.2)]
+        {
             let target = Isometry3::from_parts(Translation3::new(x, y, z), down);
             let sol = Panda.inverse(&target, &READY, &cfg);
             assert!(sol.within(1e-3, 0.5f64.to_radians()), "({x},{y},{z}): {sol:?}");

@@ -39,16 +39,18 @@ impl Shape {
     /// our z-axis convention.
     pub fn to_parry(&self) -> (SharedShape, Isometry3<f64>) {
         match *self {
-            Shape::Cuboid { half_extents: h } => (
-                SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32),
-                Isometry3::identity(),
-            ),
+            Shape::Cuboid { half_extents: h } => {
+                (SharedShape::cuboid(h[0] as f32, h[1] as f32, h[2] as f32), Isometry3::identity())
+            }
             Shape::Sphere { radius } => (SharedShape::ball(radius as f32), Isometry3::identity()),
             Shape::Cylinder { half_height, radius } => (
                 SharedShape::cylinder(half_height as f32, radius as f32),
                 Isometry3::from_parts(
                     Translation3::identity(),
-                    UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
+                    UnitQuaternion::from_axis_angle(
+                        &Vector3::x_axis(),
+                        std::f64::consts::FRAC_PI_2,
+                    ),
                 ),
             ),
         }
@@ -227,9 +229,9 @@ impl Scene {
 /// The camera position of the "front" camera: opposite the robot and above it.
 pub const FRONT_CAMERA_EYE: [f64; 3] = [1.5, 0.0, 0.9];
 /// The point the front camera looks at.
-pub const FRONT_CAMERA_TARGET: [f64; 3] = [0.35, 0.0, 0.22];
+pub const FRONT_CAMERA_TARGET: [f64; 3] = [0.35, 0.0, 0.3];
 /// Vertical field of view of the front camera (degrees).
-pub const FRONT_CAMERA_FOV_DEG: f64 = 45.0;
+pub const FRONT_CAMERA_FOV_DEG: f64 = 50.0;
 
 /// The fixed "front" camera at a square resolution.
 ///

@@ -183,13 +183,8 @@ pub mod colours {
     /// The target red.
     pub const RED: [f32; 3] = [0.85, 0.08, 0.08];
     /// Distractor / secondary colours (none of them red).
-    pub const OTHERS: [[f32; 3]; 5] = [
-        [0.1, 0.65, 0.15],
-        [0.1, 0.25, 0.85],
-        [0.9, 0.8, 0.1],
-        [0.6, 0.15, 0.7],
-        [0.1, 0.7, 0.75],
-    ];
+    pub const OTHERS: [[f32; 3]; 5] =
+        [[0.1, 0.65, 0.15], [0.1, 0.25, 0.85], [0.9, 0.8, 0.1], [0.6, 0.15, 0.7], [0.1, 0.7, 0.75]];
     /// Blue (the other cup).
     pub const BLUE: [f32; 3] = [0.1, 0.25, 0.85];
     /// Grey of static furniture.
@@ -342,7 +337,10 @@ fn sample_put_in_bin(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
     let turn = rng.random_range(-0.5..0.5);
     let cube = SceneObject {
         name: "cube".into(),
-        pose: Isometry3::from_parts(Translation3::new(cube_xy[0], cube_xy[1], CUBE_HALF), yaw(turn)),
+        pose: Isometry3::from_parts(
+            Translation3::new(cube_xy[0], cube_xy[1], CUBE_HALF),
+            yaw(turn),
+        ),
         parts: single(Shape::Cuboid { half_extents: [CUBE_HALF; 3] }, colours::RED),
         dynamics: Dynamics::Dynamic { mass: 0.1, friction: 0.8 },
         grasp: Some(GraspRegion {
@@ -559,7 +557,8 @@ mod tests {
         assert!(TaskGoal::Lift { object: 0, height: 0.1 }.is_met(&state));
         state.joint_travel[0] = 0.009;
         assert!(TaskGoal::Displace { object: 0, distance: 0.008 }.is_met(&state));
-        let region = TaskGoal::InRegion { object: 0, centre: [0.5, 0.0, 0.15], half_extents: [0.05; 3] };
+        let region =
+            TaskGoal::InRegion { object: 0, centre: [0.5, 0.0, 0.15], half_extents: [0.05; 3] };
         assert!(region.is_met(&state));
         state.grasped = Some(0);
         assert!(!region.is_met(&state));
