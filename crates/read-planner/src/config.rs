@@ -1,0 +1,379 @@
+//! Method, planner and training configuration: serde structs with named presets, validated
+//! with errors that name the field.
+
+use std::fmt;
+use std::str::FromStr;
+
+use read_nets::{LatentReverseConfig, MotionVaeConfig, Preset, ReverseNetConfig, Validate};
+use read_retrieval::{HnswConfig, Insertion, RetrieverConfig};
+use read_sde::{IrSde, IrSdeConfig, TimeGrid};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{PlannerError, Result, invalid};
+
+/// Which of the paper's three diffusion variants (ALGORITHMS.md section 8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum Method {
+    /// Forward process in the motion VAE's latent space, reverse in task space (the paper's method).
+    #[serde(rename = "read")]
+    Read,
+    /// Forward and reverse both in task space.
+    #[serde(rename = "read-o")]
+    ReadO,
+    /// Forward and reverse both in latent space (no spatially aligned image features).
+    #[serde(rename = "read-l")]
+    ReadL,
+}
+
+impl Method {
+    /// All methods, in the paper's table order.
+    pub const ALL: [Method; 3] = [Method::Read, Method::ReadO, Method::ReadL];
+
+    /// The name used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Read => "read",
+            Method::ReadO => "read-o",
+            Method::ReadL => "read-l",
+        }
+    }
+
+    /// Whether the method needs the motion VAE (READ and READ-L do; READ-O does not).
+    pub fn uses_vae(self) -> bool {
+        !matches!(self, Method::ReadO)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Method {
+    type Err = PlannerError;
+    fn from_str(s: &str) -> Result<Self> {
+        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
+            invalid("method", format!("unknown method `{s}` (read, read-o, read-l)"))
+        })
+    }
+}
+
+/// How READ-O walks back from t = 1 (the paper's Table 2c compares the two).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ReverseSolver {
+    /// Euler-Maruyama on the reverse-time SDE, with the score implied by the predicted
+    /// clean motion (`IrSde::score_from_clean`). READ-O's default.
+    EulerMaruyama,
+    /// Predict the clean motion, re-noise it with the forward marginal to the next time,
+    /// repeat (Alg. 1's loop; "w/ CD" in Table 2c).
+    ColdDiffusion,
+}
+
+/// Retrieval settings: the two-stage retriever and when to build an HNSW index.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RetrievalSettings {
+    /// Shortlist size and re-rank batching.
+    pub retriever: RetrieverConfig,
+    /// Databases with at least this many entries shortlist through an HNSW index;
+    /// smaller ones use exact search (recall 1, and fast at that size).
+    pub hnsw_above: usize,
+    /// HNSW parameters (insertion is sequential so that plans are reproducible).
+    pub hnsw: HnswConfig,
+}
+
+impl Default for RetrievalSettings {
+    fn default() -> Self {
+        RetrievalSettings {
+            retriever: RetrieverConfig::small(),
+            hnsw_above: 4096,
+            hnsw: HnswConfig { insertion: Insertion::Sequential, ..HnswConfig::small() },
+        }
+    }
+}
+
+/// Everything a trained planner needs at inference, and the schedule it was trained with.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlannerConfig {
+    /// READ, READ-O or READ-L.
+    pub method: Method,
+    /// Network sizes (image size and horizon are taken from the training data).
+    pub preset: Preset,
+    /// The IR-SDE: paper defaults theta 0.01 -> 2.0, lambda 0.5.
+    pub sde: IrSdeConfig,
+    /// Reverse-network calls per plan, N. 0 returns the retrieved motion (Table 2b).
+    ///
+    /// Default 10: Table 3 of the paper gives 87.1 / 88.0 / 88.8 % (Avg12) for N = 1 / 10
+    /// / 100, so 10 keeps nearly all of the benefit at a tenth of the paper's cost, which
+    /// matters on a CPU; set 1 for the fastest plans or 100 for the paper's setting.
+    pub inference_steps: usize,
+    /// Layout of the N steps between t = 1 and the end (the authors' `linspace(1, 1e-3, N+1)`).
+    pub time_grid: TimeGrid,
+    /// K: training pairs each motion with one of its K nearest other motions.
+    pub neighbours: usize,
+    /// READ-O's reverse loop (READ always uses the cold-diffusion loop of Alg. 1, READ-L
+    /// always Euler-Maruyama in latent space).
+    pub solver: ReverseSolver,
+    /// Retrieval at inference.
+    pub retrieval: RetrievalSettings,
+    /// Seed of the inference noise (each plan draws from (seed, plan counter)).
+    pub seed: u64,
+}
+
+impl PlannerConfig {
+    /// The defaults for `method` at `preset`: the paper's SDE and K = 3, N = 10.
+    pub fn new(method: Method, preset: Preset) -> Self {
+        PlannerConfig {
+            method,
+            preset,
+            sde: IrSdeConfig::paper(),
+            inference_steps: 10,
+            time_grid: TimeGrid::authors(),
+            neighbours: 3,
+            solver: ReverseSolver::EulerMaruyama,
+            retrieval: RetrievalSettings::default(),
+            seed: 0,
+        }
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        self.sde.validate()?;
+        if self.neighbours == 0 {
+            return Err(invalid("neighbours", "K must be at least 1"));
+        }
+        if self.inference_steps > 0 {
+            self.time_grid.times(self.inference_steps)?;
+        }
+        self.retrieval.retriever.validate()?;
+        self.retrieval.hnsw.validate()?;
+        Ok(())
+    }
+
+    /// The validated IR-SDE.
+    pub fn irsde(&self) -> Result<IrSde> {
+        Ok(IrSde::new(self.sde)?)
+    }
+}
+
+/// The step learning-rate schedule of the authors' code: `lr * gamma^(step / step_size)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepLr {
+    /// Steps between decays.
+    pub step_size: u64,
+    /// Factor per decay.
+    pub gamma: f64,
+}
+
+impl StepLr {
+    /// The learning rate at `step` (0-based) for base rate `base`.
+    pub fn rate(&self, base: f64, step: u64) -> f64 {
+        let decays = i32::try_from(step / self.step_size).unwrap_or(i32::MAX);
+        base * self.gamma.powi(decays)
+    }
+}
+
+/// Training hyper-parameters (ALGORITHMS.md sections 2 and 5).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Motion-VAE pretraining steps (ignored by READ-O, which has no VAE).
+    pub vae_steps: u64,
+    /// Reverse-network steps.
+    pub steps: u64,
+    /// Episodes per step.
+    pub batch_size: usize,
+    /// Adam's base learning rate.
+    pub learning_rate: f64,
+    /// Learning-rate decay.
+    pub schedule: StepLr,
+    /// Seed of the initial weights and of every step's randomness.
+    pub seed: u64,
+    /// Steps between checkpoints (0: only at the end of each phase).
+    pub checkpoint_every: u64,
+}
+
+impl TrainConfig {
+    /// Named sizes: `tiny` trains in well under a second, `small` is a CPU run, `paper`
+    /// is the authors' schedule (50k steps, batch 64).
+    pub fn preset(preset: Preset) -> Self {
+        let (vae_steps, steps, batch_size, checkpoint_every) = match preset {
+            Preset::Tiny => (20, 20, 4, 10),
+            Preset::Small => (2_000, 5_000, 16, 500),
+            Preset::Paper => (50_000, 50_000, 64, 5_000),
+        };
+        TrainConfig {
+            vae_steps,
+            steps,
+            batch_size,
+            learning_rate: 1e-4,
+            schedule: StepLr { step_size: 5_000, gamma: 0.99 },
+            seed: 0,
+            checkpoint_every,
+        }
+    }
+
+    /// Checks every field, naming the first bad one.
+    pub fn validate(&self) -> Result<()> {
+        if self.batch_size == 0 {
+            return Err(invalid("train.batch_size", "must be at least 1"));
+        }
+        if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
+            return Err(invalid(
+                "train.learning_rate",
+                format!("must be finite and positive, got {}", self.learning_rate),
+            ));
+        }
+        if self.schedule.step_size == 0 {
+            return Err(invalid("train.schedule.step_size", "must be at least 1"));
+        }
+        if !(self.schedule.gamma.is_finite()
+            && self.schedule.gamma > 0.0
+            && self.schedule.gamma <= 1.0)
+        {
+            return Err(invalid(
+                "train.schedule.gamma",
+                format!("must be in (0, 1], got {}", self.schedule.gamma),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The three network configurations of a model, sized by a preset and fitted to the data's
+/// image size and horizon.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkConfigs {
+    /// The motion VAE (READ, READ-L).
+    pub vae: MotionVaeConfig,
+    /// The task-space reverse network (READ, READ-O).
+    pub reverse: ReverseNetConfig,
+    /// The latent reverse network (READ-L).
+    pub latent: LatentReverseConfig,
+}
+
+impl NetworkConfigs {
+    /// The preset's networks for images of `image_size` (`[H, W]`) and motions of
+    /// `horizon` poses; fails when the preset's encoder cannot take that image size.
+    pub fn fitted(preset: Preset, image_size: [usize; 2], horizon: usize) -> Result<Self> {
+        let mut vae = MotionVaeConfig::preset(preset);
+        vae.horizon = horizon;
+        let mut reverse = ReverseNetConfig::preset(preset);
+        reverse.horizon = horizon;
+        reverse.image.image_size = image_size;
+        let mut latent = LatentReverseConfig::preset(preset);
+        latent.image.image_size = image_size;
+        latent.latent_dim = vae.latent_dim;
+        let configs = NetworkConfigs { vae, reverse, latent };
+        configs.validate()?;
+        Ok(configs)
+    }
+
+    /// Validates all three networks and their agreement.
+    pub fn validate(&self) -> Result<()> {
+        self.vae.validate()?;
+        self.reverse.validate()?;
+        self.latent.validate()?;
+        if self.vae.horizon != self.reverse.horizon {
+            return Err(invalid(
+                "networks.reverse.horizon",
+                format!("{} differs from the VAE's {}", self.reverse.horizon, self.vae.horizon),
+            ));
+        }
+        if self.latent.latent_dim != self.vae.latent_dim {
+            return Err(invalid(
+                "networks.latent.latent_dim",
+                format!(
+                    "{} differs from the VAE's {}",
+                    self.latent.latent_dim, self.vae.latent_dim
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Image `[H, W]` the networks take.
+    pub fn image_size(&self) -> [usize; 2] {
+        self.reverse.image.image_size
+    }
+
+    /// Poses per motion.
+    pub fn horizon(&self) -> usize {
+        self.reverse.horizon
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_names_round_trip_through_serde_and_from_str() {
+        for m in Method::ALL {
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("\"{}\"", m.name()));
+            assert_eq!(serde_json::from_str::<Method>(&json).unwrap(), m);
+            assert_eq!(m.name().parse::<Method>().unwrap(), m);
+        }
+        assert!("read_o".parse::<Method>().is_err());
+        assert_eq!(
+            serde_json::to_string(&ReverseSolver::ColdDiffusion).unwrap(),
+            "\"cold-diffusion\""
+        );
+    }
+
+    #[test]
+    fn defaults_are_the_papers_values() {
+        let c = PlannerConfig::new(Method::Read, Preset::Small);
+        c.validate().unwrap();
+        assert_eq!((c.sde.theta0, c.sde.theta1, c.sde.lambda), (0.01, 2.0, 0.5));
+        assert_eq!(c.neighbours, 3);
+        let t = TrainConfig::preset(Preset::Paper);
+        assert_eq!((t.learning_rate, t.schedule.step_size, t.schedule.gamma), (1e-4, 5000, 0.99));
+        assert_eq!((t.steps, t.batch_size), (50_000, 64));
+    }
+
+    #[test]
+    fn validation_names_the_field() {
+        let mut c = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+        c.neighbours = 0;
+        assert!(c.validate().unwrap_err().to_string().contains("neighbours"));
+        let mut c = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+        c.sde.lambda = -1.0;
+        assert!(c.validate().unwrap_err().to_string().contains("lambda"));
+        let mut t = TrainConfig::preset(Preset::Tiny);
+        t.batch_size = 0;
+        assert!(t.validate().unwrap_err().to_string().contains("train.batch_size"));
+        let mut t = TrainConfig::preset(Preset::Tiny);
+        t.schedule.gamma = 1.5;
+        assert!(t.validate().unwrap_err().to_string().contains("gamma"));
+        let e = NetworkConfigs::fitted(Preset::Tiny, [18, 16], 8).unwrap_err().to_string();
+        assert!(e.contains("image_size[0]"), "{e}");
+    }
+
+    #[test]
+    fn step_lr_decays_every_step_size_steps() {
+        let s = StepLr { step_size: 5000, gamma: 0.5 };
+        assert_eq!(s.rate(1.0, 0), 1.0);
+        assert_eq!(s.rate(1.0, 4999), 1.0);
+        assert_eq!(s.rate(1.0, 5000), 0.5);
+        assert_eq!(s.rate(2.0, 10_001), 0.5);
+    }
+
+    #[test]
+    fn configs_round_trip_through_json() {
+        let c = PlannerConfig::new(Method::ReadL, Preset::Paper);
+        let back: PlannerConfig =
+            serde_json::from_str(&serde_json::to_string(&c).unwrap()).unwrap();
+        assert_eq!(back, c);
+        let n = NetworkConfigs::fitted(Preset::Tiny, [16, 16], 8).unwrap();
+        let back: NetworkConfigs =
+            serde_json::from_str(&serde_json::to_string(&n).unwrap()).unwrap();
+        assert_eq!(back, n);
+    }
+}

@@ -1,0 +1,93 @@
+//! # read-planner: READ, READ-O and READ-L behind one `Planner` trait
+//!
+//! READ (Retrieval-Enhanced Asymmetric Diffusion, CVPR 2024) plans a robot motion from one
+//! RGB-D image in two moves. First it *retrieves* the demonstration whose scene looks most
+//! like the current one, comparing the trained image encoder's features along each
+//! demonstration's own gripper path. Then it *refines* that motion with a diffusion model
+//! whose forward process does not end in Gaussian noise but at the retrieved motion: an
+//! IR-SDE carries a clean motion towards the retrieved one, and a reverse network learns to
+//! walk back, conditioned on the image. The asymmetry is the point: the forward process runs
+//! in the latent space of a motion VAE, where interpolating between two motions gives a
+//! plausible motion, while the reverse network works in task space, where every pose can
+//! look up the image features under it (spatially aligned temporal encoding).
+//!
+//! This crate is where the networks (`read-nets`), the SDE (`read-sde`), retrieval
+//! (`read-retrieval`), the data (`read-dataset`) and the motion types (`read-motion`) meet:
+//!
+//! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`) and
+//!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field.
+//! - [`marginal`], [`read_forward`], [`latent_forward`]: the forward processes as batched
+//!   candle ops whose coefficients come from [`read_sde::IrSde`].
+//! - [`Trainer`]: motion-VAE pretraining, then Alg. 2 (READ, READ-O) or the latent objective
+//!   (READ-L), with a hand-written [`Adam`] whose moments go into atomic checkpoints, and
+//!   per-step randomness derived from `(seed, step)`, so a resumed run ends with exactly the
+//!   weights of an uninterrupted one.
+//! - [`RetrievalDatabase`]: trajectory-aligned features and global embeddings of every
+//!   demonstration; image retrieval (exact or HNSW shortlist, then re-rank), and the
+//!   motion-space "Cheat" and i-th-NN retrievals of the paper's ablations.
+//! - [`Planner`] and [`DiffusionPlanner`]: Alg. 1 for READ, Euler-Maruyama (or the
+//!   cold-diffusion loop) in task space for READ-O, Euler-Maruyama in latent space for
+//!   READ-L. Image features are computed once per plan and reused by retrieval and all N
+//!   steps; N = 0 is retrieval alone.
+//! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
+//!   checked on load (missing files, versions, shapes).
+//!
+//! Images are channels-last `[H, W, 4]` throughout (RGB and depth in [0, 1]); the
+//! dataset's channels-first network input is transposed by [`channels_last`].
+//! Everything runs on candle's CPU backend.
+//!
+//! ## Example
+//!
+//! Train READ on a synthetic reaching task for a few steps and plan:
+//!
+//! ```
+//! use read_nets::Preset;
+//! use read_planner::{
+//!     DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
+//!     TrainConfig, synthetic, train,
+//! };
+//!
+//! # fn main() -> Result<(), read_planner::PlannerError> {
+//! let set = synthetic::reaching_set(8, [16, 16], 8, 1)?;
+//! let config = PlannerConfig { inference_steps: 3, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+//! let schedule = TrainConfig { vae_steps: 3, steps: 3, ..TrainConfig::preset(Preset::Tiny) };
+//! let model = train(&set, &config, &schedule, None, Progress::Hidden)?;
+//! let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)?;
+//! let planner = DiffusionPlanner::new(model, database)?;
+//!
+//! let observation = Observation::new(set.image(2).to_vec(), set.image_size())?;
+//! let plan = planner.plan(&observation)?;
+//! // A training image retrieves its own demonstration, which is then refined.
+//! assert_eq!(plan.retrieved.index, 2);
+//! assert_eq!(plan.motion.len(), 8);
+//! # Ok(())
+//! # }
+//! ```
+#![deny(missing_docs)]
+
+mod adam;
+mod config;
+mod data;
+mod database;
+mod error;
+mod features;
+mod forward;
+mod model;
+mod model_dir;
+mod planner;
+pub mod synthetic;
+mod train;
+
+pub use adam::Adam;
+pub use config::{
+    Method, NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, StepLr, TrainConfig,
+};
+pub use data::{IMAGE_CHANNELS, TrainingSet, channels_last, episode_image};
+pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};
+pub use error::{PlannerError, Result};
+pub use features::ImageFeatures;
+pub use forward::{latent_forward, marginal, marginal_coefficients, read_forward};
+pub use model::{Model, Weights};
+pub use model_dir::{CONFIG_FILE, DATABASE_FILE, MODEL_FORMAT_VERSION, ModelDir, ModelManifest};
+pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
+pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};

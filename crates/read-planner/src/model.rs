@@ -1,0 +1,191 @@
+//! A trained model in memory: its configs and the networks of its method.
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use candle_nn::VarMap;
+use read_nets::{LatentReverseNet, MotionVae, ReverseNet, Trainable};
+
+use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
+use crate::error::{PlannerError, Result};
+use crate::train::Phase;
+
+/// The networks of one method, each with the variables that own its weights.
+pub enum Weights {
+    /// READ: the motion VAE (frozen after pretraining) and the task-space reverse network.
+    Read {
+        /// Enc^M / Dec^M.
+        vae: Trainable<MotionVae>,
+        /// Reverse(I, M(t), t).
+        reverse: Trainable<ReverseNet>,
+    },
+    /// READ-O: the task-space reverse network alone.
+    ReadO {
+        /// Reverse(I, M(t), t).
+        reverse: Trainable<ReverseNet>,
+    },
+    /// READ-L: the motion VAE and the latent reverse network.
+    ReadL {
+        /// Enc^M / Dec^M.
+        vae: Trainable<MotionVae>,
+        /// The latent denoiser.
+        latent: Trainable<LatentReverseNet>,
+    },
+}
+
+impl std::fmt::Debug for Weights {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Weights::{}", self.method())
+    }
+}
+
+fn tensors_of(varmap: &VarMap, prefix: &str) -> Result<Vec<(String, Tensor)>> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+    let mut out: Vec<(String, Tensor)> =
+        data.iter().map(|(k, v)| (format!("{prefix}.{k}"), v.as_tensor().clone())).collect();
+    out.sort_by(|a, b| a.0.cmp(&b.0));
+    Ok(out)
+}
+
+fn load_into(
+    varmap: &VarMap,
+    prefix: &str,
+    tensors: &HashMap<String, Tensor>,
+    path: &Path,
+) -> Result<()> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+    for (name, var) in data.iter() {
+        let key = format!("{prefix}.{name}");
+        let t = tensors.get(&key).ok_or_else(|| PlannerError::Inconsistent {
+            path: path.to_path_buf(),
+            reason: format!("missing tensor `{key}`"),
+        })?;
+        if t.dims() != var.dims() {
+            return Err(PlannerError::ShapeMismatch {
+                path: path.to_path_buf(),
+                name: key,
+                expected: var.dims().to_vec(),
+                found: t.dims().to_vec(),
+            });
+        }
+        var.set(t)?;
+    }
+    Ok(())
+}
+
+impl Weights {
+    /// Freshly initialised networks for `method`: the VAE from `seed`, the denoiser from
+    /// `seed + 1`.
+    pub fn initial(
+        method: Method,
+        networks: &NetworkConfigs,
+        device: &Device,
+        seed: u64,
+    ) -> Result<Self> {
+        let denoiser_seed = seed.wrapping_add(1);
+        Ok(match method {
+            Method::Read => Weights::Read {
+                vae: Trainable::new(&networks.vae, device, seed)?,
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
+            Method::ReadO => Weights::ReadO {
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
+            Method::ReadL => Weights::ReadL {
+                vae: Trainable::new(&networks.vae, device, seed)?,
+                latent: Trainable::new(&networks.latent, device, denoiser_seed)?,
+            },
+        })
+    }
+
+    /// The method these networks belong to.
+    pub fn method(&self) -> Method {
+        match self {
+            Weights::Read { .. } => Method::Read,
+            Weights::ReadO { .. } => Method::ReadO,
+            Weights::ReadL { .. } => Method::ReadL,
+        }
+    }
+
+    /// The motion VAE, if the method has one.
+    pub fn vae(&self) -> Option<&MotionVae> {
+        match self {
+            Weights::Read { vae, .. } | Weights::ReadL { vae, .. } => Some(&vae.network),
+            Weights::ReadO { .. } => None,
+        }
+    }
+
+    /// The task-space reverse network (READ, READ-O).
+    pub fn reverse(&self) -> Option<&ReverseNet> {
+        match self {
+            Weights::Read { reverse, .. } | Weights::ReadO { reverse } => Some(&reverse.network),
+            Weights::ReadL { .. } => None,
+        }
+    }
+
+    /// The latent reverse network (READ-L).
+    pub fn latent(&self) -> Option<&LatentReverseNet> {
+        match self {
+            Weights::ReadL { latent, .. } => Some(&latent.network),
+            _ => None,
+        }
+    }
+
+    /// The variables trained in `phase`.
+    pub(crate) fn varmap(&self, phase: Phase) -> Result<&VarMap> {
+        match (self, phase) {
+            (Weights::Read { vae, .. } | Weights::ReadL { vae, .. }, Phase::Vae) => Ok(&vae.varmap),
+            (Weights::Read { reverse, .. } | Weights::ReadO { reverse }, Phase::Denoiser) => {
+                Ok(&reverse.varmap)
+            }
+            (Weights::ReadL { latent, .. }, Phase::Denoiser) => Ok(&latent.varmap),
+            (Weights::ReadO { .. }, Phase::Vae) => {
+                Err(PlannerError::InvalidData("READ-O has no VAE to pretrain".into()))
+            }
+        }
+    }
+
+    /// Every weight, named `vae.<var>` or `net.<var>`, sorted by name.
+    pub fn named_tensors(&self) -> Result<Vec<(String, Tensor)>> {
+        let mut out = Vec::new();
+        if let Ok(v) = self.varmap(Phase::Vae) {
+            out.extend(tensors_of(v, "vae")?);
+        }
+        out.extend(tensors_of(self.varmap(Phase::Denoiser)?, "net")?);
+        Ok(out)
+    }
+
+    /// Copies weights saved by [`Weights::named_tensors`] into these networks.
+    pub(crate) fn load_from(
+        &mut self,
+        tensors: &HashMap<String, Tensor>,
+        path: &Path,
+    ) -> Result<()> {
+        if let Ok(v) = self.varmap(Phase::Vae) {
+            load_into(v, "vae", tensors, path)?;
+        }
+        load_into(self.varmap(Phase::Denoiser)?, "net", tensors, path)
+    }
+}
+
+/// A trained model: what it is, how it was trained, on what, and its networks.
+#[derive(Debug)]
+pub struct Model {
+    /// Method and inference settings.
+    pub config: PlannerConfig,
+    /// The training schedule it was trained with.
+    pub train: TrainConfig,
+    /// The network shapes.
+    pub networks: NetworkConfigs,
+    /// [`crate::TrainingSet::fingerprint`] of the training data.
+    pub fingerprint: String,
+    /// The networks.
+    pub weights: Weights,
+}

@@ -1,0 +1,526 @@
+//! The `Planner` trait and the diffusion planner behind READ, READ-O and READ-L.
+
+use std::time::{Duration, Instant};
+
+use candle_core::{Device, Tensor};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use read_dataset::EpisodeView;
+use read_motion::{Motion, POSE_DIM};
+use read_nets::standard_normal;
+use read_sde::IrSde;
+
+use crate::config::{Method, ReverseSolver};
+use crate::data::{IMAGE_CHANNELS, episode_image};
+use crate::database::{RetrievalDatabase, Retrieved};
+use crate::error::{PlannerError, Result};
+use crate::features::ImageFeatures;
+use crate::forward::{latent_forward, marginal};
+use crate::model::{Model, Weights};
+
+/// What a planner sees: one channels-last RGB-D network image `[H, W, 4]` (RGB and depth
+/// in [0, 1], as `read_dataset::EpisodeView::network_input` makes them).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    image: Vec<f32>,
+    size: [usize; 2],
+}
+
+impl Observation {
+    /// An observation from a flat `[H, W, 4]` image; every value must be finite.
+    pub fn new(image: Vec<f32>, size: [usize; 2]) -> Result<Self> {
+        let expected = size[0] * size[1] * IMAGE_CHANNELS;
+        if image.len() != expected || expected == 0 {
+            return Err(PlannerError::InvalidInput {
+                name: "image",
+                reason: format!(
+                    "{} values for a {}x{}x{IMAGE_CHANNELS} image",
+                    image.len(),
+                    size[0],
+                    size[1]
+                ),
+            });
+        }
+        if let Some(i) = image.iter().position(|x| !x.is_finite()) {
+            return Err(PlannerError::InvalidInput {
+                name: "image",
+                reason: format!("non-finite value at flat index {i}"),
+            });
+        }
+        Ok(Observation { image, size })
+    }
+
+    /// The network image of a dataset episode (converted from the dataset's channels-first layout).
+    pub fn from_episode(episode: &EpisodeView<'_>) -> Result<Self> {
+        let (h, w) = episode.depth.dim();
+        Observation::new(episode_image(episode), [h, w])
+    }
+
+    /// The image, `[H, W, 4]` flat.
+    pub fn image(&self) -> &[f32] {
+        &self.image
+    }
+
+    /// `[H, W]`.
+    pub fn size(&self) -> [usize; 2] {
+        self.size
+    }
+
+    /// A seed derived from the image bytes, so a plan depends on the observation alone and
+    /// not on the order plans were asked for.
+    fn noise_seed(&self, base: u64) -> u64 {
+        let mut hasher = crc32fast::Hasher::new();
+        for x in &self.image {
+            hasher.update(&x.to_le_bytes());
+        }
+        base ^ (u64::from(hasher.finalize()) << 16)
+    }
+}
+
+/// How long the parts of a plan took.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct PlanTiming {
+    /// Image encoding (once per plan).
+    pub encode: Duration,
+    /// Retrieval (shortlist and re-rank).
+    pub retrieval: Duration,
+    /// The N refinement steps.
+    pub refinement: Duration,
+}
+
+impl PlanTiming {
+    /// The whole plan.
+    pub fn total(&self) -> Duration {
+        self.encode + self.retrieval + self.refinement
+    }
+}
+
+/// A planner's answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The refined motion (the network's output: grip clamped to [0, 1], poses otherwise
+    /// unchecked; validate before executing).
+    pub motion: Motion,
+    /// The motion refinement started from, and where it came from.
+    pub retrieved: Retrieved,
+    /// Timing (for a batch, the batch's time shared equally among its plans).
+    pub timing: PlanTiming,
+}
+
+/// Maps observations to motions.
+pub trait Planner {
+    /// Plans one motion.
+    fn plan(&self, observation: &Observation) -> Result<Plan> {
+        let mut plans = self.plan_batch(std::slice::from_ref(observation))?;
+        plans.pop().ok_or_else(|| PlannerError::InvalidData("an empty batch of plans".into()))
+    }
+
+    /// Plans one motion per observation, batching the network calls.
+    fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>>;
+}
+
+/// Where the starting motion of a plan comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RetrievalMode {
+    /// Image retrieval with the trained encoder (the method itself).
+    Image,
+    /// Motion-space neighbours of a given ground-truth motion: rank 1 is the "Cheat" upper
+    /// bound, ranks 1, 3, 10 the i-th NN rows of Table 2a.
+    NearestToTruth {
+        /// 1-based rank.
+        rank: usize,
+    },
+}
+
+/// READ, READ-O or READ-L (by the model's method) over a retrieval database.
+///
+/// - READ (Alg. 1): `M^0 = Reverse(I, MR, 1)`; then for each later grid time t:
+///   `M(t) = Forward(M^0, MR, t)` in the VAE latent with fresh noise, `M^0 = Reverse(I, M(t), t)`.
+/// - READ-O: Euler-Maruyama on the reverse task-space SDE with the score implied by the
+///   predicted clean motion, or the same loop as READ with the task-space forward
+///   ([`ReverseSolver`]).
+/// - READ-L: Euler-Maruyama in latent space from `Enc(MR)`, output `Dec(z^0)`.
+///
+/// Image features are computed once per plan and shared by retrieval and all N steps;
+/// `N = 0` returns the retrieved motion unchanged.
+#[derive(Debug)]
+pub struct DiffusionPlanner {
+    model: Model,
+    database: RetrievalDatabase,
+    sde: IrSde,
+    device: Device,
+}
+
+impl DiffusionPlanner {
+    /// A planner from a trained model and a database built with that model's encoder.
+    pub fn new(model: Model, database: RetrievalDatabase) -> Result<Self> {
+        model.config.validate()?;
+        if database.horizon() != model.networks.horizon() {
+            return Err(PlannerError::InvalidInput {
+                name: "database",
+                reason: format!(
+                    "{}-pose motions, the model plans {}",
+                    database.horizon(),
+                    model.networks.horizon()
+                ),
+            });
+        }
+        Ok(DiffusionPlanner { sde: model.config.irsde()?, model, database, device: Device::Cpu })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The database.
+    pub fn database(&self) -> &RetrievalDatabase {
+        &self.database
+    }
+
+    /// Swaps the retrieval database (a different task's demonstrations switch the task,
+    /// the paper's section 4.3).
+    pub fn set_database(&mut self, database: RetrievalDatabase) -> Result<()> {
+        if database.horizon() != self.model.networks.horizon() {
+            return Err(PlannerError::InvalidInput {
+                name: "database",
+                reason: format!(
+                    "{}-pose motions, the model plans {}",
+                    database.horizon(),
+                    self.model.networks.horizon()
+                ),
+            });
+        }
+        self.database = database;
+        Ok(())
+    }
+
+    /// Sets N, the reverse-network calls per plan (0: retrieval alone).
+    pub fn set_inference_steps(&mut self, steps: usize) -> Result<()> {
+        let mut config = self.model.config.clone();
+        config.inference_steps = steps;
+        config.validate()?;
+        self.model.config = config;
+        Ok(())
+    }
+
+    /// Sets READ-O's reverse solver.
+    pub fn set_solver(&mut self, solver: ReverseSolver) {
+        self.model.config.solver = solver;
+    }
+
+    fn images(&self, observations: &[Observation]) -> Result<Tensor> {
+        let size = self.model.networks.image_size();
+        let mut data = Vec::with_capacity(observations.len() * size[0] * size[1] * IMAGE_CHANNELS);
+        for o in observations {
+            if o.size != size {
+                return Err(PlannerError::InvalidInput {
+                    name: "image",
+                    reason: format!(
+                        "{}x{}, the model takes {}x{}",
+                        o.size[0], o.size[1], size[0], size[1]
+                    ),
+                });
+            }
+            data.extend_from_slice(&o.image);
+        }
+        Ok(Tensor::from_vec(
+            data,
+            (observations.len(), size[0], size[1], IMAGE_CHANNELS),
+            &self.device,
+        )?)
+    }
+
+    /// Plans for each observation, starting from the motion `mode` selects; with
+    /// [`RetrievalMode::NearestToTruth`], `truths` holds one ground-truth motion per observation.
+    pub fn plan_with(
+        &self,
+        observations: &[Observation],
+        mode: RetrievalMode,
+        truths: &[Motion],
+    ) -> Result<Vec<Plan>> {
+        if observations.is_empty() {
+            return Ok(Vec::new());
+        }
+        let b = observations.len();
+        let started = Instant::now();
+        let features = ImageFeatures::encode(&self.model.weights, &self.images(observations)?)?;
+        let encode = started.elapsed();
+
+        let started = Instant::now();
+        let retrieved = match mode {
+            RetrievalMode::Image => (0..b)
+                .map(|i| self.database.retrieve(&features.narrow(i, 1)?))
+                .collect::<Result<Vec<_>>>()?,
+            RetrievalMode::NearestToTruth { rank } => {
+                if truths.len() != b {
+                    return Err(PlannerError::InvalidInput {
+                        name: "truths",
+                        reason: format!(
+                            "{} ground-truth motions for {b} observations",
+                            truths.len()
+                        ),
+                    });
+                }
+                truths
+                    .iter()
+                    .map(|t| self.database.nearest_in_motion_space(t, rank))
+                    .collect::<Result<Vec<_>>>()?
+            }
+        };
+        let retrieval = started.elapsed();
+
+        let started = Instant::now();
+        let seeds: Vec<u64> =
+            observations.iter().map(|o| o.noise_seed(self.model.config.seed)).collect();
+        let refined = self.refine(&features, &retrieved, &seeds)?;
+        let refinement = started.elapsed();
+
+        let share = |d: Duration| d / u32::try_from(b).unwrap_or(u32::MAX);
+        let timing = PlanTiming {
+            encode: share(encode),
+            retrieval: share(retrieval),
+            refinement: share(refinement),
+        };
+        Ok(refined
+            .into_iter()
+            .zip(retrieved)
+            .map(|(motion, retrieved)| Plan { motion, retrieved, timing })
+            .collect())
+    }
+
+    /// Refines the retrieved motions: `[B]` motions out.
+    fn refine(
+        &self,
+        features: &ImageFeatures,
+        retrieved: &[Retrieved],
+        seeds: &[u64],
+    ) -> Result<Vec<Motion>> {
+        let s = self.model.networks.horizon();
+        let b = retrieved.len();
+        let flat: Vec<f32> = retrieved.iter().flat_map(|r| r.motion.to_flat()).collect();
+        let mr = Tensor::from_vec(flat, (b, s, POSE_DIM), &self.device)?;
+        let steps = self.model.config.inference_steps;
+        if steps == 0 {
+            return Ok(retrieved.iter().map(|r| r.motion.clone()).collect());
+        }
+        let times = self.model.config.time_grid.times(steps)?;
+        let mut rngs: Vec<ChaCha8Rng> =
+            seeds.iter().map(|&s| ChaCha8Rng::seed_from_u64(s)).collect();
+        let out = match (&self.model.weights, self.model.config.solver) {
+            (Weights::Read { .. }, _) | (Weights::ReadO { .. }, ReverseSolver::ColdDiffusion) => {
+                self.cold_diffusion(features, &mr, &times, &mut rngs)?
+            }
+            (Weights::ReadO { .. }, ReverseSolver::EulerMaruyama) => {
+                self.task_euler_maruyama(features, &mr, &times, &mut rngs)?
+            }
+            (Weights::ReadL { .. }, _) => {
+                self.latent_euler_maruyama(features, &mr, &times, &mut rngs)?
+            }
+        };
+        to_motions(&out, s)
+    }
+
+    /// Per-row standard normal noise of shape `[B, rest..]`, each row from its own generator.
+    fn noise(&self, rngs: &mut [ChaCha8Rng], rest: &[usize]) -> Result<Tensor> {
+        let rows = rngs
+            .iter_mut()
+            .map(|rng| Ok(standard_normal(rest, rng, &self.device)?.unsqueeze(0)?))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&rows, 0)?)
+    }
+
+    fn times_tensor(&self, t: f64, b: usize) -> Result<(Vec<f32>, Tensor)> {
+        let values = vec![t as f32; b];
+        let tensor = Tensor::new(values.as_slice(), &self.device)?;
+        Ok((values, tensor))
+    }
+
+    fn reverse_call(&self, features: &ImageFeatures, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let reverse = self
+            .model
+            .weights
+            .reverse()
+            .ok_or_else(|| PlannerError::InvalidData("no task-space reverse network".into()))?;
+        let ImageFeatures::Map(map) = features else {
+            return Err(PlannerError::InvalidData("task-space reverse needs a feature map".into()));
+        };
+        Ok(reverse.forward_with_features(map, x, t)?)
+    }
+
+    /// Alg. 1: predict, re-noise to the next grid time, predict again; READ re-noises in
+    /// the VAE latent, READ-O (w/ CD) in task space.
+    fn cold_diffusion(
+        &self,
+        features: &ImageFeatures,
+        mr: &Tensor,
+        times: &[f64],
+        rngs: &mut [ChaCha8Rng],
+    ) -> Result<Tensor> {
+        let b = mr.dim(0)?;
+        let n = times.len() - 1;
+        let vae = self.model.weights.vae();
+        let zr = match vae {
+            Some(vae) if self.model.config.method == Method::Read => Some(vae.encode(mr)?),
+            _ => None,
+        };
+        let mut x = mr.clone();
+        let mut predicted = mr.clone();
+        for i in 0..n {
+            let (_, t) = self.times_tensor(times[i], b)?;
+            predicted = self.reverse_call(features, &x, &t)?;
+            if i + 1 == n {
+                break;
+            }
+            let (t_next, _) = self.times_tensor(times[i + 1], b)?;
+            x = match (vae, &zr) {
+                (Some(vae), Some(zr)) => {
+                    let z0 = vae.encode(&predicted)?;
+                    let noise = self.noise(rngs, &z0.dims()[1..])?;
+                    latent_forward(vae, &self.sde, &z0, zr, &t_next, &noise)?
+                }
+                _ => {
+                    let noise = self.noise(rngs, &predicted.dims()[1..])?;
+                    marginal(&self.sde, &predicted, mr, &t_next, &noise)?
+                }
+            };
+        }
+        Ok(predicted)
+    }
+
+    /// One Euler-Maruyama step of the reverse SDE for every row, on host values, with the
+    /// score implied by the predicted clean sample (`IrSde::score_from_clean`). The last
+    /// step adds no noise.
+    fn euler_maruyama_step(
+        &self,
+        x: &Tensor,
+        predicted: &Tensor,
+        retrieved: &Tensor,
+        t: f64,
+        t_next: f64,
+        rngs: &mut [ChaCha8Rng],
+        last: bool,
+    ) -> Result<Tensor> {
+        let host = |v: &Tensor| -> Result<Vec<f64>> {
+            Ok(v.flatten_all()?.to_vec1::<f32>()?.into_iter().map(f64::from).collect())
+        };
+        let (mut xs, ps, rs) = (host(x)?, host(predicted)?, host(retrieved)?);
+        let noise =
+            if last { vec![0.0; xs.len()] } else { host(&self.noise(rngs, &x.dims()[1..])?)? };
+        let mut score = vec![0.0; xs.len()];
+        let row = xs.len() / x.dim(0)?.max(1);
+        for r in 0..x.dim(0)? {
+            let span = r * row..(r + 1) * row;
+            self.sde.score_from_clean(
+                t,
+                &xs[span.clone()],
+                &ps[span.clone()],
+                &rs[span.clone()],
+                &mut score[span.clone()],
+            )?;
+            self.sde.reverse_step(
+                t,
+                t_next,
+                &mut xs[span.clone()],
+                &rs[span.clone()],
+                &score[span.clone()],
+                &noise[span],
+            )?;
+        }
+        let values: Vec<f32> = xs.into_iter().map(|v| v as f32).collect();
+        Ok(Tensor::from_vec(values, x.dims(), &self.device)?)
+    }
+
+    /// READ-O: Euler-Maruyama in task space from `MR` at t = 1.
+    fn task_euler_maruyama(
+        &self,
+        features: &ImageFeatures,
+        mr: &Tensor,
+        times: &[f64],
+        rngs: &mut [ChaCha8Rng],
+    ) -> Result<Tensor> {
+        let b = mr.dim(0)?;
+        let mut x = mr.clone();
+        let n = times.len() - 1;
+        for i in 0..n {
+            let (_, t) = self.times_tensor(times[i], b)?;
+            let predicted = self.reverse_call(features, &x, &t)?;
+            x = self.euler_maruyama_step(
+                &x,
+                &predicted,
+                mr,
+                times[i],
+                times[i + 1],
+                rngs,
+                i + 1 == n,
+            )?;
+        }
+        Ok(x)
+    }
+
+    /// READ-L: Euler-Maruyama in the VAE latent from `Enc(MR)`, decoded at the end.
+    fn latent_euler_maruyama(
+        &self,
+        features: &ImageFeatures,
+        mr: &Tensor,
+        times: &[f64],
+        rngs: &mut [ChaCha8Rng],
+    ) -> Result<Tensor> {
+        let (Some(vae), Some(latent)) = (self.model.weights.vae(), self.model.weights.latent())
+        else {
+            return Err(PlannerError::InvalidData(
+                "READ-L needs its VAE and latent network".into(),
+            ));
+        };
+        let ImageFeatures::Tokens { tokens, .. } = features else {
+            return Err(PlannerError::InvalidData("READ-L needs image tokens".into()));
+        };
+        let b = mr.dim(0)?;
+        let zr = vae.encode(mr)?;
+        let mut z = zr.clone();
+        let n = times.len() - 1;
+        for i in 0..n {
+            let (_, t) = self.times_tensor(times[i], b)?;
+            let predicted = latent.forward_with_tokens(tokens, &z, &t)?;
+            z = self.euler_maruyama_step(
+                &z,
+                &predicted,
+                &zr,
+                times[i],
+                times[i + 1],
+                rngs,
+                i + 1 == n,
+            )?;
+        }
+        Ok(vae.decode(&z)?)
+    }
+}
+
+impl Planner for DiffusionPlanner {
+    fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>> {
+        self.plan_with(observations, RetrievalMode::Image, &[])
+    }
+}
+
+/// `[B, S, 10]` -> motions, grip clamped to [0, 1].
+fn to_motions(motions: &Tensor, horizon: usize) -> Result<Vec<Motion>> {
+    let b = motions.dim(0)?;
+    let mut flat = motions.flatten_all()?.to_vec1::<f32>()?;
+    for pose in flat.chunks_exact_mut(POSE_DIM) {
+        pose[POSE_DIM - 1] = pose[POSE_DIM - 1].clamp(0.0, 1.0);
+    }
+    if let Some(i) = flat.iter().position(|x| !x.is_finite()) {
+        return Err(PlannerError::InvalidData(format!(
+            "the refined motion {} has a non-finite value",
+            i / (horizon * POSE_DIM)
+        )));
+    }
+    (0..b)
+        .map(|i| {
+            Ok(Motion::from_flat_unchecked(
+                &flat[i * horizon * POSE_DIM..(i + 1) * horizon * POSE_DIM],
+                horizon,
+            )?)
+        })
+        .collect()
+}

@@ -1,0 +1,185 @@
+//! Planning with tiny trained models: retrieval, refinement, determinism and the model
+//! directory round trip.
+
+use read_nets::Preset;
+use read_planner::{
+    DiffusionPlanner, Method, ModelDir, Observation, Planner, PlannerConfig, PlannerError,
+    Progress, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainConfig, TrainingSet, synthetic,
+    train,
+};
+
+fn set() -> TrainingSet {
+    synthetic::reaching_set(12, [16, 16], 8, 21).unwrap()
+}
+
+fn planner(method: Method, set: &TrainingSet) -> DiffusionPlanner {
+    let mut config = PlannerConfig::new(method, Preset::Tiny);
+    config.inference_steps = 4;
+    let schedule = TrainConfig {
+        vae_steps: 4,
+        steps: 4,
+        batch_size: 4,
+        seed: 2,
+        ..TrainConfig::preset(Preset::Tiny)
+    };
+    let model = train(set, &config, &schedule, None, Progress::Hidden).unwrap();
+    let database = RetrievalDatabase::build(&model.weights, set, &config.retrieval).unwrap();
+    DiffusionPlanner::new(model, database).unwrap()
+}
+
+fn observation(set: &TrainingSet, i: usize) -> Observation {
+    Observation::new(set.image(i).to_vec(), set.image_size()).unwrap()
+}
+
+fn flat(m: &read_motion::Motion) -> Vec<f32> {
+    m.to_flat()
+}
+
+#[test]
+fn a_database_image_retrieves_itself_with_zero_error() {
+    let set = set();
+    for method in Method::ALL {
+        let p = planner(method, &set);
+        for i in [0, 5, 11] {
+            let plan = p.plan(&observation(&set, i)).unwrap();
+            // Its own features along its own trajectory match (up to the rounding of a
+            // batch-of-one encoder call against the database's batched one).
+            assert_eq!(plan.retrieved.index, i, "{method}");
+            assert!(plan.retrieved.score < 1e-9, "{method}: {}", plan.retrieved.score);
+            assert_eq!(flat(&plan.retrieved.motion), set.motion_flat(i), "{method}");
+        }
+    }
+}
+
+#[test]
+fn plans_are_deterministic_refined_and_batched_like_single_plans() {
+    let set = set();
+    for method in Method::ALL {
+        let p = planner(method, &set);
+        let obs: Vec<Observation> = (0..3).map(|i| observation(&set, i)).collect();
+        let a = p.plan(&obs[1]).unwrap();
+        let b = p.plan(&obs[1]).unwrap();
+        assert_eq!(a.motion, b.motion, "{method}: same observation, same plan");
+        assert_ne!(
+            flat(&a.motion),
+            flat(&a.retrieved.motion),
+            "{method}: refinement changes the motion"
+        );
+        assert_eq!(a.motion.len(), 8);
+        assert!(a.motion.poses().iter().all(|p| (0.0..=1.0).contains(&p.grip)));
+        let batch = p.plan_batch(&obs).unwrap();
+        assert_eq!(batch.len(), 3);
+        for (x, y) in flat(&batch[1].motion).iter().zip(flat(&a.motion)) {
+            assert!((x - y).abs() < 1e-4, "{method}: batched {x} vs single {y}");
+        }
+        assert!(a.timing.total() > std::time::Duration::ZERO);
+    }
+}
+
+#[test]
+fn zero_steps_is_retrieval_alone() {
+    let set = set();
+    let mut p = planner(Method::Read, &set);
+    p.set_inference_steps(0).unwrap();
+    let plan = p.plan(&observation(&set, 4)).unwrap();
+    assert_eq!(plan.motion, plan.retrieved.motion);
+    assert_eq!(flat(&plan.motion), set.motion_flat(4));
+}
+
+#[test]
+fn read_o_solvers_differ_and_both_run() {
+    let set = set();
+    let mut p = planner(Method::ReadO, &set);
+    let o = observation(&set, 2);
+    let em = p.plan(&o).unwrap();
+    p.set_solver(ReverseSolver::ColdDiffusion);
+    let cd = p.plan(&o).unwrap();
+    assert_ne!(em.motion, cd.motion);
+}
+
+#[test]
+fn cheat_and_ith_nearest_retrievals_come_from_motion_space() {
+    let set = set();
+    let p = planner(Method::Read, &set);
+    let truth = set.motion(3).unwrap();
+    let db = p.database();
+    let first = db.nearest_in_motion_space(&truth, 1).unwrap();
+    assert_eq!((first.index, first.score), (3, 0.0));
+    let second = db.nearest_in_motion_space(&truth, 2).unwrap();
+    let third = db.nearest_in_motion_space(&truth, 3).unwrap();
+    assert_ne!(second.index, 3);
+    assert!(second.score <= third.score && second.score > 0.0);
+    assert!(db.nearest_in_motion_space(&truth, 0).is_err());
+    assert!(db.nearest_in_motion_space(&truth, 13).is_err());
+    let plans = p
+        .plan_with(
+            &[observation(&set, 0)],
+            RetrievalMode::NearestToTruth { rank: 2 },
+            &[truth.clone()],
+        )
+        .unwrap();
+    assert_eq!(plans[0].retrieved.index, second.index);
+    assert!(
+        p.plan_with(&[observation(&set, 0)], RetrievalMode::NearestToTruth { rank: 1 }, &[])
+            .is_err()
+    );
+}
+
+#[test]
+fn bad_observations_are_typed_errors() {
+    let set = set();
+    let p = planner(Method::ReadO, &set);
+    assert!(matches!(
+        Observation::new(vec![0.0; 10], [16, 16]),
+        Err(PlannerError::InvalidInput { .. })
+    ));
+    let mut image = set.image(0).to_vec();
+    image[7] = f32::NAN;
+    assert!(matches!(Observation::new(image, [16, 16]), Err(PlannerError::InvalidInput { .. })));
+    let small = Observation::new(vec![0.5; 8 * 8 * 4], [8, 8]).unwrap();
+    assert!(matches!(p.plan(&small), Err(PlannerError::InvalidInput { name: "image", .. })));
+}
+
+#[test]
+fn the_model_directory_round_trips_and_reports_what_is_wrong() {
+    let set = set();
+    let dir = tempfile::tempdir().unwrap();
+    for method in Method::ALL {
+        let p = planner(method, &set);
+        let path = dir.path().join(method.name());
+        let o = observation(&set, 6);
+        let before = p.plan(&o).unwrap();
+        let model = p.model();
+        ModelDir::save(&path, model, p.database()).unwrap();
+        // Saving again over an existing model replaces it.
+        ModelDir::save(&path, model, p.database()).unwrap();
+        let loaded = ModelDir::load_planner(&path).unwrap();
+        assert_eq!(loaded.plan(&o).unwrap().motion, before.motion, "{method}");
+        assert_eq!(ModelDir::manifest(&path).unwrap().dataset_fingerprint, set.fingerprint());
+    }
+
+    let path = dir.path().join("read");
+    let config = path.join("config.json");
+    let text = std::fs::read_to_string(&config).unwrap();
+
+    std::fs::write(&config, text.replace("\"format_version\": 1", "\"format_version\": 99"))
+        .unwrap();
+    assert!(matches!(ModelDir::load(&path), Err(PlannerError::WrongVersion { found: 99, .. })));
+
+    let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
+    value["database_feature_dim"] = serde_json::json!(7);
+    std::fs::write(&config, serde_json::to_string(&value).unwrap()).unwrap();
+    let e = ModelDir::load(&path).unwrap_err();
+    assert!(
+        matches!(e, PlannerError::ShapeMismatch { ref name, .. } if name == "trajectory_features"),
+        "{e}"
+    );
+
+    std::fs::write(&config, &text).unwrap();
+    std::fs::remove_file(path.join("reverse.safetensors")).unwrap();
+    assert!(matches!(ModelDir::load(&path), Err(PlannerError::MissingFile { .. })));
+    assert!(matches!(
+        ModelDir::load(&dir.path().join("absent")),
+        Err(PlannerError::MissingFile { .. })
+    ));
+}

@@ -1,0 +1,174 @@
+//! Training on the tiny preset: the loss falls, and a run resumed from a checkpoint ends
+//! with exactly the weights of an uninterrupted run.
+
+use read_nets::Preset;
+use read_planner::{
+    Method, PlannerConfig, PlannerError, Progress, TrainConfig, Trainer, TrainingSet, synthetic,
+    train,
+};
+
+fn tiny_set() -> TrainingSet {
+    synthetic::reaching_set(10, [16, 16], 8, 7).unwrap()
+}
+
+fn tiny_train() -> TrainConfig {
+    TrainConfig {
+        vae_steps: 5,
+        steps: 5,
+        batch_size: 3,
+        checkpoint_every: 3,
+        seed: 11,
+        ..TrainConfig::preset(Preset::Tiny)
+    }
+}
+
+fn weights_bits(trainer_model: &read_planner::Model) -> Vec<(String, Vec<u32>)> {
+    trainer_model
+        .weights
+        .named_tensors()
+        .unwrap()
+        .into_iter()
+        .map(|(name, t)| {
+            (
+                name,
+                t.flatten_all()
+                    .unwrap()
+                    .to_vec1::<f32>()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.to_bits())
+                    .collect(),
+            )
+        })
+        .collect()
+}
+
+/// Interrupts a run after `stop` steps (the last checkpoint is at or before it), resumes
+/// from the checkpoint and compares the final weights and loss history bit for bit.
+fn check_resume(method: Method, stop: u64, expected_resume_step: u64) {
+    let set = tiny_set();
+    let config = PlannerConfig::new(method, Preset::Tiny);
+    let schedule = tiny_train();
+    let uninterrupted = {
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        (t.losses().to_vec(), t.finish().unwrap())
+    };
+
+    let dir = tempfile::tempdir().unwrap();
+    let checkpoint = dir.path().join("run.safetensors");
+    {
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+        t.run(stop, Some(&checkpoint), Progress::Hidden).unwrap();
+        assert_eq!(t.step(), stop);
+        // Dropped here: the steps after the last checkpoint are lost, as in a crash.
+    }
+    let mut resumed = Trainer::resume(&set, &config, &schedule, &checkpoint).unwrap();
+    assert_eq!(resumed.step(), expected_resume_step, "{method}");
+    resumed.run(u64::MAX, Some(&checkpoint), Progress::Hidden).unwrap();
+    let losses = resumed.losses().to_vec();
+    let resumed = resumed.finish().unwrap();
+
+    assert_eq!(losses.len(), uninterrupted.0.len());
+    assert_eq!(
+        losses.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        uninterrupted.0.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        "{method}: loss history differs"
+    );
+    let (a, b) = (weights_bits(&resumed), weights_bits(&uninterrupted.1));
+    assert_eq!(a.len(), b.len());
+    for ((na, wa), (nb, wb)) in a.iter().zip(&b) {
+        assert_eq!(na, nb);
+        assert!(wa == wb, "{method}: weights of `{na}` differ after resuming");
+    }
+}
+
+#[test]
+fn read_resumed_in_the_denoiser_phase_matches_an_uninterrupted_run() {
+    // 5 VAE steps then 5 denoiser steps; checkpoints at 3, 5 (phase end), 6, 9, 10.
+    check_resume(Method::Read, 8, 6);
+}
+
+#[test]
+fn read_l_resumed_in_the_vae_phase_matches_an_uninterrupted_run() {
+    check_resume(Method::ReadL, 4, 3);
+}
+
+#[test]
+fn read_o_resumed_matches_an_uninterrupted_run() {
+    // READ-O has no VAE: 5 steps, checkpoints at 3 and 5.
+    check_resume(Method::ReadO, 4, 3);
+}
+
+#[test]
+fn resume_refuses_a_different_config_or_dataset() {
+    let set = tiny_set();
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let schedule = tiny_train();
+    let dir = tempfile::tempdir().unwrap();
+    let checkpoint = dir.path().join("run.safetensors");
+    let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+    t.run(3, Some(&checkpoint), Progress::Hidden).unwrap();
+
+    let other = TrainConfig { seed: 12, ..schedule };
+    let e = Trainer::resume(&set, &config, &other, &checkpoint).unwrap_err();
+    assert!(matches!(e, PlannerError::Inconsistent { .. }), "{e}");
+    let other_set = synthetic::reaching_set(10, [16, 16], 8, 8).unwrap();
+    let e = Trainer::resume(&other_set, &config, &schedule, &checkpoint).unwrap_err();
+    assert!(e.to_string().contains("fingerprint"), "{e}");
+    let e = Trainer::resume(&set, &config, &schedule, &dir.path().join("absent.safetensors"))
+        .unwrap_err();
+    assert!(matches!(e, PlannerError::MissingFile { .. }), "{e}");
+    // An unfinished run has no model yet.
+    assert!(matches!(t.finish(), Err(PlannerError::Unfinished { step: 3, total: 5 })));
+}
+
+#[test]
+fn too_few_episodes_for_k_neighbours_is_a_typed_error() {
+    let set = synthetic::reaching_set(3, [16, 16], 8, 1).unwrap();
+    let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let e = Trainer::new(&set, &config, &tiny_train()).unwrap_err();
+    assert!(matches!(e, PlannerError::InvalidData(_)), "{e}");
+}
+
+/// Mean of the first and the last `window` losses.
+fn ends(losses: &[f32], window: usize) -> (f32, f32) {
+    let mean = |s: &[f32]| s.iter().sum::<f32>() / s.len() as f32;
+    (mean(&losses[..window]), mean(&losses[losses.len() - window..]))
+}
+
+#[test]
+fn the_losses_decrease_on_the_tiny_fixture() {
+    let set = synthetic::reaching_set(16, [16, 16], 8, 3).unwrap();
+    for method in [Method::Read, Method::ReadO, Method::ReadL] {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let schedule = TrainConfig {
+            vae_steps: 40,
+            steps: 40,
+            batch_size: 8,
+            learning_rate: 3e-3,
+            checkpoint_every: 0,
+            seed: 5,
+            ..TrainConfig::preset(Preset::Tiny)
+        };
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+        if method.uses_vae() {
+            t.run(40, None, Progress::Hidden).unwrap();
+            let (first, last) = ends(&t.losses()[..40], 8);
+            assert!(last < 0.8 * first, "{method}: VAE loss {first} -> {last}");
+        }
+        // The denoiser objective on fixed evaluation batches, before and after training.
+        let before = t.evaluation_loss(4).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        let after = t.evaluation_loss(4).unwrap();
+        assert!(after < 0.85 * before, "{method}: evaluation loss {before} -> {after}");
+        let model = t.finish().unwrap();
+        assert_eq!(model.weights.method(), method);
+    }
+    // The convenience function runs a whole schedule.
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let model =
+        train(&set, &config, &TrainConfig { steps: 2, ..tiny_train() }, None, Progress::Hidden)
+            .unwrap();
+    assert_eq!(model.config.method, Method::ReadO);
+}
