@@ -3,7 +3,9 @@
 //! Run `cargo xtask --help` for the list. Each subcommand is a thin driver over the
 //! library crates; heavy experiments live here rather than in tests.
 
+mod bench_retrieval;
 mod ci;
+mod datasets;
 
 use clap::{Parser, Subcommand};
 
@@ -16,12 +18,25 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Benchmarks too heavy for criterion; results go into docs/performance.md.
+    #[command(subcommand)]
+    Bench(Bench),
     /// Run the CI checks locally: fmt, clippy, tests and docs, as `.ci/run` does.
     Ci(ci::Args),
+    /// Build the benchmark datasets (train and test per task) from the simulator's experts.
+    Datasets(datasets::Args),
+}
+
+#[derive(Subcommand)]
+enum Bench {
+    /// HNSW against exact search at scale: build time, query latency, recall@1/@10.
+    Retrieval(bench_retrieval::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),
         Command::Ci(args) => ci::run(args),
+        Command::Datasets(args) => datasets::run(args),
     }
 }
