@@ -56,7 +56,7 @@ impl TrainingSet {
                 "image size {h}x{w} and horizon {horizon} must be positive"
             )));
         }
-        if images.len() % per_image != 0 || motions.len() % per_motion != 0 {
+        if !images.len().is_multiple_of(per_image) || !motions.len().is_multiple_of(per_motion) {
             return Err(PlannerError::InvalidData(format!(
                 "{} image values are not a multiple of {per_image} or {} motion values not a multiple of {per_motion}",
                 images.len(),
@@ -209,7 +209,7 @@ mod tests {
         let chw = Array3::from_shape_fn((4, 2, 3), |(c, y, x)| (100 * c + 10 * y + x) as f32);
         let hwc = channels_last(chw.view());
         // Pixel (y = 1, x = 2), channel 3.
-        assert_eq!(hwc[(1 * 3 + 2) * 4 + 3], 312.0);
+        assert_eq!(hwc[(3 + 2) * 4 + 3], 312.0);
         assert_eq!(hwc[0..4], [0.0, 100.0, 200.0, 300.0]);
     }
 }

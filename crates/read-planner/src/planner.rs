@@ -388,28 +388,30 @@ impl DiffusionPlanner {
         Ok(predicted)
     }
 
-    /// One Euler-Maruyama step of the reverse SDE for every row, on host values, with the
-    /// score implied by the predicted clean sample (`IrSde::score_from_clean`). The last
-    /// step adds no noise.
+    /// One Euler-Maruyama step of the reverse SDE from `times.0` to `times.1` for every
+    /// row, on host values, with the score implied by the predicted clean sample
+    /// (`IrSde::score_from_clean`).
     fn euler_maruyama_step(
         &self,
         x: &Tensor,
         predicted: &Tensor,
         retrieved: &Tensor,
-        t: f64,
-        t_next: f64,
-        rngs: &mut [ChaCha8Rng],
-        last: bool,
+        times: (f64, f64),
+        noise: StepNoise<'_>,
     ) -> Result<Tensor> {
+        let (t, t_next) = times;
         let host = |v: &Tensor| -> Result<Vec<f64>> {
             Ok(v.flatten_all()?.to_vec1::<f32>()?.into_iter().map(f64::from).collect())
         };
         let (mut xs, ps, rs) = (host(x)?, host(predicted)?, host(retrieved)?);
-        let noise =
-            if last { vec![0.0; xs.len()] } else { host(&self.noise(rngs, &x.dims()[1..])?)? };
+        let noise = match noise {
+            StepNoise::Fresh(rngs) => host(&self.noise(rngs, &x.dims()[1..])?)?,
+            StepNoise::Zero => vec![0.0; xs.len()],
+        };
         let mut score = vec![0.0; xs.len()];
-        let row = xs.len() / x.dim(0)?.max(1);
-        for r in 0..x.dim(0)? {
+        let rows = x.dim(0)?;
+        let row = xs.len() / rows.max(1);
+        for r in 0..rows {
             let span = r * row..(r + 1) * row;
             self.sde.score_from_clean(
                 t,
@@ -449,10 +451,8 @@ impl DiffusionPlanner {
                 &x,
                 &predicted,
                 mr,
-                times[i],
-                times[i + 1],
-                rngs,
-                i + 1 == n,
+                (times[i], times[i + 1]),
+                StepNoise::for_step(i, n, rngs),
             )?;
         }
         Ok(x)
@@ -486,10 +486,8 @@ impl DiffusionPlanner {
                 &z,
                 &predicted,
                 &zr,
-                times[i],
-                times[i + 1],
-                rngs,
-                i + 1 == n,
+                (times[i], times[i + 1]),
+                StepNoise::for_step(i, n, rngs),
             )?;
         }
         Ok(vae.decode(&z)?)
@@ -499,6 +497,20 @@ impl DiffusionPlanner {
 impl Planner for DiffusionPlanner {
     fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>> {
         self.plan_with(observations, RetrievalMode::Image, &[])
+    }
+}
+
+/// The noise of one Euler-Maruyama step.
+enum StepNoise<'a> {
+    /// Fresh standard normal noise, row `r` from generator `r`.
+    Fresh(&'a mut [ChaCha8Rng]),
+    /// None: the last step returns the mean of the transition (the usual final denoising).
+    Zero,
+}
+
+impl<'a> StepNoise<'a> {
+    fn for_step(step: usize, steps: usize, rngs: &'a mut [ChaCha8Rng]) -> Self {
+        if step + 1 == steps { StepNoise::Zero } else { StepNoise::Fresh(rngs) }
     }
 }
 

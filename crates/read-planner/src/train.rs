@@ -301,7 +301,7 @@ impl<'a> Trainer<'a> {
             let every = self.model.train.checkpoint_every;
             let phase_end = self.step == self.vae_steps() || self.step == self.total_steps();
             if let Some(path) = checkpoint
-                && ((every > 0 && self.step % every == 0) || phase_end)
+                && ((every > 0 && self.step.is_multiple_of(every)) || phase_end)
             {
                 self.save_checkpoint(path)?;
             }

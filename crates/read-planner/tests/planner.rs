@@ -115,7 +115,7 @@ fn cheat_and_ith_nearest_retrievals_come_from_motion_space() {
         .plan_with(
             &[observation(&set, 0)],
             RetrievalMode::NearestToTruth { rank: 2 },
-            &[truth.clone()],
+            std::slice::from_ref(&truth),
         )
         .unwrap();
     assert_eq!(plans[0].retrieved.index, second.index);
