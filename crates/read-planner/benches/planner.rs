@@ -1,6 +1,6 @@
 //! Training-step throughput and plan latency on the synthetic reaching task.
 //!
-//! `cargo bench -p read-planner` (medians in `docs/performance.md`).
+//! `cargo bench -p read-planner`; `examples/timing.rs` measures the same in a dev build.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use read_nets::Preset;

@@ -183,3 +183,21 @@ fn the_model_directory_round_trips_and_reports_what_is_wrong() {
         Err(PlannerError::MissingFile { .. })
     ));
 }
+
+#[test]
+fn an_hnsw_shortlist_still_finds_a_database_image() {
+    let set = set();
+    let p = planner(Method::ReadO, &set);
+    let mut settings = p.model().config.retrieval;
+    settings.hnsw_above = 4;
+    settings.retriever.shortlist = read_retrieval::Shortlist::Nearest(3);
+    let database = RetrievalDatabase::build(&p.model().weights, &set, &settings).unwrap();
+    assert!(database.uses_hnsw());
+    assert!(!p.database().uses_hnsw());
+    let mut p = p;
+    p.set_database(database).unwrap();
+    for i in [1, 7] {
+        // The image's own embedding is at distance 0, so it survives the shortlist.
+        assert_eq!(p.plan(&observation(&set, i)).unwrap().retrieved.index, i);
+    }
+}
