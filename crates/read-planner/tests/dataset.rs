@@ -1,0 +1,77 @@
+//! A planner trained from an on-disk read-dataset: the channels-first network input is
+//! turned channels-last, and observations made from episodes match the training images.
+
+use ndarray::{Array2, Array3};
+use read_dataset::{
+    Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions,
+};
+use read_motion::Motion;
+use read_nets::Preset;
+use read_planner::{
+    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
+    TrainConfig, TrainingSet, synthetic, train,
+};
+
+/// Writes `count` synthetic episodes (RGB from the synthetic image, depth 0.3 + 0.4 * blob m).
+fn write_dataset(dir: &std::path::Path, count: usize) {
+    let size = [16, 16];
+    let horizon = 8;
+    let camera = synthetic::camera(size).unwrap();
+    let header = DatasetHeader {
+        task: "synthetic_reach".into(),
+        split: Split::Train,
+        camera,
+        depth_range: DepthRange { near: 0.2, far: 1.2 },
+        horizon,
+    };
+    let mut writer = DatasetWriter::create(
+        dir,
+        header,
+        WriterOptions { shard_episodes: 3, ..WriterOptions::default() },
+    )
+    .unwrap();
+    for i in 0..count {
+        let u = -0.7 + 1.4 * i as f32 / count as f32;
+        let (image, motion) = synthetic::episode(u, 0.5 - u * 0.5, size, horizon);
+        let rgb = Array3::from_shape_fn((16, 16, 3), |(y, x, c)| {
+            (image[(y * 16 + x) * 4 + c] * 255.0).round() as u8
+        });
+        let depth = Array2::from_shape_fn((16, 16), |(y, x)| 0.3 + 0.4 * image[(y * 16 + x) * 4]);
+        let world = Motion::from_flat(&motion, horizon).unwrap().to_world(&camera).unwrap();
+        let episode =
+            Episode::from_world_motion(&camera, rgb, depth, &world, i as u64, "synthetic").unwrap();
+        writer.push(&episode).unwrap();
+    }
+    writer.finish().unwrap();
+}
+
+#[test]
+fn a_dataset_trains_a_planner_and_its_episodes_are_observations() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path(), 7);
+    let dataset = Dataset::open(dir.path()).unwrap();
+    let set = TrainingSet::from_dataset(&dataset).unwrap();
+    assert_eq!((set.len(), set.image_size(), set.horizon()), (7, [16, 16], 8));
+
+    let episode = dataset.episode(4).unwrap();
+    let chw = episode.network_input();
+    let observation = Observation::from_episode(&episode).unwrap();
+    assert_eq!(observation.image(), set.image(4));
+    // Channels-last: pixel (y, x), channel c of the observation is chw[c, y, x].
+    for (c, y, x) in [(0, 2, 3), (3, 9, 1), (2, 15, 15)] {
+        assert_eq!(observation.image()[(y * 16 + x) * 4 + c], chw[[c, y, x]]);
+    }
+    // The depth channel is the dataset's near/far normalisation.
+    let d = episode.depth[[9, 1]];
+    assert!((observation.image()[(9 * 16 + 1) * 4 + 3] - (d - 0.2) / 1.0).abs() < 1e-6);
+    assert_eq!(set.motion_flat(4), episode.motion.as_slice().unwrap());
+
+    let config =
+        PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+    let schedule = TrainConfig { vae_steps: 2, steps: 2, ..TrainConfig::preset(Preset::Tiny) };
+    let model = train(&set, &config, &schedule, None, Progress::Hidden).unwrap();
+    assert_eq!(model.fingerprint, TrainingSet::from_dataset(&dataset).unwrap().fingerprint());
+    let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
+    let planner = DiffusionPlanner::new(model, database).unwrap();
+    assert_eq!(planner.plan(&observation).unwrap().retrieved.index, 4);
+}
