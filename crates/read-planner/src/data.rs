@@ -203,6 +203,38 @@ impl TrainingSet {
 mod tests {
     use super::*;
     use ndarray::Array3;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Every value lands at `(y W + x) C + c` and nothing is lost or duplicated.
+        #[test]
+        fn channels_last_is_a_permutation(c in 1usize..5, h in 1usize..6, w in 1usize..6) {
+            let chw = Array3::from_shape_fn((c, h, w), |(ci, y, x)| ((ci * h + y) * w + x) as f32);
+            let hwc = channels_last(chw.view());
+            prop_assert_eq!(hwc.len(), c * h * w);
+            for ((ci, y, x), &v) in chw.indexed_iter() {
+                prop_assert_eq!(hwc[(y * w + x) * c + ci], v);
+            }
+        }
+    }
+
+    #[test]
+    fn training_sets_reject_bad_data_with_reasons() {
+        let camera = crate::synthetic::camera([4, 4]).unwrap();
+        let (image, motion) = crate::synthetic::episode(0.1, 0.2, [4, 4], 3);
+        assert!(TrainingSet::new(image.clone(), motion.clone(), [4, 4], 3, camera).is_ok());
+        let e =
+            TrainingSet::new(image.clone(), motion[..20].to_vec(), [4, 4], 3, camera).unwrap_err();
+        assert!(e.to_string().contains("motion"), "{e}");
+        let mut bad = motion.clone();
+        bad[2] = -1.0; // z behind the camera
+        let e = TrainingSet::new(image.clone(), bad, [4, 4], 3, camera).unwrap_err();
+        assert!(e.to_string().contains("motion 0"), "{e}");
+        let mut nan = image;
+        nan[5] = f32::NAN;
+        let e = TrainingSet::new(nan, motion, [4, 4], 3, camera).unwrap_err();
+        assert!(e.to_string().contains("non-finite"), "{e}");
+    }
 
     #[test]
     fn channels_last_moves_the_channel_axis() {
