@@ -5,7 +5,8 @@
 //! devices. Tests compare values and gradients with the primitive versions.
 
 use candle_core::{
-    CpuStorage, CustomOp1, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor, bail,
+    CpuStorage, CustomOp1, CustomOp2, CustomOp3, DType, Layout, Result, Shape, Storage, Tensor,
+    bail,
 };
 use rayon::prelude::*;
 
@@ -407,22 +408,46 @@ pub struct Attention {
     pub scale: f32,
 }
 
+/// Dot product with eight independent accumulators (vectorisable, unlike a plain
+/// sequential sum).
 fn dot(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+    let mut acc = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let (ra, rb) = (ca.remainder(), cb.remainder());
+    for (x, y) in ca.zip(cb) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    acc.iter().sum::<f32>() + tail
 }
 
 fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
     y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x);
 }
 
-impl Attention {
-    /// Normalised attention weights of query row `qi` into `p` (length M).
-    fn weights(&self, qi: &[f32], k: &[f32], dh: usize, p: &mut [f32]) {
-        let mut max = f32::NEG_INFINITY;
-        for (pj, kj) in p.iter_mut().zip(k.chunks(dh)) {
-            *pj = dot(qi, kj) * self.scale;
-            max = max.max(*pj);
+/// `[rows, cols]` -> `[cols, rows]`.
+fn transpose(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    let mut t = vec![0f32; x.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            t[c * rows + r] = x[r * cols + c];
         }
+    }
+    t
+}
+
+impl Attention {
+    /// Normalised attention weights of query row `qi` into `p` (length M), from the
+    /// transposed keys `kt [dh, M]`: the scores are `dh` vectorised row updates.
+    fn weights(&self, qi: &[f32], kt: &[f32], p: &mut [f32]) {
+        let m = p.len();
+        p.fill(0.0);
+        for (d, &qd) in qi.iter().enumerate() {
+            axpy(qd * self.scale, &kt[d * m..(d + 1) * m], p);
+        }
+        let max = p.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
         let mut sum = 0f32;
         p.iter_mut().for_each(|v| {
             *v = (*v - max).exp();
@@ -434,12 +459,12 @@ impl Attention {
 
     fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
         let m = k.len() / dh;
+        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
         let mut p = vec![0f32; m];
         for (qi, oi) in q.chunks(dh).zip(o.chunks_mut(dh)) {
-            self.weights(qi, k, dh, &mut p);
-            oi.fill(0.0);
-            for (pj, vj) in p.iter().zip(v.chunks(dh)) {
-                axpy(*pj, vj, oi);
+            self.weights(qi, &kt, &mut p);
+            for (d, od) in oi.iter_mut().enumerate() {
+                *od = dot(&p, &vt[d * m..(d + 1) * m]);
             }
         }
     }
@@ -457,26 +482,29 @@ impl Attention {
         dh: usize,
     ) {
         let m = k.len() / dh;
+        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
+        // Gradients of the transposed keys and values, `[dh, M]`.
+        let (mut dkt, mut dvt) = (vec![0f32; m * dh], vec![0f32; m * dh]);
         let mut p = vec![0f32; m];
         let mut ds = vec![0f32; m];
-        dk.fill(0.0);
-        dv.fill(0.0);
         for ((qi, goi), dqi) in q.chunks(dh).zip(go.chunks(dh)).zip(dq.chunks_mut(dh)) {
-            self.weights(qi, k, dh, &mut p);
-            let mut pdp = 0f32;
-            for ((dsj, vj), pj) in ds.iter_mut().zip(v.chunks(dh)).zip(&p) {
-                *dsj = dot(goi, vj);
-                pdp += pj * *dsj;
+            self.weights(qi, &kt, &mut p);
+            // dP = dO_i V^T.
+            ds.fill(0.0);
+            for (d, &g) in goi.iter().enumerate() {
+                axpy(g, &vt[d * m..(d + 1) * m], &mut ds);
             }
-            dqi.fill(0.0);
-            for j in 0..m {
-                let dsj = p[j] * (ds[j] - pdp) * self.scale;
-                let kj = &k[j * dh..(j + 1) * dh];
-                axpy(dsj, kj, dqi);
-                axpy(dsj, qi, &mut dk[j * dh..(j + 1) * dh]);
-                axpy(p[j], goi, &mut dv[j * dh..(j + 1) * dh]);
+            let pdp = dot(&p, &ds);
+            ds.iter_mut().zip(&p).for_each(|(s, &pj)| *s = pj * (*s - pdp) * self.scale);
+            for d in 0..dh {
+                let row = d * m..(d + 1) * m;
+                dqi[d] = dot(&ds, &kt[row.clone()]);
+                axpy(qi[d], &ds, &mut dkt[row.clone()]);
+                axpy(goi[d], &p, &mut dvt[row]);
             }
         }
+        dk.copy_from_slice(&transpose(&dkt, dh, m));
+        dv.copy_from_slice(&transpose(&dvt, dh, m));
     }
 }
 
@@ -555,6 +583,74 @@ impl CustomOp3 for Attention {
             Some(Tensor::from_vec(dk, k.shape(), dev)?),
             Some(Tensor::from_vec(dv, v.shape(), dev)?),
         ))
+    }
+}
+
+// ---------------------------------------------------------------- bias add
+
+/// `x + b` with `b` broadcast over the rows of `x` (last dimension = `b`'s length). The
+/// bias gradient is a contiguous column sum (candle's strided reduction over the leading
+/// dimension is slow).
+#[derive(Debug, Clone, Copy)]
+pub struct BiasAdd;
+
+impl CustomOp2 for BiasAdd {
+    fn name(&self) -> &'static str {
+        "read-bias-add"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, b) = (slice_of(s1, l1)?, slice_of(s2, l2)?);
+        let c = b.len();
+        if c == 0 || x.len() % c != 0 {
+            bail!("bias add: {} values do not split into rows of {c}", x.len());
+        }
+        let mut y = x.to_vec();
+        let add = |row: &mut [f32]| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv);
+        if y.len() >= PARALLEL_MIN {
+            y.par_chunks_mut(c).with_min_len(PARALLEL_MIN / c + 1).for_each(add);
+        } else {
+            y.chunks_mut(c).for_each(add);
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        _x: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let c = b.elem_count();
+        let db = with_data(grad, |g| {
+            let sum_rows = |rows: &[f32]| {
+                let mut acc = vec![0f32; c];
+                for row in rows.chunks(c) {
+                    acc.iter_mut().zip(row).for_each(|(a, v)| *a += v);
+                }
+                acc
+            };
+            Ok(if g.len() >= PARALLEL_MIN {
+                let chunk = rows_per_task(c) * c;
+                g.par_chunks(chunk).map(sum_rows).reduce(
+                    || vec![0f32; c],
+                    |mut a, b| {
+                        a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                        a
+                    },
+                )
+            } else {
+                sum_rows(g)
+            })
+        })?;
+        Ok((Some(grad.clone()), Some(Tensor::from_vec(db, b.shape(), b.device())?)))
     }
 }
 

@@ -75,7 +75,7 @@ impl Module for Dense {
         let out_dim = self.weight.dim(0)?;
         let y = x.reshape((rows, in_dim))?.matmul(&self.weight.t()?)?;
         let y = match &self.bias {
-            Some(b) => y.broadcast_add(b)?,
+            Some(b) => ops::add_bias(&y, b)?,
             None => y,
         };
         let mut out_dims = dims.to_vec();
@@ -227,8 +227,8 @@ impl Module for Conv3x3 {
         let cols = ops::im2col3x3(x)?;
         let w2 = self.weight.reshape((9 * c, out_ch))?;
         cols.reshape((b * h * w, 9 * c))?
-            .matmul(&w2)?
-            .broadcast_add(&self.bias)?
+            .matmul(&w2)
+            .and_then(|y| ops::add_bias(&y, &self.bias))?
             .reshape((b, h, w, out_ch))
     }
 }
@@ -264,8 +264,8 @@ impl Module for Patchify {
             .permute((0, 1, 3, 2, 4, 5))?
             .reshape((b * ho * wo, k * k * c))?;
         patches
-            .matmul(&self.weight.reshape((k * k * c, out_ch))?)?
-            .broadcast_add(&self.bias)?
+            .matmul(&self.weight.reshape((k * k * c, out_ch))?)
+            .and_then(|y| ops::add_bias(&y, &self.bias))?
             .reshape((b, ho, wo, out_ch))
     }
 }
@@ -298,8 +298,9 @@ impl Module for Unpatchify {
         let out_ch = self.bias.dim(0)?;
         x.reshape((b * h * w, c))?
             .matmul(&self.weight.reshape((c, k * k * out_ch))?)?
+            .reshape((b * h * w * k * k, out_ch))
+            .and_then(|y| ops::add_bias(&y, &self.bias))?
             .reshape((b, h, w, k, k, out_ch))?
-            .broadcast_add(&self.bias)?
             .permute((0, 1, 3, 2, 4, 5))?
             .reshape((b, h * k, w * k, out_ch))
     }

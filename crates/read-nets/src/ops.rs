@@ -12,7 +12,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use candle_core::{D, Result, Tensor};
 
-use crate::fused::{self, Attention, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
+use crate::fused::{self, Attention, BiasAdd, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
 
 /// A set of fused kernels (a bit set).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -33,12 +33,19 @@ impl FusedOps {
     pub const IM2COL: FusedOps = FusedOps(16);
     /// Scaled dot-product attention (scores, softmax and weighted sum in one kernel).
     pub const ATTENTION: FusedOps = FusedOps(32);
+    /// Bias addition with a contiguous bias-gradient reduction.
+    pub const BIAS: FusedOps = FusedOps(64);
     /// Every fused kernel.
-    pub const ALL: FusedOps = FusedOps(63);
+    pub const ALL: FusedOps = FusedOps(127);
 
     /// Both sets.
     pub fn union(self, other: FusedOps) -> FusedOps {
         FusedOps(self.0 | other.0)
+    }
+
+    /// `self` without the kernels of `other`.
+    pub fn without(self, other: FusedOps) -> FusedOps {
+        FusedOps(self.0 & !other.0)
     }
 
     /// Whether every kernel of `other` is in `self`.
@@ -172,6 +179,14 @@ pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
         return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
     }
     primitive::attention(q, k, v)
+}
+
+/// `x + bias`, the bias broadcast over every leading dimension of `x`.
+pub fn add_bias(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::BIAS, x) {
+        return x.contiguous()?.apply_op2(&bias.contiguous()?, BiasAdd);
+    }
+    x.broadcast_add(bias)
 }
 
 /// im2col for a 3x3 padding-1 convolution, channels-last.
@@ -341,10 +356,25 @@ mod tests {
     }
 
     #[test]
+    fn fused_bias_add_matches_primitive() {
+        for (rows, c, seed) in [(5usize, 3usize, 14u64), (3000, 16, 15)] {
+            let inputs = [random(&[rows, c], seed), random(&[c], seed + 1)];
+            compare(
+                &inputs,
+                |t| t[0].apply_op2(&t[1], BiasAdd).unwrap(),
+                |t| t[0].broadcast_add(&t[1]).unwrap(),
+                "bias",
+            );
+        }
+    }
+
+    #[test]
     fn fused_ops_switch() {
         assert!(FusedOps::ALL.contains(FusedOps::GELU));
         assert!(!FusedOps::NONE.contains(FusedOps::GELU));
         assert_eq!(FusedOps::GELU.union(FusedOps::SOFTMAX).0, 12);
+        assert!(!FusedOps::ALL.without(FusedOps::GELU).contains(FusedOps::GELU));
+        assert!(FusedOps::ALL.without(FusedOps::GELU).contains(FusedOps::SOFTMAX));
     }
 
     proptest! {
