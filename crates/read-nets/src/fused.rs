@@ -181,12 +181,45 @@ impl CustomOp3 for RowNorm {
     }
 }
 
+// ---------------------------------------------------------------- exp and erf
+
+/// `e^x` in f32 without branches, so that loops over slices vectorise: range reduction
+/// `x = k ln 2 + r`, `|r| <= ln 2 / 2`, a degree-6 Taylor polynomial for `e^r` and the
+/// exponent bits for `2^k`. Relative error below 3e-7 for `x` in [-87, 88]; smaller
+/// inputs give 0 (or a tiny denormal-free value), larger ones saturate near `f32::MAX`.
+#[inline(always)]
+pub fn fast_exp(x: f32) -> f32 {
+    let x = x.clamp(-87.0, 88.0);
+    let k = (x * std::f32::consts::LOG2_E).round();
+    // Two-step ln 2 for an exact-enough reduction.
+    let r = x - k * 0.693_145_75 - k * 1.428_606_8e-6;
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
+    let bits = (((k as i32) + 127) as u32) << 23;
+    p * f32::from_bits(bits)
+}
+
+/// The error function, Abramowitz & Stegun 7.1.26 (absolute error below 1e-6 in f32,
+/// 1.5e-7 for the formula itself), branch-free apart from the sign so that it vectorises.
+#[inline(always)]
+pub fn fast_erf(x: f32) -> f32 {
+    let a = x.abs();
+    let t = 1.0 / (1.0 + 0.327_591_1 * a);
+    let poly = t
+        * (0.254_829_6
+            + t * (-0.284_496_74 + t * (1.421_413_7 + t * (-1.453_152 + t * 1.061_405_4))));
+    let y = 1.0 - poly * fast_exp(-a * a);
+    y.copysign(x)
+}
+
 // ---------------------------------------------------------------- GELU
 
 const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
 
 fn phi_cdf(x: f32) -> f32 {
-    0.5 * (1.0 + candle_core::cpu::erf::erf_f32(x * std::f32::consts::FRAC_1_SQRT_2))
+    0.5 * (1.0 + fast_erf(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// Exact GELU `x Phi(x)` with derivative `Phi(x) + x phi(x)`.
@@ -215,7 +248,7 @@ impl CustomOp1 for Gelu {
         let dx = with_data(arg, |x| {
             with_data(grad, |g| {
                 let f = |(v, gv): (&f32, &f32)| {
-                    let pdf = FRAC_1_SQRT_2PI * (-0.5 * v * v).exp();
+                    let pdf = FRAC_1_SQRT_2PI * fast_exp(-0.5 * v * v);
                     gv * (phi_cdf(*v) + v * pdf)
                 };
                 Ok(if x.len() >= PARALLEL_MIN {
@@ -238,12 +271,10 @@ pub struct SoftmaxLast;
 fn softmax_rows(x: &[f32], y: &mut [f32], n: usize) {
     for (xr, yr) in x.chunks(n).zip(y.chunks_mut(n)) {
         let max = xr.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-        let mut sum = 0f32;
         for (a, b) in xr.iter().zip(yr.iter_mut()) {
-            *b = (a - max).exp();
-            sum += *b;
+            *b = fast_exp(a - max);
         }
-        let inv = 1.0 / sum;
+        let inv = 1.0 / yr.iter().sum::<f32>();
         yr.iter_mut().for_each(|v| *v *= inv);
     }
 }
@@ -448,12 +479,8 @@ impl Attention {
             axpy(qd * self.scale, &kt[d * m..(d + 1) * m], p);
         }
         let max = p.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        let mut sum = 0f32;
-        p.iter_mut().for_each(|v| {
-            *v = (*v - max).exp();
-            sum += *v;
-        });
-        let inv = 1.0 / sum;
+        p.iter_mut().for_each(|v| *v = fast_exp(*v - max));
+        let inv = 1.0 / p.iter().sum::<f32>();
         p.iter_mut().for_each(|v| *v *= inv);
     }
 
@@ -657,4 +684,36 @@ impl CustomOp2 for BiasAdd {
 /// Whether the fused kernels can run on `t` (f32 on the CPU).
 pub fn supported(t: &Tensor) -> bool {
     t.dtype() == DType::F32 && t.device().is_cpu()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fast_exp_is_accurate() {
+        let mut worst = 0f64;
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let exact = (x as f64).exp();
+            let rel = ((fast_exp(x) as f64 - exact) / exact).abs();
+            worst = worst.max(rel);
+            x += 0.0137;
+        }
+        assert!(worst < 3e-7, "worst relative error {worst}");
+        assert_eq!(fast_exp(-1000.0), fast_exp(-87.0));
+        assert!(fast_exp(0.0) == 1.0);
+    }
+
+    #[test]
+    fn fast_erf_is_accurate() {
+        let mut worst = 0f32;
+        let mut x = -6.0f32;
+        while x < 6.0 {
+            worst = worst.max((fast_erf(x) - candle_core::cpu::erf::erf_f32(x)).abs());
+            x += 0.001;
+        }
+        assert!(worst < 1e-6, "worst absolute error {worst}");
+        assert!(fast_erf(0.0).abs() < 1e-7);
+    }
 }
