@@ -106,9 +106,12 @@ pub struct PlannerConfig {
     pub sde: IrSdeConfig,
     /// Reverse-network calls per plan, N. 0 returns the retrieved motion (Table 2b).
     ///
-    /// Default 10: Table 3 of the paper gives 87.1 / 88.0 / 88.8 % (Avg12) for N = 1 / 10
-    /// / 100, so 10 keeps nearly all of the benefit at a tenth of the paper's cost, which
-    /// matters on a CPU; set 1 for the fastest plans or 100 for the paper's setting.
+    /// Default 10 for READ: Table 3 of the paper gives 87.1 / 88.0 / 88.8 % (Avg12) for
+    /// N = 1 / 10 / 100 with READ's predict-and-re-noise loop, so 10 keeps nearly all of
+    /// the benefit at a tenth of the paper's cost, which matters on a CPU. Default 100 (the
+    /// paper's) for READ-O and READ-L, whose Euler-Maruyama solver needs small steps: even
+    /// with a perfect clean-motion predictor, one step from MR overshoots the gap by a
+    /// factor 1.7, and ten steps leave about 10 % of it (see [`ReverseSolver`]).
     pub inference_steps: usize,
     /// Layout of the N steps between t = 1 and the end (the authors' `linspace(1, 1e-3, N+1)`).
     pub time_grid: TimeGrid,
@@ -124,18 +127,28 @@ pub struct PlannerConfig {
 }
 
 impl PlannerConfig {
-    /// The defaults for `method` at `preset`: the paper's SDE and K = 3, N = 10.
+    /// The defaults for `method` at `preset`: the paper's SDE, K = 3, N = 10 for READ and
+    /// 100 for the Euler-Maruyama methods (see [`PlannerConfig::inference_steps`]).
     pub fn new(method: Method, preset: Preset) -> Self {
         PlannerConfig {
             method,
             preset,
             sde: IrSdeConfig::paper(),
-            inference_steps: 10,
+            inference_steps: Self::default_inference_steps(method, ReverseSolver::EulerMaruyama),
             time_grid: TimeGrid::authors(),
             neighbours: 3,
             solver: ReverseSolver::EulerMaruyama,
             retrieval: RetrievalSettings::default(),
             seed: 0,
+        }
+    }
+
+    /// The default N for a method and (READ-O's) solver: 10 for the predict-and-re-noise
+    /// loop, 100 for Euler-Maruyama.
+    pub fn default_inference_steps(method: Method, solver: ReverseSolver) -> usize {
+        match (method, solver) {
+            (Method::Read, _) | (Method::ReadO, ReverseSolver::ColdDiffusion) => 10,
+            (Method::ReadO, ReverseSolver::EulerMaruyama) | (Method::ReadL, _) => 100,
         }
     }
 
@@ -333,6 +346,12 @@ mod tests {
         c.validate().unwrap();
         assert_eq!((c.sde.theta0, c.sde.theta1, c.sde.lambda), (0.01, 2.0, 0.5));
         assert_eq!(c.neighbours, 3);
+        assert_eq!(c.inference_steps, 10);
+        assert_eq!(PlannerConfig::new(Method::ReadO, Preset::Small).inference_steps, 100);
+        assert_eq!(
+            PlannerConfig::default_inference_steps(Method::ReadO, ReverseSolver::ColdDiffusion),
+            10
+        );
         let t = TrainConfig::preset(Preset::Paper);
         assert_eq!((t.learning_rate, t.schedule.step_size, t.schedule.gamma), (1e-4, 5000, 0.99));
         assert_eq!((t.steps, t.batch_size), (50_000, 64));
