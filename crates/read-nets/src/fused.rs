@@ -190,7 +190,10 @@ impl CustomOp3 for RowNorm {
 #[inline(always)]
 pub fn fast_exp(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
-    let k = (x * std::f32::consts::LOG2_E).round();
+    // Round to nearest with the 1.5 * 2^23 trick (f32::round is a libm call on baseline
+    // x86-64 and would stop the loop from vectorising).
+    const SHIFT: f32 = 12_582_912.0;
+    let k = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
     // Two-step ln 2 for an exact-enough reduction.
     let r = x - k * 0.693_145_75 - k * 1.428_606_8e-6;
     let p = 1.0
@@ -218,6 +221,7 @@ pub fn fast_erf(x: f32) -> f32 {
 
 const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
 
+#[inline(always)]
 fn phi_cdf(x: f32) -> f32 {
     0.5 * (1.0 + fast_erf(x * std::f32::consts::FRAC_1_SQRT_2))
 }
@@ -226,12 +230,55 @@ fn phi_cdf(x: f32) -> f32 {
 #[derive(Debug, Clone, Copy)]
 pub struct Gelu;
 
-fn map_parallel(x: &[f32], f: impl Fn(f32) -> f32 + Sync) -> Vec<f32> {
-    if x.len() >= PARALLEL_MIN {
-        x.par_iter().with_min_len(PARALLEL_MIN / 4).map(|&v| f(v)).collect()
-    } else {
-        x.iter().map(|&v| f(v)).collect()
+#[inline(always)]
+fn gelu_value(v: f32) -> f32 {
+    v * phi_cdf(v)
+}
+
+#[inline(always)]
+fn gelu_grad(v: f32, g: f32) -> f32 {
+    let pdf = FRAC_1_SQRT_2PI * fast_exp(-0.5 * v * v);
+    g * (phi_cdf(v) + v * pdf)
+}
+
+#[inline(always)]
+fn gelu_forward_generic(x: &[f32], y: &mut [f32]) {
+    y.iter_mut().zip(x).for_each(|(y, &v)| *y = gelu_value(v));
+}
+
+#[inline(always)]
+fn gelu_backward_generic(x: &[f32], g: &[f32], dx: &mut [f32]) {
+    dx.iter_mut().zip(x.iter().zip(g)).for_each(|(d, (&v, &gv))| *d = gelu_grad(v, gv));
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gelu_forward_avx2(x: &[f32], y: &mut [f32]) {
+    gelu_forward_generic(x, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gelu_backward_avx2(x: &[f32], g: &[f32], dx: &mut [f32]) {
+    gelu_backward_generic(x, g, dx)
+}
+
+fn gelu_forward_block(x: &[f32], y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: AVX2 support was checked at run time.
+        return unsafe { gelu_forward_avx2(x, y) };
     }
+    gelu_forward_generic(x, y)
+}
+
+fn gelu_backward_block(x: &[f32], g: &[f32], dx: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if has_avx2() {
+        // SAFETY: AVX2 support was checked at run time.
+        return unsafe { gelu_backward_avx2(x, g, dx) };
+    }
+    gelu_backward_generic(x, g, dx)
 }
 
 impl CustomOp1 for Gelu {
@@ -241,21 +288,31 @@ impl CustomOp1 for Gelu {
 
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = slice_of(storage, layout)?;
-        Ok((CpuStorage::F32(map_parallel(x, |v| v * phi_cdf(v))), layout.shape().clone()))
+        let mut y = vec![0f32; x.len()];
+        if x.len() >= PARALLEL_MIN {
+            x.par_chunks(PARALLEL_MIN / 4)
+                .zip(y.par_chunks_mut(PARALLEL_MIN / 4))
+                .for_each(|(a, b)| gelu_forward_block(a, b));
+        } else {
+            gelu_forward_block(x, &mut y);
+        }
+        Ok((CpuStorage::F32(y), layout.shape().clone()))
     }
 
     fn bwd(&self, arg: &Tensor, _res: &Tensor, grad: &Tensor) -> Result<Option<Tensor>> {
         let dx = with_data(arg, |x| {
             with_data(grad, |g| {
-                let f = |(v, gv): (&f32, &f32)| {
-                    let pdf = FRAC_1_SQRT_2PI * fast_exp(-0.5 * v * v);
-                    gv * (phi_cdf(*v) + v * pdf)
-                };
-                Ok(if x.len() >= PARALLEL_MIN {
-                    x.par_iter().zip(g.par_iter()).with_min_len(PARALLEL_MIN / 4).map(f).collect()
+                let mut dx = vec![0f32; x.len()];
+                if x.len() >= PARALLEL_MIN {
+                    let n = PARALLEL_MIN / 4;
+                    x.par_chunks(n)
+                        .zip(g.par_chunks(n))
+                        .zip(dx.par_chunks_mut(n))
+                        .for_each(|((a, b), d)| gelu_backward_block(a, b, d));
                 } else {
-                    x.iter().zip(g.iter()).map(f).collect::<Vec<f32>>()
-                })
+                    gelu_backward_block(x, g, &mut dx);
+                }
+                Ok(dx)
             })
         })?;
         Ok(Some(Tensor::from_vec(dx, arg.shape(), arg.device())?))
@@ -441,6 +498,7 @@ pub struct Attention {
 
 /// Dot product with eight independent accumulators (vectorisable, unlike a plain
 /// sequential sum).
+#[inline(always)]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
     let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
@@ -454,6 +512,7 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
+#[inline(always)]
 fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
     y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x);
 }
@@ -472,6 +531,7 @@ fn transpose(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
 impl Attention {
     /// Normalised attention weights of query row `qi` into `p` (length M), from the
     /// transposed keys `kt [dh, M]`: the scores are `dh` vectorised row updates.
+    #[inline(always)]
     fn weights(&self, qi: &[f32], kt: &[f32], p: &mut [f32]) {
         let m = p.len();
         p.fill(0.0);
@@ -484,7 +544,8 @@ impl Attention {
         p.iter_mut().for_each(|v| *v *= inv);
     }
 
-    fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
+    #[inline(always)]
+    fn forward_generic(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
         let m = k.len() / dh;
         let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
         let mut p = vec![0f32; m];
@@ -497,7 +558,8 @@ impl Attention {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn backward_slice(
+    #[inline(always)]
+    fn backward_generic(
         &self,
         q: &[f32],
         k: &[f32],
@@ -532,6 +594,68 @@ impl Attention {
         }
         dk.copy_from_slice(&transpose(&dkt, dh, m));
         dv.copy_from_slice(&transpose(&dvt, dh, m));
+    }
+}
+
+/// Whether AVX2 is available (checked once): the hot kernels are compiled twice, for the
+/// baseline target and with AVX2 enabled, and dispatched at run time.
+#[cfg(target_arch = "x86_64")]
+fn has_avx2() -> bool {
+    static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *AVX2.get_or_init(|| std::is_x86_feature_detected!("avx2"))
+}
+
+impl Attention {
+    fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time.
+            return unsafe { self.forward_avx2(q, k, v, o, dh) };
+        }
+        self.forward_generic(q, k, v, o, dh)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn forward_avx2(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
+        self.forward_generic(q, k, v, o, dh)
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn backward_slice(
+        &self,
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        go: &[f32],
+        dq: &mut [f32],
+        dk: &mut [f32],
+        dv: &mut [f32],
+        dh: usize,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: AVX2 support was checked at run time.
+            return unsafe { self.backward_avx2(q, k, v, go, dq, dk, dv, dh) };
+        }
+        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn backward_avx2(
+        &self,
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        go: &[f32],
+        dq: &mut [f32],
+        dk: &mut [f32],
+        dv: &mut [f32],
+        dh: usize,
+    ) {
+        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
     }
 }
 
