@@ -13,7 +13,9 @@ use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use ndarray::{Array2, Array3};
 use rayon::prelude::*;
-use read_dataset::{DatasetHeader, DatasetWriter, DepthRange, Episode, ExistingFiles, Split, WriterOptions};
+use read_dataset::{
+    DatasetHeader, DatasetWriter, DepthRange, Episode, ExistingFiles, Split, WriterOptions,
+};
 use read_sim::{ExpertConfig, RenderConfig, Scene, Task, demonstrate, render_scene};
 
 /// Options of `cargo xtask datasets`.
@@ -45,7 +47,7 @@ pub struct Args {
     pub replace: bool,
 }
 
-/// Seeds processed in parallel before their episodes are written in order.
+/// Most seeds processed in parallel before their episodes are written in order.
 const BLOCK: u64 = 64;
 /// Near end of the depth range given to the networks (metres); the far end is the
 /// renderer's background depth.
@@ -72,8 +74,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--resolution must be 64, 128 or 256, not {}", args.resolution);
     }
     let train_end = args.train_seed.saturating_add(args.train as u64 * 4);
-    if args.test_seed < train_end && args.train_seed < args.test_seed.saturating_add(args.test as u64 * 4) {
-        bail!("train seeds from {} and test seeds from {} may overlap", args.train_seed, args.test_seed);
+    if args.test_seed < train_end
+        && args.train_seed < args.test_seed.saturating_add(args.test as u64 * 4)
+    {
+        bail!(
+            "train seeds from {} and test seeds from {} may overlap",
+            args.train_seed,
+            args.test_seed
+        );
     }
     println!(
         "building {} task(s) x (train {}, test {}) at {r}x{r} into {}",
@@ -116,7 +124,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn build_split(task: Task, split: Split, count: usize, first_seed: u64, args: &Args) -> anyhow::Result<SplitReport> {
+fn build_split(
+    task: Task,
+    split: Split,
+    count: usize,
+    first_seed: u64,
+    args: &Args,
+) -> anyhow::Result<SplitReport> {
     let started = Instant::now();
     let dir = args.out.join(task.code()).join(split.to_string());
     let camera = read_sim::front_camera(args.resolution)?;
@@ -136,17 +150,22 @@ fn build_split(task: Task, split: Split, count: usize, first_seed: u64, args: &A
         .with_context(|| format!("creating {}", dir.display()))?;
     let progress = ProgressBar::new(count as u64);
     progress.set_style(
-        ProgressStyle::with_template("{prefix:>9} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}")
-            .context("progress template")?
-            .progress_chars("=> "),
+        ProgressStyle::with_template(
+            "{prefix:>9} [{bar:40}] {pos}/{len} {elapsed_precise} eta {eta}",
+        )
+        .context("progress template")?
+        .progress_chars("=> "),
     );
     progress.set_prefix(format!("{task} {split}"));
     let expert = ExpertConfig::standard();
     let mut next_seed = first_seed;
     let mut seeds_tried = 0;
     while writer.len() < count {
-        let block: Vec<u64> = (next_seed..next_seed + BLOCK).collect();
-        next_seed += BLOCK;
+        // A block a little larger than what is missing (experts fail rarely), at most BLOCK.
+        let missing = (count - writer.len()) as u64;
+        let size = (missing + missing / 16 + 2).min(BLOCK);
+        let block: Vec<u64> = (next_seed..next_seed + size).collect();
+        next_seed += size;
         let results: Vec<(u64, anyhow::Result<Option<Episode>>)> = block
             .par_iter()
             .map(|&seed| (seed, make_episode(task, seed, args.resolution, &render, &expert)))
@@ -162,7 +181,10 @@ fn build_split(task: Task, split: Split, count: usize, first_seed: u64, args: &A
             }
         }
         if seeds_tried > 4 * count as u64 + BLOCK {
-            bail!("{task}: the expert failed on too many seeds ({} episodes from {seeds_tried} seeds)", writer.len());
+            bail!(
+                "{task}: the expert failed on too many seeds ({} episodes from {seeds_tried} seeds)",
+                writer.len()
+            );
         }
     }
     let episodes = writer.len();
@@ -193,6 +215,7 @@ fn make_episode(
     if !demo.variant.is_empty() {
         description.push_str(&format!(" expert: {}", demo.variant));
     }
-    let episode = Episode::from_world_motion(&scene.camera, rgb, depth, &demo.motion, seed, description)?;
+    let episode =
+        Episode::from_world_motion(&scene.camera, rgb, depth, &demo.motion, seed, description)?;
     Ok(Some(episode))
 }
