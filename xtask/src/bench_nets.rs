@@ -45,6 +45,9 @@ pub struct Args {
     /// /work/venvs/torch/bin/python).
     #[arg(long)]
     python: Option<PathBuf>,
+    /// The PyTorch mirror (default: xtask/bench/nets_torch.py).
+    #[arg(long)]
+    script: Option<PathBuf>,
     /// Skip the PyTorch side.
     #[arg(long)]
     no_torch: bool,
@@ -136,7 +139,10 @@ fn torch_times(rcfg: &ReverseNetConfig, vcfg: &MotionVaeConfig, args: &Args, thr
     let vpath = dir.path().join("vae.json");
     std::fs::write(&rpath, serde_json::to_vec(rcfg)?)?;
     std::fs::write(&vpath, serde_json::to_vec(vcfg)?)?;
-    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/nets_torch.py");
+    let script = args
+        .script
+        .clone()
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("bench/nets_torch.py"));
     let out = Command::new(&python)
         .arg(&script)
         .args(["--reverse-config".as_ref(), rpath.as_os_str()])
@@ -169,17 +175,21 @@ pub fn run(args: Args) -> Result<()> {
 
     let mut rows: Vec<(String, CandleTimes)> = Vec::new();
     if args.ablate {
-        let sets = [
-            ("primitives only", FusedOps::NONE),
-            ("+ layer norm", FusedOps::LAYER_NORM),
-            ("+ group norm", FusedOps::GROUP_NORM),
-            ("+ GELU", FusedOps::GELU),
-            ("+ softmax", FusedOps::SOFTMAX),
-            ("+ im2col", FusedOps::IM2COL),
+        // Leave-one-out: what the network loses when one kernel falls back to primitives.
+        let kernels = [
+            ("layer norm", FusedOps::LAYER_NORM),
+            ("group norm", FusedOps::GROUP_NORM),
+            ("GELU", FusedOps::GELU),
+            ("softmax", FusedOps::SOFTMAX),
+            ("im2col", FusedOps::IM2COL),
+            ("attention", FusedOps::ATTENTION),
+            ("bias add", FusedOps::BIAS),
         ];
-        for (name, set) in sets {
-            set_fused_ops(set);
-            rows.push((format!("candle, {name}"), candle_times(&rcfg, &vcfg, &args)?));
+        set_fused_ops(FusedOps::NONE);
+        rows.push(("candle, primitives only".into(), candle_times(&rcfg, &vcfg, &args)?));
+        for (name, kernel) in kernels {
+            set_fused_ops(FusedOps::ALL.without(kernel));
+            rows.push((format!("candle, all fused but {name}"), candle_times(&rcfg, &vcfg, &args)?));
         }
     }
     set_fused_ops(FusedOps::ALL);
