@@ -730,6 +730,31 @@ mod tests {
         assert!(sol.position_error > 0.3);
     }
 
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        /// Any configuration within the limits: FK gives a proper rotation, the TCP lies
+        /// within the arm's reach of the shoulder, and a small IK step from the answer
+        /// converges back to the same pose.
+        #[test]
+        fn fk_and_ik_agree_everywhere(u in proptest::collection::vec(0.05f64..0.95, DOF)) {
+            let mut q = [0.0; DOF];
+            for i in 0..DOF {
+                q[i] = Q_MIN[i] + u[i] * (Q_MAX[i] - Q_MIN[i]);
+            }
+            let t = Panda.tcp(&q);
+            let r = t.rotation.to_rotation_matrix();
+            proptest::prop_assert!((r.matrix().determinant() - 1.0).abs() < 1e-9);
+            let shoulder = Vector3::new(0.0, 0.0, DH_D[0]);
+            let reach = DH_D[2] + DH_D[4] + 2.0 * 0.0825 + DH_A[6] + FLANGE_D + TCP_OFFSET;
+            proptest::prop_assert!((t.translation.vector - shoulder).norm() <= reach + 1e-9);
+            let mut start = q;
+            start[1] = (start[1] + 0.05).min(Q_MAX[1]);
+            let sol = Panda.inverse(&t, &start, &IkConfig::standard());
+            proptest::prop_assert!(sol.position_error < 1e-3, "{:?}", sol);
+        }
+    }
+
     #[test]
     fn finger_offsets_follow_opening() {
         let [l, r] = finger_offsets(0.04);
