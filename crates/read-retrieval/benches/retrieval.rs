@@ -26,8 +26,12 @@ fn distance_kernel(c: &mut Criterion) {
     let (a, b) = data.split_at(DIM);
     let mut group = c.benchmark_group("distance");
     group.throughput(Throughput::Elements(DIM as u64));
-    group.bench_function("squared_l2/256", |bench| bench.iter(|| SquaredL2.eval(black_box(a), black_box(b))));
-    group.bench_function("hnsw_rs_dist_l2/256", |bench| bench.iter(|| DistL2.eval(black_box(a), black_box(b))));
+    group.bench_function("squared_l2/256", |bench| {
+        bench.iter(|| SquaredL2.eval(black_box(a), black_box(b)))
+    });
+    group.bench_function("hnsw_rs_dist_l2/256", |bench| {
+        bench.iter(|| DistL2.eval(black_box(a), black_box(b)))
+    });
     group.finish();
 }
 

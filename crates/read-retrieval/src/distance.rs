@@ -5,10 +5,10 @@
 //! `|a - b|^2 = 2 - 2 cos(a, b)`, so `1 - cos = |a - b|^2 / 2` and the same kernel (and the
 //! same HNSW graph code) serves both metrics.
 //!
-//! The kernel sums into 32 independent lanes so the compiler can vectorise it without
-//! reassociating floating point (which Rust never does on its own). On x86-64 with AVX2 the
-//! same code is compiled a second time with AVX2 enabled and picked at run time; both copies
-//! add in the same order, so results are bit-identical with and without AVX2.
+//! The kernel sums into 32 independent partial sums (four AVX2 registers) without
+//! reassociating floating point differently from the portable code: on x86-64 with AVX2 an
+//! intrinsics version is picked at run time, elsewhere a plain loop with the same lane layout
+//! and the same final reduction runs, so results are bit-identical with and without AVX2.
 
 use std::fmt;
 
@@ -65,12 +65,36 @@ impl fmt::Display for Metric {
     }
 }
 
-/// Number of independent partial sums in the kernel: four AVX2 registers, eight SSE ones.
+/// Number of independent partial sums in the kernel: four AVX2 registers of eight lanes.
 const LANES: usize = 32;
 
-/// The portable kernel; `inline(always)` so the AVX2 wrapper below compiles its own copy.
+/// Adds the partial sums in a fixed pairwise order shared by every copy of the kernel.
 #[inline(always)]
-pub(crate) fn squared_l2_lanes(a: &[f32], b: &[f32]) -> f32 {
+fn reduce_lanes(mut acc: [f32; LANES]) -> f32 {
+    let mut width = LANES / 2;
+    while width > 0 {
+        for lane in 0..width {
+            acc[lane] += acc[lane + width];
+        }
+        width /= 2;
+    }
+    acc[0]
+}
+
+#[inline(always)]
+fn squared_l2_tail(a: &[f32], b: &[f32]) -> f32 {
+    let mut tail = 0.0f32;
+    for (x, y) in a.iter().zip(b) {
+        let d = x - y;
+        tail += d * d;
+    }
+    tail
+}
+
+/// The portable kernel: partial sum `l` accumulates the components at positions `l mod 32`
+/// of each full 32-component chunk, exactly as the AVX2 kernel's lanes do.
+#[inline(always)]
+pub(crate) fn squared_l2_portable(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0.0f32; LANES];
     let a_chunks = a.chunks_exact(LANES);
     let b_chunks = b.chunks_exact(LANES);
@@ -81,26 +105,39 @@ pub(crate) fn squared_l2_lanes(a: &[f32], b: &[f32]) -> f32 {
             acc[lane] += d * d;
         }
     }
-    let mut tail = 0.0f32;
-    for (x, y) in a_tail.iter().zip(b_tail) {
-        let d = x - y;
-        tail += d * d;
-    }
-    // Fixed pairwise reduction order, identical in every compiled copy.
-    let mut width = LANES / 2;
-    while width > 0 {
-        for lane in 0..width {
-            acc[lane] += acc[lane + width];
-        }
-        width /= 2;
-    }
-    acc[0] + tail
+    reduce_lanes(acc) + squared_l2_tail(a_tail, b_tail)
 }
 
+/// The AVX2 kernel: explicit intrinsics, because LLVM's SLP vectoriser turns the portable
+/// loop into 128-bit shuffles and spills (measured: no faster than scalar code).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn squared_l2_avx2(a: &[f32], b: &[f32]) -> f32 {
-    squared_l2_lanes(a, b)
+pub(crate) fn squared_l2_avx2(a: &[f32], b: &[f32]) -> f32 {
+    use std::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_loadu_ps, _mm256_mul_ps, _mm256_setzero_ps, _mm256_storeu_ps,
+        _mm256_sub_ps,
+    };
+    let mut acc: [__m256; 4] = [_mm256_setzero_ps(); 4];
+    let a_chunks = a.chunks_exact(LANES);
+    let b_chunks = b.chunks_exact(LANES);
+    let (a_tail, b_tail) = (a_chunks.remainder(), b_chunks.remainder());
+    for (ca, cb) in a_chunks.zip(b_chunks) {
+        for (j, sum) in acc.iter_mut().enumerate() {
+            // SAFETY: each chunk holds 32 floats, so 8 floats from offset 8 j (j < 4) are in
+            // bounds; unaligned loads have no alignment requirement.
+            let (x, y) = unsafe {
+                (_mm256_loadu_ps(ca.as_ptr().add(8 * j)), _mm256_loadu_ps(cb.as_ptr().add(8 * j)))
+            };
+            let d = _mm256_sub_ps(x, y);
+            *sum = _mm256_add_ps(*sum, _mm256_mul_ps(d, d));
+        }
+    }
+    let mut lanes = [0.0f32; LANES];
+    for (j, sum) in acc.iter().enumerate() {
+        // SAFETY: `lanes` holds 32 floats; 8 are written from offset 8 j (j < 4).
+        unsafe { _mm256_storeu_ps(lanes.as_mut_ptr().add(8 * j), *sum) };
+    }
+    reduce_lanes(lanes) + squared_l2_tail(a_tail, b_tail)
 }
 
 /// Whether the AVX2 copy of the kernels may run (detected once, then a cached atomic load).
@@ -126,7 +163,7 @@ pub fn squared_l2(a: &[f32], b: &[f32]) -> f32 {
         // SAFETY: the CPU supports AVX2, checked just above.
         return unsafe { squared_l2_avx2(a, b) };
     }
-    squared_l2_lanes(a, b)
+    squared_l2_portable(a, b)
 }
 
 /// The hnsw_rs distance used by [`crate::HnswIndex`]: squared L2 through [`squared_l2`].
@@ -230,7 +267,7 @@ mod tests {
     fn avx2_and_portable_kernels_agree_bit_for_bit() {
         let a: Vec<f32> = (0..301).map(|i| (i as f32 * 0.37).sin()).collect();
         let b: Vec<f32> = (0..301).map(|i| (i as f32 * 0.11).cos()).collect();
-        let portable = squared_l2_lanes(&a, &b);
+        let portable = squared_l2_portable(&a, &b);
         assert_eq!(squared_l2(&a, &b).to_bits(), portable.to_bits());
     }
 

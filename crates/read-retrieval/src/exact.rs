@@ -229,12 +229,9 @@ fn scan_rows_avx2(
     first_row: usize,
     tops: &mut [TopK],
 ) {
-    scan_rows_portable(dim, queries, skip, rows, first_row, tops);
+    scan_tiles(dim, queries, skip, rows, first_row, tops, |q, r| distance::squared_l2_avx2(q, r));
 }
 
-/// Squared distances of every query in the block to every row, tile by tile. Distances stay
-/// squared here; the caller converts them once at the end.
-#[inline(always)]
 fn scan_rows_portable(
     dim: usize,
     queries: &[f32],
@@ -243,12 +240,27 @@ fn scan_rows_portable(
     first_row: usize,
     tops: &mut [TopK],
 ) {
+    scan_tiles(dim, queries, skip, rows, first_row, tops, distance::squared_l2_portable);
+}
+
+/// Squared distances of every query in the block to every row, tile by tile. Distances stay
+/// squared here; the caller converts them once at the end.
+#[inline(always)]
+fn scan_tiles(
+    dim: usize,
+    queries: &[f32],
+    skip: &[Option<usize>],
+    rows: &[f32],
+    first_row: usize,
+    tops: &mut [TopK],
+    kernel: impl Fn(&[f32], &[f32]) -> f32,
+) {
     for (tile_number, tile) in rows.chunks(TILE_ROWS * dim).enumerate() {
         let tile_first = first_row + tile_number * TILE_ROWS;
         for ((query, top), &skip) in queries.chunks_exact(dim).zip(tops.iter_mut()).zip(skip) {
             for (offset, row) in tile.chunks_exact(dim).enumerate() {
                 let index = tile_first + offset;
-                let distance = distance::squared_l2_lanes(query, row);
+                let distance = kernel(query, row);
                 if Some(index) != skip {
                     top.push(Neighbour { index, distance });
                 }
