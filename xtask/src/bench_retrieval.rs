@@ -1,0 +1,191 @@
+//! `cargo xtask bench retrieval`: HNSW against exact search at scale (default 1M vectors of
+//! dimension 256): build time, save/load time, per-query latency medians and recall@1/@10
+//! at several `ef`, on a seeded Gaussian mixture (read_retrieval::ClusteredGaussian).
+//!
+//! Exact ground truth comes from `ExactIndex::search_batch` (blocked, all threads). Query
+//! latencies are single queries, one after another: HNSW on one thread per query, exact
+//! search parallel over the database (as `ExactIndex::search` runs). Prints a markdown
+//! table for docs/performance.md.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, ensure};
+use read_retrieval::{
+    ClusteredGaussian, ExactIndex, HnswConfig, HnswIndex, Metric, Neighbour, recall_at_k,
+};
+
+/// Options of `cargo xtask bench retrieval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Database vectors.
+    #[arg(long, default_value_t = 1_000_000)]
+    n: usize,
+    /// Vector dimension.
+    #[arg(long, default_value_t = 256)]
+    dim: usize,
+    /// Queries (drawn from the same mixture, not in the database).
+    #[arg(long, default_value_t = 1000)]
+    queries: usize,
+    /// Queries timed for exact single-query latency (each scans the whole database).
+    #[arg(long, default_value_t = 50)]
+    exact_latency_queries: usize,
+    /// Gaussian clusters in the data.
+    #[arg(long, default_value_t = 1000)]
+    clusters: usize,
+    /// Per-component standard deviation around each cluster centre.
+    #[arg(long, default_value_t = 0.3)]
+    spread: f32,
+    /// Seed of the data.
+    #[arg(long, default_value_t = 2024)]
+    seed: u64,
+    /// Search candidate list sizes to measure (the default config's is 64).
+    #[arg(long, value_delimiter = ',', default_value = "32,64,128,256")]
+    ef: Vec<usize>,
+    /// Neighbours per query.
+    #[arg(long, default_value_t = 10)]
+    k: usize,
+    /// Skip timing save and load (needs about 1.2 KB of disk per vector of dimension 256).
+    #[arg(long)]
+    no_save: bool,
+}
+
+fn median(mut samples: Vec<Duration>) -> Duration {
+    samples.sort();
+    samples.get(samples.len() / 2).copied().unwrap_or_default()
+}
+
+fn percentile(mut samples: Vec<Duration>, p: f64) -> Duration {
+    samples.sort();
+    let at = ((samples.len() as f64 - 1.0) * p).round() as usize;
+    samples.get(at).copied().unwrap_or_default()
+}
+
+fn ms(d: Duration) -> f64 {
+    d.as_secs_f64() * 1e3
+}
+
+/// Runs the benchmark and prints the table.
+pub fn run(args: Args) -> Result<()> {
+    ensure!(args.n > 0 && args.dim > 0 && args.queries > 0, "--n, --dim and --queries must be positive");
+    let threads = rayon::current_num_threads();
+    println!(
+        "# retrieval benchmark: n = {}, dim = {}, {} queries, k = {}, {} clusters, spread {}, seed {}, {} threads",
+        args.n, args.dim, args.queries, args.k, args.clusters, args.spread, args.seed, threads
+    );
+    let mixture = ClusteredGaussian::new(args.dim, args.clusters, args.spread, args.seed);
+    let started = Instant::now();
+    let db = mixture.sample(args.n, 0);
+    let queries = mixture.sample(args.queries, 1);
+    println!("data generated in {:.1} s", started.elapsed().as_secs_f64());
+
+    let started = Instant::now();
+    let exact = ExactIndex::from_vectors(&db, args.dim, Metric::L2)?;
+    let exact_build = started.elapsed();
+    let started = Instant::now();
+    let truth = exact.search_batch(&queries, args.k)?;
+    let exact_batch = started.elapsed();
+    let exact_latency = median(
+        queries
+            .chunks_exact(args.dim)
+            .take(args.exact_latency_queries.max(1))
+            .map(|q| {
+                let t = Instant::now();
+                let _ = std::hint::black_box(exact.search(q, args.k));
+                t.elapsed()
+            })
+            .collect(),
+    );
+    println!(
+        "exact: build {:.2} s, batch ground truth {:.1} s ({:.2} ms/query), single query median {:.2} ms",
+        exact_build.as_secs_f64(),
+        exact_batch.as_secs_f64(),
+        ms(exact_batch) / args.queries as f64,
+        ms(exact_latency)
+    );
+    drop(exact);
+
+    let config = HnswConfig::default();
+    let started = Instant::now();
+    let mut hnsw = HnswIndex::build(&db, args.dim, Metric::L2, config)?;
+    let hnsw_build = started.elapsed();
+    println!("hnsw ({config:?}): build {:.1} s", hnsw_build.as_secs_f64());
+    drop(db);
+
+    let mut rows = Vec::new();
+    for &ef in &args.ef {
+        hnsw.set_ef_search(ef)?;
+        let mut times = Vec::with_capacity(args.queries);
+        let mut answers: Vec<Vec<Neighbour>> = Vec::with_capacity(args.queries);
+        for q in queries.chunks_exact(args.dim) {
+            let t = Instant::now();
+            let found = hnsw.search(q, args.k)?;
+            times.push(t.elapsed());
+            answers.push(found);
+        }
+        let r1 = recall_at_k(&answers, &truth, 1);
+        let r10 = recall_at_k(&answers, &truth, 10);
+        let (med, p99) = (median(times.clone()), percentile(times, 0.99));
+        println!("hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}", ms(med), ms(p99));
+        rows.push((ef, med, p99, r1, r10));
+    }
+    hnsw.set_ef_search(config.ef_search)?;
+
+    let mut save_load = None;
+    if !args.no_save {
+        let dir = std::env::temp_dir().join(format!("read-retrieval-bench-{}", std::process::id()));
+        let reference = hnsw.search_batch(&queries, args.k)?;
+        let started = Instant::now();
+        hnsw.save(&dir)?;
+        let save = started.elapsed();
+        let bytes: u64 = std::fs::read_dir(&dir)
+            .context("listing the saved index")?
+            .filter_map(|e| e.ok()?.metadata().ok())
+            .map(|m| m.len())
+            .sum();
+        drop(hnsw);
+        let started = Instant::now();
+        let loaded = HnswIndex::load_expecting(&dir, args.dim, Metric::L2)?;
+        let load = started.elapsed();
+        let same = loaded.search_batch(&queries, args.k)? == reference;
+        std::fs::remove_dir_all(&dir).ok();
+        ensure!(same, "the reloaded index answered differently");
+        println!(
+            "save {:.1} s, load {:.1} s, {:.2} GB on disk, reloaded answers identical",
+            save.as_secs_f64(),
+            load.as_secs_f64(),
+            bytes as f64 / 1e9
+        );
+        save_load = Some((save, load, bytes));
+    }
+
+    println!();
+    println!("| n | dim | index | build | query median | p99 | recall@1 | recall@10 |");
+    println!("|---|---|---|---|---|---|---|---|");
+    println!(
+        "| {} | {} | exact | {:.2} s | {:.2} ms | | 1 | 1 |",
+        args.n,
+        args.dim,
+        exact_build.as_secs_f64(),
+        ms(exact_latency)
+    );
+    for (ef, med, p99, r1, r10) in rows {
+        println!(
+            "| {} | {} | hnsw ef={ef} | {:.1} s | {:.3} ms | {:.3} ms | {r1:.4} | {r10:.4} |",
+            args.n,
+            args.dim,
+            hnsw_build.as_secs_f64(),
+            ms(med),
+            ms(p99)
+        );
+    }
+    if let Some((save, load, bytes)) = save_load {
+        println!();
+        println!(
+            "save {:.1} s, load {:.1} s, {:.2} GB on disk",
+            save.as_secs_f64(),
+            load.as_secs_f64(),
+            bytes as f64 / 1e9
+        );
+    }
+    Ok(())
+}
