@@ -82,7 +82,11 @@ struct CandleTimes {
     vae_train: f64,
 }
 
-fn candle_times(rcfg: &ReverseNetConfig, vcfg: &MotionVaeConfig, args: &Args) -> Result<CandleTimes> {
+fn candle_times(
+    rcfg: &ReverseNetConfig,
+    vcfg: &MotionVaeConfig,
+    args: &Args,
+) -> Result<CandleTimes> {
     let dev = Device::Cpu;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let b = args.batch;
@@ -128,7 +132,12 @@ struct TorchTimes {
     vae_train_step_s: f64,
 }
 
-fn torch_times(rcfg: &ReverseNetConfig, vcfg: &MotionVaeConfig, args: &Args, threads: usize) -> Result<TorchTimes> {
+fn torch_times(
+    rcfg: &ReverseNetConfig,
+    vcfg: &MotionVaeConfig,
+    args: &Args,
+    threads: usize,
+) -> Result<TorchTimes> {
     let python = args
         .python
         .clone()
@@ -152,7 +161,9 @@ fn torch_times(rcfg: &ReverseNetConfig, vcfg: &MotionVaeConfig, args: &Args, thr
         .args(["--warmup", &args.warmup.to_string()])
         .args(["--iters", &args.iters.to_string()])
         .output()
-        .with_context(|| format!("running {} (set --python or READ_TORCH_PYTHON)", python.display()))?;
+        .with_context(|| {
+            format!("running {} (set --python or READ_TORCH_PYTHON)", python.display())
+        })?;
     if !out.status.success() {
         bail!("PyTorch benchmark failed:\n{}", String::from_utf8_lossy(&out.stderr));
     }
@@ -170,7 +181,10 @@ pub fn run(args: Args) -> Result<()> {
     let dev = Device::Cpu;
     let rparams = Trainable::<ReverseNet>::new(&rcfg, &dev, 0)?.parameter_count();
     let vparams = Trainable::<MotionVae>::new(&vcfg, &dev, 0)?.parameter_count();
-    println!("# read-nets `{preset}` on CPU, {threads} thread(s) (RAYON_NUM_THREADS), batch {}", args.batch);
+    println!(
+        "# read-nets `{preset}` on CPU, {threads} thread(s) (RAYON_NUM_THREADS), batch {}",
+        args.batch
+    );
     println!("reverse network: {rparams} parameters; motion VAE: {vparams} parameters\n");
 
     let mut rows: Vec<(String, CandleTimes)> = Vec::new();
@@ -189,14 +203,20 @@ pub fn run(args: Args) -> Result<()> {
         rows.push(("candle, primitives only".into(), candle_times(&rcfg, &vcfg, &args)?));
         for (name, kernel) in kernels {
             set_fused_ops(FusedOps::ALL.without(kernel));
-            rows.push((format!("candle, all fused but {name}"), candle_times(&rcfg, &vcfg, &args)?));
+            rows.push((
+                format!("candle, all fused but {name}"),
+                candle_times(&rcfg, &vcfg, &args)?,
+            ));
         }
     }
     set_fused_ops(FusedOps::ALL);
     let all = candle_times(&rcfg, &vcfg, &args)?;
     rows.push(("candle, all fused kernels".into(), all));
 
-    println!("| implementation | train step b{} (s) | forward b1 (ms) | VAE train step b{} (s) |", args.batch, args.batch);
+    println!(
+        "| implementation | train step b{} (s) | forward b1 (ms) | VAE train step b{} (s) |",
+        args.batch, args.batch
+    );
     println!("|---|---|---|---|");
     for (name, c) in &rows {
         println!("| {name} | {:.4} | {:.2} | {:.4} |", c.train, c.infer * 1e3, c.vae_train);
@@ -217,7 +237,9 @@ pub fn run(args: Args) -> Result<()> {
                 torch.vae_params
             );
         }
-        println!("\nthroughput ratios candle / PyTorch (higher is better; targets: train >= 0.5, inference >= 1.0):");
+        println!(
+            "\nthroughput ratios candle / PyTorch (higher is better; targets: train >= 0.5, inference >= 1.0):"
+        );
         println!("- reverse train step: {:.2}x", torch.reverse_train_step_s / all.train);
         println!("- reverse forward b1: {:.2}x", torch.reverse_forward_b1_s / all.infer);
         println!("- VAE train step:     {:.2}x", torch.vae_train_step_s / all.vae_train);
