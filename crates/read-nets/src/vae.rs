@@ -41,6 +41,11 @@ pub struct VaeLoss {
 /// `mu = out[0]`, `logvar = out[1]`.
 /// Decoder: `z + bias` is the one memory token; the S queries are PE(0..S); transformer
 /// decoder; per-key heads `Linear(d -> h), PReLU, Linear(h -> dim)`.
+///
+/// With a single memory token the decoder's cross-attention weights are always 1, so its
+/// query projections (`cross_attn.q`) never receive a gradient, exactly as in the
+/// authors' PyTorch model; they are kept so that the layer matches
+/// `nn.TransformerDecoderLayer` parameter for parameter.
 #[derive(Debug, Clone)]
 pub struct MotionVae {
     cfg: MotionVaeConfig,
