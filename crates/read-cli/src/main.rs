@@ -37,6 +37,8 @@ macro_rules! subcommands {
 subcommands! {
     /// Inspect and validate datasets (the format: docs/dataset-format.md).
     Dataset(dataset),
+    /// Draw an episode's image with its motion on top (dots coloured by time and grip).
+    Viz(viz),
 }
 
 #[derive(Parser)]
