@@ -3,6 +3,7 @@
 //! Run `cargo xtask --help` for the list. Each subcommand is a thin driver over the
 //! library crates; heavy experiments live here rather than in tests.
 
+mod bench_nets;
 mod bench_retrieval;
 mod ci;
 mod datasets;
@@ -29,12 +30,15 @@ enum Command {
 
 #[derive(Subcommand)]
 enum Bench {
+    /// read-nets in candle against a PyTorch mirror: training step and inference.
+    Nets(bench_nets::Args),
     /// HNSW against exact search at scale: build time, query latency, recall@1/@10.
     Retrieval(bench_retrieval::Args),
 }
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Bench(Bench::Nets(args)) => bench_nets::run(args),
         Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),
         Command::Ci(args) => ci::run(args),
         Command::Datasets(args) => datasets::run(args),
