@@ -39,6 +39,12 @@ subcommands! {
     Dataset(dataset),
     /// Draw an episode's image with its motion on top (dots coloured by time and grip).
     Viz(viz),
+    /// Train READ, READ-O or READ-L on a dataset and write a model directory.
+    Train(train),
+    /// Plan a motion for one RGB-D observation with a trained model.
+    Infer(infer),
+    /// Evaluate a model on a read-sim test dataset: plan, execute, report the success rate.
+    Eval(eval),
 }
 
 #[derive(Parser)]

@@ -1,0 +1,406 @@
+//! `read-cli eval`: plan every test episode, execute the plans in read-sim, report.
+
+use std::collections::BTreeMap;
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use read_dataset::{Dataset, EpisodeView};
+use read_motion::Camera;
+use read_planner::{Observation, Planner};
+use read_sim::{ExecuteConfig, RenderConfig, Scene, Task, Verdict, execute, render_scene};
+use serde::Serialize;
+
+use super::infer::{check_size, load_model};
+
+/// How each test episode's scene, re-created from its seed, is checked against the dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SceneCheck {
+    /// The camera, and the re-rendered RGB-D image against the stored one.
+    Render,
+    /// The camera only (for datasets rendered with other settings).
+    Camera,
+}
+
+/// Evaluate a model on a test dataset of a read-sim task.
+///
+/// Each episode's scene is re-created from the seed in the dataset's manifest (the task is
+/// the manifest's), checked against the stored observation, planned from the stored
+/// image, and the plan executed in read-sim. Prints the success rate with its 95 % Wilson
+/// interval, the failure reasons, and the plan time per episode. Exits 0 whenever the
+/// evaluation ran, whatever the success rate.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The model directory (written by `read-cli train`).
+    #[arg(long)]
+    model: PathBuf,
+    /// The test dataset directory (a read-sim task, e.g. from `cargo xtask datasets`).
+    #[arg(long)]
+    data: PathBuf,
+    /// N: reverse-network calls per plan [default: the model's].
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Retrieve from this dataset's demonstrations instead of the model's own database.
+    #[arg(long)]
+    retrieve_from: Option<PathBuf>,
+    /// Evaluate only the first this many episodes.
+    #[arg(long)]
+    limit: Option<usize>,
+    /// How the re-created scenes are checked against the dataset.
+    #[arg(long, value_enum, default_value = "render")]
+    scene_check: SceneCheck,
+    /// Also write the report, with every episode's result, as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// No progress bar.
+    #[arg(long, short = 'q')]
+    quiet: bool,
+}
+
+/// The 95 % Wilson score interval of `successes` out of `n` trials (`[0, 1]` for `n = 0`).
+pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    const Z: f64 = 1.959_963_984_540_054; // the 97.5 % standard normal quantile
+    let (k, n) = (successes as f64, n as f64);
+    let p = k / n;
+    let z2 = Z * Z;
+    let denominator = 1.0 + z2 / n;
+    let centre = (p + z2 / (2.0 * n)) / denominator;
+    let half = Z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denominator;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The median of `values` (mean of the two middle ones for an even count); 0 for none.
+pub fn median(values: &[f64]) -> f64 {
+    let mut sorted = values.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    match sorted.len() {
+        0 => 0.0,
+        n if !n.is_multiple_of(2) => sorted[n / 2],
+        n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+    }
+}
+
+/// The failure category of a verdict (`None` for a success).
+fn failure_kind(verdict: &Verdict) -> Option<String> {
+    match verdict {
+        Verdict::Success { .. } => None,
+        Verdict::Collision { part, obstacle, .. } => {
+            Some(format!("collision ({part} with {obstacle})"))
+        }
+        Verdict::OutOfControl { .. } => Some("out of control".into()),
+        Verdict::ConditionNotMet => Some("condition not met".into()),
+    }
+}
+
+/// One episode's result.
+#[derive(Debug, Serialize)]
+struct EpisodeResult {
+    episode: usize,
+    seed: u64,
+    success: bool,
+    reason: String,
+    verdict: Verdict,
+    invalid_poses: usize,
+    retrieved_index: usize,
+    retrieved_score: f32,
+    plan_ms: f64,
+    execute_ms: f64,
+}
+
+/// Summary of a set of durations.
+#[derive(Debug, Serialize)]
+struct Times {
+    median: f64,
+    mean: f64,
+    max: f64,
+}
+
+impl Times {
+    fn of(values: &[f64]) -> Times {
+        Times {
+            median: median(values),
+            mean: values.iter().sum::<f64>() / values.len().max(1) as f64,
+            max: values.iter().copied().fold(0.0, f64::max),
+        }
+    }
+}
+
+/// The report `--json` writes.
+#[derive(Debug, Serialize)]
+struct Report {
+    model: PathBuf,
+    method: String,
+    inference_steps: usize,
+    data: PathBuf,
+    task: String,
+    retrieve_from: Option<PathBuf>,
+    scene_check: SceneCheck,
+    episodes: usize,
+    successes: usize,
+    success_rate: f64,
+    wilson95: [f64; 2],
+    failures: BTreeMap<String, usize>,
+    plan_time_ms: Times,
+    execute_time_ms: Times,
+    results: Vec<EpisodeResult>,
+}
+
+/// Whether two cameras agree to rounding (the manifest stores a camera through JSON).
+fn same_camera(a: &Camera, b: &Camera) -> bool {
+    let (ka, kb) = (a.intrinsics, b.intrinsics);
+    let close = |x: f64, y: f64| (x - y).abs() <= 1e-9 * (1.0 + x.abs().max(y.abs()));
+    ka.width == kb.width
+        && ka.height == kb.height
+        && [(ka.fx, kb.fx), (ka.fy, kb.fy), (ka.cx, kb.cx), (ka.cy, kb.cy)]
+            .iter()
+            .all(|&(x, y)| close(x, y))
+        && a.world_from_camera
+            .to_homogeneous()
+            .iter()
+            .zip(b.world_from_camera.to_homogeneous().iter())
+            .all(|(&x, &y)| close(x, y))
+}
+
+/// Checks the re-created scene against the stored episode.
+fn check_scene(
+    scene: &Scene,
+    dataset_camera: &Camera,
+    episode: &EpisodeView<'_>,
+    check: SceneCheck,
+) -> anyhow::Result<()> {
+    let at = format!("episode {} (seed {})", episode.index, episode.record.seed);
+    if !same_camera(&scene.camera, dataset_camera) {
+        bail!("{at}: the dataset's camera is not read-sim's front camera at this resolution");
+    }
+    if check == SceneCheck::Camera {
+        return Ok(());
+    }
+    let rendered = render_scene(scene, &RenderConfig::standard());
+    let rgb_diff = rendered
+        .rgb
+        .iter()
+        .zip(episode.rgb.iter())
+        .map(|(&a, &b)| a.abs_diff(b))
+        .max()
+        .unwrap_or(0);
+    let depth_diff = rendered
+        .depth
+        .iter()
+        .zip(episode.depth.iter())
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f32::max);
+    // Rendering is deterministic; the slack only absorbs last-bit differences in shading.
+    if rgb_diff > 1 || depth_diff > 1e-4 {
+        bail!(
+            "{at}: the scene re-created from the seed does not look like the stored image \
+             (colour differs by up to {rgb_diff}/255, depth by up to {depth_diff:.4} m): the \
+             dataset was not made by this read-sim from these seeds (--scene-check camera \
+             skips this test)"
+        );
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to a temporary name beside `path` and renames it into place.
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".tmp");
+    let tmp = PathBuf::from(tmp);
+    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+}
+
+/// Runs the evaluation.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let dataset = Dataset::open(&args.data)
+        .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
+    let manifest = dataset.manifest();
+    let task: Task = manifest.task.parse().with_context(|| {
+        format!("{}: task `{}` is not a read-sim task", args.data.display(), manifest.task)
+    })?;
+    let size = dataset.image_size();
+    if size.width != size.height {
+        bail!(
+            "{}: read-sim renders square images, this dataset's are {}x{}",
+            args.data.display(),
+            size.width,
+            size.height
+        );
+    }
+    let resolution = u32::try_from(size.width).context("image width")?;
+    let loaded = load_model(&args.model, args.retrieve_from.as_deref(), args.steps)?;
+    let planner = &loaded.planner;
+    check_size(planner.model(), [size.height, size.width], &args.data.display().to_string())?;
+    if let Some(trained) = &loaded.training_data
+        && trained.depth_range != dataset.depth_range()
+    {
+        eprintln!(
+            "warning: the model was trained with depth range {:?}, {} uses {:?}",
+            trained.depth_range,
+            args.data.display(),
+            dataset.depth_range()
+        );
+    }
+    let count = args.limit.map_or(dataset.len(), |l| l.min(dataset.len()));
+    if count == 0 {
+        bail!("{}: no episodes to evaluate", args.data.display());
+    }
+    let execute_config = ExecuteConfig::standard();
+
+    let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(count as u64) };
+    bar.set_style(
+        ProgressStyle::with_template("eval [{elapsed_precise}] {wide_bar} {pos}/{len} {msg}")
+            .context("progress template")?,
+    );
+    let mut results = Vec::with_capacity(count);
+    let mut successes = 0;
+    for index in 0..count {
+        let episode = dataset.episode(index)?;
+        let seed = episode.record.seed;
+        let scene = Scene::sample(task, seed, resolution)?;
+        check_scene(&scene, dataset.camera(), &episode, args.scene_check)?;
+        let observation = Observation::from_episode(&episode)?;
+        let plan = planner
+            .plan(&observation)
+            .with_context(|| format!("planning episode {index} (seed {seed})"))?;
+        let started = Instant::now();
+        let outcome = execute(&scene, &plan.motion, &execute_config)
+            .with_context(|| format!("executing episode {index} (seed {seed})"))?;
+        let execute_ms = started.elapsed().as_secs_f64() * 1e3;
+        successes += usize::from(outcome.is_success());
+        results.push(EpisodeResult {
+            episode: index,
+            seed,
+            success: outcome.is_success(),
+            reason: outcome.reason(),
+            verdict: outcome.verdict.clone(),
+            invalid_poses: outcome.invalid_poses,
+            retrieved_index: plan.retrieved.index,
+            retrieved_score: plan.retrieved.score,
+            plan_ms: plan.timing.total().as_secs_f64() * 1e3,
+            execute_ms,
+        });
+        bar.set_message(format!("{successes}/{} succeeded", index + 1));
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+
+    let mut failures = BTreeMap::new();
+    for r in &results {
+        if let Some(kind) = failure_kind(&r.verdict) {
+            *failures.entry(kind).or_insert(0) += 1;
+        }
+    }
+    let plan_times: Vec<f64> = results.iter().map(|r| r.plan_ms).collect();
+    let execute_times: Vec<f64> = results.iter().map(|r| r.execute_ms).collect();
+    let report = Report {
+        model: args.model.clone(),
+        method: planner.model().config.method.to_string(),
+        inference_steps: planner.model().config.inference_steps,
+        data: args.data.clone(),
+        task: task.name().into(),
+        retrieve_from: args.retrieve_from.clone(),
+        scene_check: args.scene_check,
+        episodes: count,
+        successes,
+        success_rate: successes as f64 / count as f64,
+        wilson95: wilson_interval(successes, count),
+        failures,
+        plan_time_ms: Times::of(&plan_times),
+        execute_time_ms: Times::of(&execute_times),
+        results,
+    };
+    print!("{}", summary(&report));
+    std::io::stdout().flush().context("cannot write to stdout")?;
+    if let Some(path) = &args.json {
+        let mut json = serde_json::to_vec_pretty(&report)?;
+        json.push(b'\n');
+        write_atomic(path, &json)?;
+        eprintln!("report: {}", path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The human-readable report.
+fn summary(r: &Report) -> String {
+    let mut out = format!(
+        "{} ({}, N = {}) on {} {} episodes of {}\n",
+        r.model.display(),
+        r.method,
+        r.inference_steps,
+        r.episodes,
+        r.task,
+        r.data.display()
+    );
+    out += &format!(
+        "success    {}/{} = {:.1}%  (95% Wilson interval {:.1}% .. {:.1}%)\n",
+        r.successes,
+        r.episodes,
+        100.0 * r.success_rate,
+        100.0 * r.wilson95[0],
+        100.0 * r.wilson95[1]
+    );
+    for (kind, n) in &r.failures {
+        out += &format!("failure    {n:>4}  {kind}\n");
+    }
+    out += &format!(
+        "plan time  median {:.1} ms, mean {:.1} ms, max {:.1} ms per episode\n",
+        r.plan_time_ms.median, r.plan_time_ms.mean, r.plan_time_ms.max
+    );
+    out +=
+        &format!("execution  median {:.1} ms per episode (simulation)\n", r.execute_time_ms.median);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_interval_golden_values() {
+        // Reference values from the closed form evaluated independently (Python, float64).
+        let close =
+            |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12;
+        assert!(close(wilson_interval(8, 10), [0.49016247153664183, 0.9433178485456247]));
+        assert!(close(wilson_interval(0, 5), [0.0, 0.43448246478317476]));
+        assert!(close(wilson_interval(5, 5), [0.5655175352168251, 1.0]));
+        assert!(close(wilson_interval(1, 2), [0.09453120573423074, 0.9054687942657693]));
+        assert_eq!(wilson_interval(0, 0), [0.0, 1.0]);
+    }
+
+    #[test]
+    fn median_of_odd_and_even_counts() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert_eq!(median(&[]), 0.0);
+    }
+
+    #[test]
+    fn failures_are_grouped_by_kind() {
+        assert_eq!(failure_kind(&Verdict::Success { pose: None }), None);
+        let collision =
+            Verdict::Collision { pose: 3, part: "hand".into(), obstacle: "wall".into() };
+        assert_eq!(failure_kind(&collision).unwrap(), "collision (hand with wall)");
+        assert_eq!(failure_kind(&Verdict::OutOfControl { invalid: 11 }).unwrap(), "out of control");
+    }
+
+    #[test]
+    fn cameras_compare_to_rounding() {
+        let a = read_sim::front_camera(32).unwrap();
+        let mut b = a;
+        assert!(same_camera(&a, &b));
+        b.intrinsics.fx += 1e-12;
+        assert!(same_camera(&a, &b));
+        b.intrinsics.fx += 1e-3;
+        assert!(!same_camera(&a, &b));
+        assert!(!same_camera(&a, &read_sim::front_camera(64).unwrap()));
+    }
+}

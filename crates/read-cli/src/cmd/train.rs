@@ -1,0 +1,430 @@
+//! `read-cli train`: train READ, READ-O or READ-L on a dataset and write a model directory.
+//!
+//! The model directory is read-planner's ([`ModelDir`]) plus one file of this command,
+//! `training_data.json` ([`TrainingData`]): the task, the depth range of the network input
+//! and the camera of the data, which `infer --image/--depth` needs to turn a raw depth map
+//! into the network's input. Everything is written into a staging directory beside `--out`
+//! and renamed into place, so `--out` is either absent, the old model or the complete new one.
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{Context, bail};
+use read_dataset::{Dataset, DepthRange, Split};
+use read_motion::Camera;
+use read_nets::Preset;
+use read_planner::{
+    Method, ModelDir, PlannerConfig, Progress, RetrievalDatabase, ReverseSolver, TrainConfig,
+    Trainer, TrainingSet,
+};
+use serde::{Deserialize, Serialize};
+
+/// Name of this command's file in a model directory.
+pub const TRAINING_DATA_FILE: &str = "training_data.json";
+
+/// What a model directory records about the data it was trained on, beyond read-planner's
+/// fingerprint: what `infer` needs to build an observation from a raw image and depth map.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainingData {
+    /// The dataset's task name (e.g. `reach_target`).
+    pub task: String,
+    /// The dataset's split.
+    pub split: Split,
+    /// The dataset directory as given on the command line.
+    pub dir: PathBuf,
+    /// Episodes trained on.
+    pub episodes: usize,
+    /// Depth (metres) mapped to 0 and 1 in the network input.
+    pub depth_range: DepthRange,
+    /// The camera every training image was taken with.
+    pub camera: Camera,
+}
+
+impl TrainingData {
+    /// Reads `model/training_data.json`; `None` when the model directory has none (a model
+    /// not written by `read-cli train`).
+    pub fn load(model: &Path) -> anyhow::Result<Option<TrainingData>> {
+        let path = model.join(TRAINING_DATA_FILE);
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text =
+            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
+        let data = serde_json::from_slice(&text)
+            .with_context(|| format!("{} is not a valid training-data file", path.display()))?;
+        Ok(Some(data))
+    }
+}
+
+/// The three methods, as clap values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum MethodArg {
+    /// Forward process in the VAE latent, reverse in task space (the paper's method).
+    Read,
+    /// Forward and reverse in task space.
+    #[value(name = "read-o")]
+    ReadO,
+    /// Forward and reverse in the VAE latent.
+    #[value(name = "read-l")]
+    ReadL,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Method {
+        match m {
+            MethodArg::Read => Method::Read,
+            MethodArg::ReadO => Method::ReadO,
+            MethodArg::ReadL => Method::ReadL,
+        }
+    }
+}
+
+/// The network and schedule presets, as clap values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum PresetArg {
+    /// Minimal networks and a few steps (tests).
+    Tiny,
+    /// Sized for CPU training.
+    Small,
+    /// The paper's sizes and schedule.
+    Paper,
+}
+
+impl From<PresetArg> for Preset {
+    fn from(p: PresetArg) -> Preset {
+        match p {
+            PresetArg::Tiny => Preset::Tiny,
+            PresetArg::Small => Preset::Small,
+            PresetArg::Paper => Preset::Paper,
+        }
+    }
+}
+
+/// READ-O's reverse solver, as clap values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum SolverArg {
+    /// Euler-Maruyama on the reverse SDE (READ-O's default).
+    EulerMaruyama,
+    /// Predict, re-noise, repeat (Alg. 1's loop).
+    ColdDiffusion,
+}
+
+impl From<SolverArg> for ReverseSolver {
+    fn from(s: SolverArg) -> ReverseSolver {
+        match s {
+            SolverArg::EulerMaruyama => ReverseSolver::EulerMaruyama,
+            SolverArg::ColdDiffusion => ReverseSolver::ColdDiffusion,
+        }
+    }
+}
+
+/// Train a planner: motion-VAE pretraining, then the reverse network (Alg. 2).
+///
+/// Every hyper-parameter not given takes the preset's (or the paper's) value; the model's
+/// `config.json` records them all. A checkpoint is written every `--checkpoint-every`
+/// steps; after an interruption, the same command with `--resume` continues from it and
+/// ends with the same weights as an uninterrupted run.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The diffusion variant.
+    #[arg(long, value_enum)]
+    method: MethodArg,
+    /// The training dataset directory (holding manifest.json).
+    #[arg(long)]
+    data: PathBuf,
+    /// Network sizes and training schedule.
+    #[arg(long, value_enum, default_value = "small")]
+    preset: PresetArg,
+    /// The model directory to write.
+    #[arg(long)]
+    out: PathBuf,
+    /// N: reverse-network calls per plan, stored in the model [default: 10 for read and
+    /// cold-diffusion read-o, 100 for Euler-Maruyama]. 0 plans by retrieval alone.
+    #[arg(long = "inference-steps", short = 'n')]
+    inference_steps: Option<usize>,
+    /// K: each training motion is paired with one of its K nearest other motions [default: 3].
+    #[arg(long = "neighbours", short = 'k')]
+    neighbours: Option<usize>,
+    /// lambda: the IR-SDE's stationary standard deviation [default: 0.5].
+    #[arg(long)]
+    lambda: Option<f64>,
+    /// theta_max: theta(1) of the IR-SDE [default: 2.0].
+    #[arg(long)]
+    theta_max: Option<f64>,
+    /// theta0: theta(0) of the IR-SDE [default: 0.01].
+    #[arg(long)]
+    theta0: Option<f64>,
+    /// READ-O's reverse solver [default: euler-maruyama].
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
+    /// Reverse-network training steps [default: the preset's].
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Motion-VAE pretraining steps (read, read-l) [default: the preset's].
+    #[arg(long)]
+    vae_steps: Option<u64>,
+    /// Episodes per step [default: the preset's].
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Adam's base learning rate [default: 1e-4].
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// Seed of the initial weights and of every step's randomness.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Steps between checkpoints (0: only at the end of each phase) [default: the preset's].
+    #[arg(long)]
+    checkpoint_every: Option<u64>,
+    /// The checkpoint file [default: `.<OUT name>.checkpoint.safetensors` beside OUT].
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Continue the interrupted run saved in the checkpoint (same data and flags).
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar.
+    #[arg(long, short = 'q')]
+    quiet: bool,
+}
+
+impl Args {
+    /// The planner and training configs: the preset's, with the flags on top.
+    fn configs(&self) -> (PlannerConfig, TrainConfig) {
+        let method = Method::from(self.method);
+        let preset = Preset::from(self.preset);
+        let mut planner = PlannerConfig::new(method, preset);
+        if let Some(solver) = self.solver {
+            planner.solver = solver.into();
+            planner.inference_steps =
+                PlannerConfig::default_inference_steps(method, planner.solver);
+        }
+        if let Some(n) = self.inference_steps {
+            planner.inference_steps = n;
+        }
+        if let Some(k) = self.neighbours {
+            planner.neighbours = k;
+        }
+        if let Some(lambda) = self.lambda {
+            planner.sde.lambda = lambda;
+        }
+        if let Some(theta_max) = self.theta_max {
+            planner.sde.theta1 = theta_max;
+        }
+        if let Some(theta0) = self.theta0 {
+            planner.sde.theta0 = theta0;
+        }
+        let mut train = TrainConfig { seed: self.seed, ..TrainConfig::preset(preset) };
+        if let Some(steps) = self.steps {
+            train.steps = steps;
+        }
+        if let Some(steps) = self.vae_steps {
+            train.vae_steps = steps;
+        }
+        if let Some(b) = self.batch_size {
+            train.batch_size = b;
+        }
+        if let Some(lr) = self.learning_rate {
+            train.learning_rate = lr;
+        }
+        if let Some(every) = self.checkpoint_every {
+            train.checkpoint_every = every;
+        }
+        (planner, train)
+    }
+
+    fn checkpoint_path(&self) -> PathBuf {
+        self.checkpoint.clone().unwrap_or_else(|| sibling(&self.out, "checkpoint.safetensors"))
+    }
+}
+
+/// `.<name of path>.<suffix>` in the directory of `path`.
+fn sibling(path: &Path, suffix: &str) -> PathBuf {
+    let name = path.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy());
+    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    parent.join(format!(".{name}.{suffix}"))
+}
+
+/// Writes `model` with `database` and `data` to `out`: into a staging directory beside it
+/// first, then renamed into place (an existing `out` is replaced only once the new model is
+/// complete).
+fn save_model(
+    out: &Path,
+    model: &read_planner::Model,
+    database: &RetrievalDatabase,
+    data: &TrainingData,
+) -> anyhow::Result<()> {
+    let staging = sibling(out, &format!("staging-{}", std::process::id()));
+    if staging.exists() {
+        std::fs::remove_dir_all(&staging)
+            .with_context(|| format!("cannot remove {}", staging.display()))?;
+    }
+    ModelDir::save(&staging, model, database)
+        .with_context(|| format!("cannot write the model to {}", staging.display()))?;
+    let json = serde_json::to_vec_pretty(data).context("cannot serialise the training data")?;
+    let path = staging.join(TRAINING_DATA_FILE);
+    std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
+    let old = sibling(out, &format!("old-{}", std::process::id()));
+    if out.exists() {
+        std::fs::rename(out, &old)
+            .with_context(|| format!("cannot move the old {} aside", out.display()))?;
+    }
+    std::fs::rename(&staging, out)
+        .with_context(|| format!("cannot rename {} to {}", staging.display(), out.display()))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old)
+            .with_context(|| format!("cannot remove {}", old.display()))?;
+    }
+    Ok(())
+}
+
+/// Trains and writes the model.
+pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    let (config, schedule) = args.configs();
+    config.validate().context("invalid planner settings")?;
+    schedule.validate().context("invalid training settings")?;
+    if args.out.is_file() {
+        bail!("--out {} is a file, not a model directory", args.out.display());
+    }
+    let dataset = Dataset::open(&args.data)
+        .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
+    let set = TrainingSet::from_dataset(&dataset)
+        .with_context(|| format!("cannot use {} for training", args.data.display()))?;
+    let manifest = dataset.manifest();
+    eprintln!(
+        "training {} ({} preset) on {} episodes of {} ({} split, {}x{}, {} poses)",
+        config.method,
+        config.preset,
+        set.len(),
+        manifest.task,
+        manifest.split,
+        set.image_size()[0],
+        set.image_size()[1],
+        set.horizon()
+    );
+
+    let checkpoint = args.checkpoint_path();
+    let mut trainer = if args.resume {
+        if !checkpoint.exists() {
+            bail!(
+                "--resume: there is no checkpoint at {} (train without --resume to start)",
+                checkpoint.display()
+            );
+        }
+        let trainer = Trainer::resume(&set, &config, &schedule, &checkpoint)
+            .with_context(|| format!("cannot resume from {}", checkpoint.display()))?;
+        eprintln!(
+            "resuming at step {} of {} from {}",
+            trainer.step(),
+            trainer.total_steps(),
+            checkpoint.display()
+        );
+        trainer
+    } else {
+        Trainer::new(&set, &config, &schedule).context("cannot set up training")?
+    };
+    let progress = if args.quiet { Progress::Hidden } else { Progress::Bar };
+    trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
+    let last_loss = trainer.losses().last().copied();
+    let model = trainer.finish().context("training did not finish")?;
+
+    let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
+        .context("cannot build the retrieval database")?;
+    let data = TrainingData {
+        task: manifest.task.clone(),
+        split: manifest.split,
+        dir: args.data.clone(),
+        episodes: set.len(),
+        depth_range: dataset.depth_range(),
+        camera: *dataset.camera(),
+    };
+    save_model(&args.out, &model, &database, &data)?;
+    // The run is complete and saved: its checkpoint can no longer be resumed from.
+    if checkpoint.exists() {
+        std::fs::remove_file(&checkpoint)
+            .with_context(|| format!("cannot remove {}", checkpoint.display()))?;
+    }
+    let loss = last_loss.map_or_else(|| "-".into(), |l| format!("{l:.5}"));
+    println!(
+        "{}: {} model, {} database entries, N = {}, final loss {loss}",
+        args.out.display(),
+        config.method,
+        database.len(),
+        config.inference_steps
+    );
+    Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn parse(extra: &[&str]) -> Args {
+        let mut argv = vec!["train", "--method", "read-o", "--data", "d", "--out", "m"];
+        argv.extend_from_slice(extra);
+        Cli::try_parse_from(argv).unwrap().args
+    }
+
+    #[test]
+    fn flags_override_the_preset_and_the_papers_values() {
+        let (planner, train) = parse(&[
+            "--preset",
+            "tiny",
+            "-n",
+            "7",
+            "-k",
+            "5",
+            "--lambda",
+            "0.3",
+            "--theta-max",
+            "1.5",
+            "--theta0",
+            "0.02",
+            "--steps",
+            "9",
+            "--vae-steps",
+            "4",
+            "--batch-size",
+            "2",
+            "--learning-rate",
+            "0.001",
+            "--seed",
+            "3",
+            "--checkpoint-every",
+            "2",
+        ])
+        .configs();
+        assert_eq!(planner.method, Method::ReadO);
+        assert_eq!(planner.preset, Preset::Tiny);
+        assert_eq!((planner.inference_steps, planner.neighbours), (7, 5));
+        assert_eq!((planner.sde.lambda, planner.sde.theta1, planner.sde.theta0), (0.3, 1.5, 0.02));
+        assert_eq!((train.steps, train.vae_steps, train.batch_size), (9, 4, 2));
+        assert_eq!((train.learning_rate, train.seed, train.checkpoint_every), (0.001, 3, 2));
+    }
+
+    #[test]
+    fn unset_flags_keep_the_defaults() {
+        let (planner, train) = parse(&[]).configs();
+        assert_eq!(planner, PlannerConfig::new(Method::ReadO, Preset::Small));
+        assert_eq!(train, TrainConfig::preset(Preset::Small));
+        // Choosing the cold-diffusion loop changes READ-O's default N to 10.
+        let (planner, _) = parse(&["--solver", "cold-diffusion"]).configs();
+        assert_eq!((planner.solver, planner.inference_steps), (ReverseSolver::ColdDiffusion, 10));
+    }
+
+    #[test]
+    fn the_checkpoint_sits_beside_the_model() {
+        assert_eq!(parse(&[]).checkpoint_path(), Path::new("./.m.checkpoint.safetensors"));
+        assert_eq!(
+            sibling(Path::new("runs/rt"), "x"),
+            Path::new("runs/.rt.x"),
+            "hidden file in the model's parent"
+        );
+    }
+}

@@ -1,0 +1,436 @@
+//! `read-cli train`, `infer` and `eval` end to end on the tiny preset: read-sim experts
+//! make a small reach_target dataset, a tiny model is trained for a few steps, and every
+//! command is run as a user runs it. Bad inputs exit non-zero with a message, never a panic.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+use ndarray::{Array2, Array3};
+use read_dataset::{
+    Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions,
+};
+use read_sim::{ExpertConfig, RenderConfig, Scene, SimError, Task, demonstrate, render_scene};
+
+/// Image size of the test datasets (the tiny encoder's smallest).
+const RESOLUTION: u32 = 16;
+
+fn read_cli<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_read-cli")).args(args).output().unwrap()
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// Runs `read-cli` and returns stdout, failing the test with stderr on a non-zero exit.
+fn ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> String {
+    let out = read_cli(args);
+    assert!(out.status.success(), "exit {:?}: {}", out.status, text(&out.stderr));
+    text(&out.stdout)
+}
+
+/// Runs `read-cli`, expecting failure with exit status `code` and `needle` in stderr.
+fn fails<S: AsRef<std::ffi::OsStr>>(args: &[S], code: i32, needle: &str) {
+    let out = read_cli(args);
+    let stderr = text(&out.stderr);
+    assert_eq!(out.status.code(), Some(code), "stderr: {stderr}");
+    assert!(stderr.contains(needle), "expected `{needle}` in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// A dataset of `count` reach_target episodes from read-sim's expert, seeds from `first_seed`
+/// (seeds whose expert fails are skipped, as `cargo xtask datasets` does).
+fn write_sim_dataset(dir: &Path, split: Split, first_seed: u64, count: usize) {
+    let render = RenderConfig::standard();
+    let header = DatasetHeader {
+        task: Task::RT.name().into(),
+        split,
+        camera: read_sim::front_camera(RESOLUTION).unwrap(),
+        depth_range: DepthRange { near: 0.3, far: render.far_depth },
+        horizon: read_motion::DEFAULT_HORIZON,
+    };
+    let mut writer = DatasetWriter::create(dir, header, WriterOptions::default()).unwrap();
+    let mut seed = first_seed;
+    while writer.len() < count {
+        assert!(seed < first_seed + 4 * count as u64, "the expert fails too often");
+        let scene = Scene::sample(Task::RT, seed, RESOLUTION).unwrap();
+        match demonstrate(&scene, &ExpertConfig::standard()) {
+            Ok(demo) => {
+                let obs = render_scene(&scene, &render);
+                let n = RESOLUTION as usize;
+                let rgb = Array3::from_shape_vec((n, n, 3), obs.rgb).unwrap();
+                let depth = Array2::from_shape_vec((n, n), obs.depth).unwrap();
+                let episode = Episode::from_world_motion(
+                    &scene.camera,
+                    rgb,
+                    depth,
+                    &demo.motion,
+                    seed,
+                    scene.describe(),
+                )
+                .unwrap();
+                writer.push(&episode).unwrap();
+            }
+            Err(SimError::ExpertFailed { .. }) => {}
+            Err(e) => panic!("{e}"),
+        }
+        seed += 1;
+    }
+    writer.finish().unwrap();
+}
+
+/// Datasets and a trained tiny model, made once for all tests.
+struct Fixture {
+    _dir: tempfile::TempDir,
+    root: PathBuf,
+    train: PathBuf,
+    test: PathBuf,
+    model: PathBuf,
+}
+
+fn fixture() -> &'static Fixture {
+    static FIXTURE: OnceLock<Fixture> = OnceLock::new();
+    FIXTURE.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path().to_path_buf();
+        let (train, test, model) = (root.join("train"), root.join("test"), root.join("model"));
+        write_sim_dataset(&train, Split::Train, 0, 4);
+        write_sim_dataset(&test, Split::Test, 1000, 2);
+        let out = ok(&[
+            "train".as_ref(),
+            "--method".as_ref(),
+            "read".as_ref(),
+            "--data".as_ref(),
+            train.as_os_str(),
+            "--preset".as_ref(),
+            "tiny".as_ref(),
+            "--out".as_ref(),
+            model.as_os_str(),
+            "--steps".as_ref(),
+            "3".as_ref(),
+            "--vae-steps".as_ref(),
+            "3".as_ref(),
+            "--batch-size".as_ref(),
+            "2".as_ref(),
+            "-n".as_ref(),
+            "2".as_ref(),
+            "--quiet".as_ref(),
+        ]);
+        assert!(out.contains("read model, 4 database entries, N = 2"), "{out}");
+        Fixture { _dir: dir, root, train, test, model }
+    })
+}
+
+fn json(s: &str) -> serde_json::Value {
+    serde_json::from_str(s).unwrap_or_else(|e| panic!("not JSON ({e}): {s}"))
+}
+
+fn rows(value: &serde_json::Value) -> Vec<Vec<f64>> {
+    value
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|row| row.as_array().unwrap().iter().map(|x| x.as_f64().unwrap()).collect())
+        .collect()
+}
+
+#[test]
+fn train_writes_a_complete_model_directory() {
+    let f = fixture();
+    for file in ["config.json", "database.safetensors", "vae.safetensors", "reverse.safetensors"] {
+        assert!(f.model.join(file).is_file(), "{file} missing");
+    }
+    let data = json(&std::fs::read_to_string(f.model.join("training_data.json")).unwrap());
+    assert_eq!(data["task"], "reach_target");
+    assert_eq!(data["episodes"], 4);
+    let config = json(&std::fs::read_to_string(f.model.join("config.json")).unwrap());
+    assert_eq!(config["planner"]["inference_steps"], 2);
+    assert_eq!(config["train"]["steps"], 3);
+    // No staging directory or finished-run checkpoint is left behind.
+    let leftovers: Vec<String> = std::fs::read_dir(&f.root)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.'))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+}
+
+#[test]
+fn infer_on_an_episode_prints_both_frames_and_draws_the_overlay() {
+    let f = fixture();
+    let overlay = f.root.join("overlay-episode.png");
+    let out = ok(&[
+        "infer".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--dataset".as_ref(),
+        f.test.as_os_str(),
+        "--episode".as_ref(),
+        "1".as_ref(),
+        "--overlay".as_ref(),
+        overlay.as_os_str(),
+    ]);
+    let report = json(&out);
+    assert_eq!(report["method"], "read");
+    assert_eq!(report["inference_steps"], 2);
+    assert_eq!(report["input"]["dataset"]["episode"], 1);
+    let camera = rows(&report["motion"]["camera"]);
+    assert_eq!(camera.len(), read_motion::DEFAULT_HORIZON);
+    assert!(camera.iter().all(|r| r.len() == 10));
+    assert_eq!(report["motion"]["world"].as_array().unwrap().len(), camera.len());
+    let index = report["retrieved"]["index"].as_u64().unwrap();
+    assert!(index < 4);
+    // The retrieved motion printed is that training episode's demonstration.
+    let train = Dataset::open(&f.train).unwrap();
+    let truth = train.episode(index as usize).unwrap();
+    let retrieved = rows(&report["retrieved"]["camera"]);
+    for (k, row) in retrieved.iter().enumerate() {
+        for (c, x) in row.iter().enumerate() {
+            assert!((x - f64::from(truth.motion[[k, c]])).abs() < 1e-6, "pose {k} field {c}");
+        }
+    }
+    let img = image::open(&overlay).unwrap();
+    assert_eq!((img.width(), img.height()), (4 * RESOLUTION, 4 * RESOLUTION));
+}
+
+#[test]
+fn with_no_steps_the_plan_is_the_retrieved_motion_and_csv_has_both() {
+    let f = fixture();
+    let out = ok(&[
+        "infer".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--dataset".as_ref(),
+        f.test.as_os_str(),
+        "--steps".as_ref(),
+        "0".as_ref(),
+        "--format".as_ref(),
+        "csv".as_ref(),
+        "--retrieve-from".as_ref(),
+        f.train.as_os_str(),
+    ]);
+    let lines: Vec<&str> = out.lines().collect();
+    let horizon = read_motion::DEFAULT_HORIZON;
+    assert_eq!(lines.len(), 1 + 2 * horizon);
+    assert!(lines[0].starts_with("motion,pose,camera_u,camera_v"), "{}", lines[0]);
+    for k in 0..horizon {
+        let retrieved = lines[1 + k].split_once(',').unwrap();
+        let refined = lines[1 + horizon + k].split_once(',').unwrap();
+        assert_eq!((retrieved.0, refined.0), ("retrieved", "refined"));
+        assert_eq!(retrieved.1, refined.1, "pose {k}: N = 0 must return the retrieved motion");
+    }
+}
+
+#[test]
+fn infer_on_png_images_matches_the_model_size_and_rejects_others() {
+    let f = fixture();
+    let test = Dataset::open(&f.test).unwrap();
+    let episode = test.episode(0).unwrap();
+    let n = RESOLUTION;
+    let rgb = image::RgbImage::from_fn(n, n, |x, y| {
+        let (x, y) = (x as usize, y as usize);
+        image::Rgb([episode.rgb[[y, x, 0]], episode.rgb[[y, x, 1]], episode.rgb[[y, x, 2]]])
+    });
+    let depth = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_fn(n, n, |x, y| {
+        image::Luma([(episode.depth[[y as usize, x as usize]] * 1000.0).round() as u16])
+    });
+    let (rgb_path, depth_path) = (f.root.join("rgb.png"), f.root.join("depth.png"));
+    rgb.save(&rgb_path).unwrap();
+    depth.save(&depth_path).unwrap();
+    let overlay = f.root.join("overlay-png.png");
+    let report = json(&ok(&[
+        "infer".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--image".as_ref(),
+        rgb_path.as_os_str(),
+        "--depth".as_ref(),
+        depth_path.as_os_str(),
+        "--overlay".as_ref(),
+        overlay.as_os_str(),
+    ]));
+    assert_eq!(report["input"]["image"]["depth_near"], 0.3);
+    assert_eq!(rows(&report["motion"]["camera"]).len(), read_motion::DEFAULT_HORIZON);
+    assert!(overlay.is_file());
+
+    let small = f.root.join("small.png");
+    image::RgbImage::new(8, 8).save(&small).unwrap();
+    fails(
+        &[
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--image".as_ref(),
+            small.as_os_str(),
+            "--depth".as_ref(),
+            depth_path.as_os_str(),
+        ],
+        1,
+        "the image is 8x8 (width x height) but the model takes 16x16",
+    );
+    fails(
+        &[
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--image".as_ref(),
+            rgb_path.as_os_str(),
+            "--depth".as_ref(),
+            rgb_path.as_os_str(),
+        ],
+        1,
+        "must be a single-channel 16-bit PNG",
+    );
+}
+
+#[test]
+fn eval_executes_every_plan_and_writes_the_report() {
+    let f = fixture();
+    let report_path = f.root.join("report.json");
+    let out = ok(&[
+        "eval".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--data".as_ref(),
+        f.test.as_os_str(),
+        "--json".as_ref(),
+        report_path.as_os_str(),
+        "--quiet".as_ref(),
+    ]);
+    assert!(out.contains("95% Wilson interval"), "{out}");
+    let report = json(&std::fs::read_to_string(&report_path).unwrap());
+    assert_eq!(report["task"], "reach_target");
+    assert_eq!(report["episodes"], 2);
+    let successes = report["successes"].as_u64().unwrap();
+    let results = report["results"].as_array().unwrap();
+    assert_eq!(results.len(), 2);
+    assert_eq!(results.iter().filter(|r| r["success"] == true).count() as u64, successes);
+    let failures: u64 =
+        report["failures"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(successes + failures, 2);
+    let rate = report["success_rate"].as_f64().unwrap();
+    let [lo, hi] = [0, 1].map(|i| report["wilson95"][i].as_f64().unwrap());
+    assert!(lo <= rate && rate <= hi && lo < hi, "{lo} {rate} {hi}");
+    // The seeds are the test dataset's.
+    let test = Dataset::open(&f.test).unwrap();
+    for (r, record) in results.iter().zip(&test.manifest().episodes) {
+        assert_eq!(r["seed"].as_u64().unwrap(), record.seed);
+        assert!(r["plan_ms"].as_f64().unwrap() > 0.0);
+    }
+}
+
+#[test]
+fn eval_refuses_a_dataset_whose_scenes_do_not_match_their_seeds() {
+    let f = fixture();
+    // The training episodes relabelled with other seeds: same task, wrong scenes.
+    let dir = f.root.join("relabelled");
+    let train = Dataset::open(&f.train).unwrap();
+    let mut writer = DatasetWriter::create(&dir, train.header(), WriterOptions::default()).unwrap();
+    for view in train.episodes() {
+        let mut episode = view.to_episode();
+        episode.seed += 500;
+        writer.push(&episode).unwrap();
+    }
+    writer.finish().unwrap();
+    fails(
+        &[
+            "eval".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            dir.as_os_str(),
+            "--quiet".as_ref(),
+        ],
+        1,
+        "does not look like the stored image",
+    );
+}
+
+#[test]
+fn bad_inputs_exit_non_zero_with_a_clear_message() {
+    let f = fixture();
+    let missing = f.root.join("no-such-model");
+    fails(
+        &[
+            "infer".as_ref(),
+            "--model".as_ref(),
+            missing.as_os_str(),
+            "--dataset".as_ref(),
+            f.test.as_os_str(),
+        ],
+        1,
+        "does not exist",
+    );
+    fails(
+        &[
+            "eval".as_ref(),
+            "--model".as_ref(),
+            missing.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+        ],
+        1,
+        "does not exist",
+    );
+    fails(
+        &[
+            "train".as_ref(),
+            "--method".as_ref(),
+            "read-x".as_ref(),
+            "--data".as_ref(),
+            f.train.as_os_str(),
+            "--out".as_ref(),
+            missing.as_os_str(),
+        ],
+        2,
+        "invalid value 'read-x'",
+    );
+    fails(
+        &[
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--dataset".as_ref(),
+            f.test.as_os_str(),
+            "--episode".as_ref(),
+            "7".as_ref(),
+        ],
+        1,
+        "--episode 7 does not exist",
+    );
+    fails(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 2, "--dataset <DATASET>");
+    fails(
+        &[
+            "train".as_ref(),
+            "--method".as_ref(),
+            "read-o".as_ref(),
+            "--data".as_ref(),
+            f.train.as_os_str(),
+            "--preset".as_ref(),
+            "tiny".as_ref(),
+            "--out".as_ref(),
+            missing.as_os_str(),
+            "--resume".as_ref(),
+        ],
+        1,
+        "there is no checkpoint",
+    );
+    fails(
+        &[
+            "train".as_ref(),
+            "--method".as_ref(),
+            "read".as_ref(),
+            "--data".as_ref(),
+            f.train.as_os_str(),
+            "--preset".as_ref(),
+            "tiny".as_ref(),
+            "--out".as_ref(),
+            missing.as_os_str(),
+            "--lambda=-1".as_ref(),
+        ],
+        1,
+        "lambda",
+    );
+    assert!(!missing.exists());
+}
