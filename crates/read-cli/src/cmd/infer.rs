@@ -52,6 +52,12 @@ pub struct Args {
     #[arg(long, requires = "depth")]
     image: Option<PathBuf>,
     /// The depth image (16-bit single-channel PNG, millimetres, 0 = no reading).
+    ///
+    /// Format: a single-channel 16-bit PNG of the same size as `--image`, each pixel the
+    /// camera-frame depth (z along the optical axis, not the ray length) in millimetres;
+    /// 0 means no reading, as in read-dataset's depth arrays. Depth is mapped to the network
+    /// input with the near/far range the model was trained with (`training_data.json`,
+    /// written by `read-cli train`), or `--depth-near`/`--depth-far`.
     #[arg(long, requires = "image")]
     depth: Option<PathBuf>,
     /// Depth (metres) that maps to 0 in the network input [default: the model's training data].
