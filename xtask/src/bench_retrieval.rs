@@ -66,7 +66,10 @@ fn ms(d: Duration) -> f64 {
 
 /// Runs the benchmark and prints the table.
 pub fn run(args: Args) -> Result<()> {
-    ensure!(args.n > 0 && args.dim > 0 && args.queries > 0, "--n, --dim and --queries must be positive");
+    ensure!(
+        args.n > 0 && args.dim > 0 && args.queries > 0,
+        "--n, --dim and --queries must be positive"
+    );
     let threads = rayon::current_num_threads();
     println!(
         "# retrieval benchmark: n = {}, dim = {}, {} queries, k = {}, {} clusters, spread {}, seed {}, {} threads",
@@ -125,7 +128,11 @@ pub fn run(args: Args) -> Result<()> {
         let r1 = recall_at_k(&answers, &truth, 1);
         let r10 = recall_at_k(&answers, &truth, 10);
         let (med, p99) = (median(times.clone()), percentile(times, 0.99));
-        println!("hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}", ms(med), ms(p99));
+        println!(
+            "hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}",
+            ms(med),
+            ms(p99)
+        );
         rows.push((ef, med, p99, r1, r10));
     }
     hnsw.set_ef_search(config.ef_search)?;
