@@ -9,6 +9,7 @@ use anyhow::{Context, bail};
 use image::{DynamicImage, Rgb, RgbImage};
 use read_dataset::{Dataset, DepthRange};
 use read_motion::{Camera, Motion, POSE_DIM};
+use super::viz::time_colour;
 use read_planner::{
     DiffusionPlanner, IMAGE_CHANNELS, Model, ModelDir, Observation, Plan, Planner,
     RetrievalDatabase, TrainingSet,
@@ -367,23 +368,6 @@ fn csv(retrieved: &BothFrames, refined: &BothFrames) -> String {
     out
 }
 
-/// A perceptual purple -> teal -> yellow ramp (viridis stops) for time in [0, 1].
-fn time_colour(t: f64) -> Rgb<u8> {
-    const STOPS: [[f64; 3]; 5] = [
-        [68.0, 1.0, 84.0],
-        [59.0, 82.0, 139.0],
-        [33.0, 145.0, 140.0],
-        [94.0, 201.0, 98.0],
-        [253.0, 231.0, 37.0],
-    ];
-    let x = t.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
-    let i = (x.floor() as usize).min(STOPS.len() - 2);
-    let f = x - i as f64;
-    let channel = |k: usize| (STOPS[i][k] + (STOPS[i + 1][k] - STOPS[i][k]) * f).round() as u8;
-    Rgb([channel(0), channel(1), channel(2)])
-}
-
-/// Paints the pixels whose centres lie between radii `inner` and `outer` of `(cx, cy)`.
 fn annulus(img: &mut RgbImage, (cx, cy): (f64, f64), inner: f64, outer: f64, colour: Rgb<u8>) {
     if !(cx.is_finite() && cy.is_finite()) {
         return;

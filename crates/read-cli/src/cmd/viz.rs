@@ -25,8 +25,9 @@ pub struct Args {
     scale: u32,
 }
 
-/// A perceptual blue -> green -> yellow ramp for time in [0, 1].
-fn time_colour(t: f64) -> Rgb<u8> {
+/// A perceptual purple -> teal -> yellow ramp (viridis stops) for time in [0, 1]; shared
+/// by every command that draws a motion.
+pub(crate) fn time_colour(t: f64) -> Rgb<u8> {
     const STOPS: [[f64; 3]; 5] = [
         [68.0, 1.0, 84.0],
         [59.0, 82.0, 139.0],
