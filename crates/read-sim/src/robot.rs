@@ -334,6 +334,9 @@ impl Panda {
         };
         let mut damping = cfg.damping;
         let mut best_cost = f64::INFINITY;
+        // After a revert the arm stands on the best point again: its cost equals the best,
+        // and the next step (with the harder damping) must still be taken from there.
+        let mut just_reverted = false;
         for iteration in 0..=cfg.max_iterations {
             let frames = self.forward(&q);
             let pos_err = target.translation.vector - frames.tcp.translation.vector;
@@ -346,8 +349,9 @@ impl Panda {
                 best_cost = cost;
                 best = IkSolution { joints: q, position_error, angle_error, iterations: iteration };
                 damping = (damping * 0.7).max(cfg.damping * 0.1);
-            } else {
+            } else if !just_reverted {
                 // The last step made things worse: go back to the best point, damp harder.
+                just_reverted = true;
                 q = best.joints;
                 damping = (damping * 4.0).min(1.0);
                 if iteration == cfg.max_iterations {
@@ -355,6 +359,7 @@ impl Panda {
                 }
                 continue;
             }
+            just_reverted = false;
             if position_error <= cfg.position_tolerance && angle_error <= cfg.angle_tolerance {
                 break;
             }
@@ -728,6 +733,31 @@ mod tests {
         let sol = Panda.inverse(&target, &READY, &cfg);
         assert!(!sol.within(0.01, 5f64.to_radians()));
         assert!(sol.position_error > 0.3);
+    }
+
+    #[test]
+    #[ignore = "known IK weakness near joint limits: since the revert fix it no longer freezes after one step, but it stalls at 1.7 mm here (issue 4)"]
+    fn ik_keeps_stepping_after_a_step_that_made_things_worse() {
+        // Found by `fk_and_ik_agree_everywhere`: near the limits of joints 1 and 3 the first
+        // step overshoots; the solver used to revert and then never step again.
+        let u = [
+            0.05,
+            0.8714908644427467,
+            0.05,
+            0.8914026168464825,
+            0.9079511583648959,
+            0.47731139803135636,
+            0.6814087208774521,
+        ];
+        let mut q = [0.0; DOF];
+        for i in 0..DOF {
+            q[i] = Q_MIN[i] + u[i] * (Q_MAX[i] - Q_MIN[i]);
+        }
+        let target = Panda.tcp(&q);
+        let mut start = q;
+        start[1] = (start[1] + 0.05).min(Q_MAX[1]);
+        let sol = Panda.inverse(&target, &start, &IkConfig::standard());
+        assert!(sol.position_error < 1e-3, "{sol:?}");
     }
 
     proptest::proptest! {
