@@ -176,7 +176,7 @@ pub struct Args {
     /// Steps between checkpoints (0: only at the end of each phase) [default: the preset's].
     #[arg(long)]
     checkpoint_every: Option<u64>,
-    /// The checkpoint file [default: `.<OUT name>.checkpoint.safetensors` beside OUT].
+    /// The checkpoint file (default: `.<OUT name>.checkpoint.safetensors` beside OUT).
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Continue the interrupted run saved in the checkpoint (same data and flags).
