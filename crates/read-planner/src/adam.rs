@@ -87,18 +87,13 @@ impl Adam {
     ) -> Result<()> {
         for (i, (name, var)) in self.params.iter().enumerate() {
             for (slot, key) in [(0, format!("adam.m.{name}")), (1, format!("adam.v.{name}"))] {
-                let t = tensors.get(&key).ok_or_else(|| PlannerError::Inconsistent {
-                    path: path.to_path_buf(),
-                    reason: format!("optimiser state lacks `{key}`"),
-                })?;
-                if t.dims() != var.dims() {
-                    return Err(PlannerError::ShapeMismatch {
-                        path: path.to_path_buf(),
-                        name: key,
-                        expected: var.dims().to_vec(),
-                        found: t.dims().to_vec(),
-                    });
-                }
+                let t = crate::model::stored_tensor(
+                    tensors,
+                    key,
+                    var.dims(),
+                    path,
+                    "optimiser state lacks",
+                )?;
                 if slot == 0 {
                     self.first[i] = t.clone();
                 } else {

@@ -51,6 +51,32 @@ fn tensors_of(varmap: &VarMap, prefix: &str) -> Result<Vec<(String, Tensor)>> {
     Ok(out)
 }
 
+/// The tensor stored under `key`, checked to have the shape `dims`; a missing tensor is
+/// reported as `{missing} `key``.
+pub(crate) fn stored_tensor<'a>(
+    tensors: &'a HashMap<String, Tensor>,
+    key: String,
+    dims: &[usize],
+    path: &Path,
+    missing: &str,
+) -> Result<&'a Tensor> {
+    let Some(t) = tensors.get(&key) else {
+        return Err(PlannerError::Inconsistent {
+            path: path.to_path_buf(),
+            reason: format!("{missing} `{key}`"),
+        });
+    };
+    if t.dims() != dims {
+        return Err(PlannerError::ShapeMismatch {
+            path: path.to_path_buf(),
+            name: key,
+            expected: dims.to_vec(),
+            found: t.dims().to_vec(),
+        });
+    }
+    Ok(t)
+}
+
 fn load_into(
     varmap: &VarMap,
     prefix: &str,
@@ -63,19 +89,7 @@ fn load_into(
         .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
     for (name, var) in data.iter() {
         let key = format!("{prefix}.{name}");
-        let t = tensors.get(&key).ok_or_else(|| PlannerError::Inconsistent {
-            path: path.to_path_buf(),
-            reason: format!("missing tensor `{key}`"),
-        })?;
-        if t.dims() != var.dims() {
-            return Err(PlannerError::ShapeMismatch {
-                path: path.to_path_buf(),
-                name: key,
-                expected: var.dims().to_vec(),
-                found: t.dims().to_vec(),
-            });
-        }
-        var.set(t)?;
+        var.set(stored_tensor(tensors, key, var.dims(), path, "missing tensor")?)?;
     }
     Ok(())
 }
