@@ -53,10 +53,10 @@ const BLOCK: u64 = 64;
 /// renderer's background depth.
 const DEPTH_NEAR: f32 = 0.3;
 
-struct SplitReport {
-    episodes: usize,
-    seeds_tried: u64,
-    seconds: f64,
+pub(crate) struct SplitReport {
+    pub(crate) episodes: usize,
+    pub(crate) seeds_tried: u64,
+    pub(crate) seconds: f64,
 }
 
 /// Runs the command.
@@ -124,7 +124,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn build_split(
+/// Builds one task's split into `args.out/<code>/<split>` from seeds `first_seed..`.
+pub(crate) fn build_split(
     task: Task,
     split: Split,
     count: usize,

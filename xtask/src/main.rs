@@ -3,6 +3,7 @@
 //! Run `cargo xtask --help` for the list. Each subcommand is a thin driver over the
 //! library crates; heavy experiments live here rather than in tests.
 
+mod ablate;
 mod bench_nets;
 mod bench_retrieval;
 mod ci;
@@ -19,6 +20,8 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Reproduce READ against READ-O and READ-L (the paper's Tables 1-3) on read-sim.
+    Ablate(ablate::Args),
     /// Benchmarks too heavy for criterion; results go into docs/performance.md.
     #[command(subcommand)]
     Bench(Bench),
@@ -38,6 +41,7 @@ enum Bench {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
+        Command::Ablate(args) => ablate::run(args),
         Command::Bench(Bench::Nets(args)) => bench_nets::run(args),
         Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),
         Command::Ci(args) => ci::run(args),

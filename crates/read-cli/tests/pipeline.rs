@@ -320,6 +320,76 @@ fn eval_executes_every_plan_and_writes_the_report() {
     }
 }
 
+fn episode_motion(dataset: &Dataset, index: usize) -> read_motion::Motion {
+    let view = dataset.episode(index).unwrap();
+    let flat: Vec<f32> = view.motion.iter().copied().collect();
+    read_motion::Motion::from_flat(&flat, view.motion.nrows()).unwrap()
+}
+
+#[test]
+fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
+    let f = fixture();
+    let (train, test) = (Dataset::open(&f.train).unwrap(), Dataset::open(&f.test).unwrap());
+    // Database motions sorted by motion distance to each test episode's expert motion.
+    let ranked: Vec<Vec<usize>> = (0..test.len())
+        .map(|t| {
+            let truth = episode_motion(&test, t);
+            let mut order: Vec<(f64, usize)> = (0..train.len())
+                .map(|i| {
+                    let d = read_motion::distance::motion_distance(
+                        &truth,
+                        &episode_motion(&train, i),
+                        train.camera(),
+                    )
+                    .unwrap();
+                    (d, i)
+                })
+                .collect();
+            order.sort_by(|a, b| a.0.total_cmp(&b.0));
+            order.into_iter().map(|(_, i)| i).collect()
+        })
+        .collect();
+    for rank in [1usize, 2] {
+        let report_path = f.root.join(format!("truth-{rank}.json"));
+        ok(&[
+            "eval".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+            "--truth-neighbour".as_ref(),
+            rank.to_string().as_ref(),
+            "--steps".as_ref(),
+            "0".as_ref(),
+            "--solver".as_ref(),
+            "cold-diffusion".as_ref(),
+            "--json".as_ref(),
+            report_path.as_os_str(),
+            "--quiet".as_ref(),
+        ]);
+        let report = json(&std::fs::read_to_string(&report_path).unwrap());
+        assert_eq!(report["retrieval"], format!("truth-neighbour-{rank}"));
+        assert_eq!(report["inference_steps"], 0);
+        assert_eq!(report["solver"], "cold-diffusion");
+        for (t, r) in report["results"].as_array().unwrap().iter().enumerate() {
+            assert_eq!(r["retrieved_index"].as_u64().unwrap() as usize, ranked[t][rank - 1]);
+        }
+    }
+    fails(
+        &[
+            "eval".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+            "--truth-neighbour".as_ref(),
+            "0".as_ref(),
+        ],
+        1,
+        "counts from 1",
+    );
+}
+
 #[test]
 fn eval_refuses_a_dataset_whose_scenes_do_not_match_their_seeds() {
     let f = fixture();

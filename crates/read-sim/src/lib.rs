@@ -60,6 +60,7 @@ pub mod physics;
 pub mod render;
 pub mod robot;
 pub mod scene;
+pub mod stats;
 pub mod task;
 
 pub use error::SimError;
@@ -68,4 +69,5 @@ pub use expert::{Demonstration, ExpertConfig, demonstrate};
 pub use render::{Observation, RayScene, RenderConfig, render_scene, render_scene_at};
 pub use robot::{IkConfig, IkSolution, Joints, Panda};
 pub use scene::{Dynamics, GraspRegion, Part, Scene, SceneObject, Shape, front_camera};
+pub use stats::SuccessRate;
 pub use task::{Task, TaskGoal, WorldState};

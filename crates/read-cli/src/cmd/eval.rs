@@ -9,12 +9,15 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use read_dataset::{Dataset, EpisodeView};
-use read_motion::Camera;
-use read_planner::{Observation, Planner};
-use read_sim::{ExecuteConfig, RenderConfig, Scene, Task, Verdict, execute, render_scene};
+use read_motion::{Camera, Motion};
+use read_planner::{Observation, RetrievalMode};
+use read_sim::{
+    ExecuteConfig, RenderConfig, Scene, SuccessRate, Task, Verdict, execute, render_scene,
+};
 use serde::Serialize;
 
 use super::infer::{check_size, load_model};
+use super::train::SolverArg;
 
 /// How each test episode's scene, re-created from its seed, is checked against the dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -47,6 +50,14 @@ pub struct Args {
     /// Retrieve from this dataset's demonstrations instead of the model's own database.
     #[arg(long)]
     retrieve_from: Option<PathBuf>,
+    /// Start each plan from the RANK-th nearest database motion to the episode's expert
+    /// motion (motion space) instead of image retrieval: the paper's Table 2a (ranks 1, 3,
+    /// 10); rank 1 with `--steps 0` is the "Cheat" upper bound of Table 2b.
+    #[arg(long, value_name = "RANK")]
+    truth_neighbour: Option<usize>,
+    /// READ-O's reverse solver [default: the model's]; changing it does not change N.
+    #[arg(long, value_enum)]
+    solver: Option<SolverArg>,
     /// Evaluate only the first this many episodes.
     #[arg(long)]
     limit: Option<usize>,
@@ -59,21 +70,6 @@ pub struct Args {
     /// No progress bar.
     #[arg(long, short = 'q')]
     quiet: bool,
-}
-
-/// The 95 % Wilson score interval of `successes` out of `n` trials (`[0, 1]` for `n = 0`).
-pub fn wilson_interval(successes: usize, n: usize) -> [f64; 2] {
-    if n == 0 {
-        return [0.0, 1.0];
-    }
-    const Z: f64 = 1.959_963_984_540_054; // the 97.5 % standard normal quantile
-    let (k, n) = (successes as f64, n as f64);
-    let p = k / n;
-    let z2 = Z * Z;
-    let denominator = 1.0 + z2 / n;
-    let centre = (p + z2 / (2.0 * n)) / denominator;
-    let half = Z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / denominator;
-    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 /// The median of `values` (mean of the two middle ones for an even count); 0 for none.
@@ -138,6 +134,9 @@ struct Report {
     model: PathBuf,
     method: String,
     inference_steps: usize,
+    solver: read_planner::ReverseSolver,
+    /// `image`, or `truth-neighbour-R` for the R-th motion-space neighbour of the truth.
+    retrieval: String,
     data: PathBuf,
     task: String,
     retrieve_from: Option<PathBuf>,
@@ -236,7 +235,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     let resolution = u32::try_from(size.width).context("image width")?;
-    let loaded = load_model(&args.model, args.retrieve_from.as_deref(), args.steps)?;
+    let mut loaded = load_model(&args.model, args.retrieve_from.as_deref(), args.steps)?;
+    if let Some(solver) = args.solver {
+        loaded.planner.set_solver(solver.into());
+    }
+    let mode = match args.truth_neighbour {
+        None => RetrievalMode::Image,
+        Some(0) => bail!("--truth-neighbour counts from 1 (the nearest motion)"),
+        Some(rank) => RetrievalMode::NearestToTruth { rank },
+    };
     let planner = &loaded.planner;
     check_size(planner.model(), [size.height, size.width], &args.data.display().to_string())?;
     if let Some(trained) = &loaded.training_data
@@ -268,9 +275,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let scene = Scene::sample(task, seed, resolution)?;
         check_scene(&scene, dataset.camera(), &episode, args.scene_check)?;
         let observation = Observation::from_episode(&episode)?;
+        let truth = match mode {
+            RetrievalMode::Image => Vec::new(),
+            RetrievalMode::NearestToTruth { .. } => {
+                let flat: Vec<f32> = episode.motion.iter().copied().collect();
+                vec![Motion::from_flat(&flat, episode.motion.nrows()).with_context(|| {
+                    format!("episode {index} (seed {seed}): its expert motion")
+                })?]
+            }
+        };
         let plan = planner
-            .plan(&observation)
-            .with_context(|| format!("planning episode {index} (seed {seed})"))?;
+            .plan_with(std::slice::from_ref(&observation), mode, &truth)
+            .with_context(|| format!("planning episode {index} (seed {seed})"))?
+            .pop()
+            .context("the planner returned no plan")?;
         let started = Instant::now();
         let outcome = execute(&scene, &plan.motion, &execute_config)
             .with_context(|| format!("executing episode {index} (seed {seed})"))?;
@@ -305,6 +323,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         model: args.model.clone(),
         method: planner.model().config.method.to_string(),
         inference_steps: planner.model().config.inference_steps,
+        solver: planner.model().config.solver,
+        retrieval: match mode {
+            RetrievalMode::Image => "image".into(),
+            RetrievalMode::NearestToTruth { rank } => format!("truth-neighbour-{rank}"),
+        },
         data: args.data.clone(),
         task: task.name().into(),
         retrieve_from: args.retrieve_from.clone(),
@@ -312,7 +335,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         episodes: count,
         successes,
         success_rate: successes as f64 / count as f64,
-        wilson95: wilson_interval(successes, count),
+        wilson95: SuccessRate { successes, trials: count }.wilson95(),
         failures,
         plan_time_ms: Times::of(&plan_times),
         execute_time_ms: Times::of(&execute_times),
@@ -332,10 +355,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 /// The human-readable report.
 fn summary(r: &Report) -> String {
     let mut out = format!(
-        "{} ({}, N = {}) on {} {} episodes of {}\n",
+        "{} ({}, N = {}, retrieval {}) on {} {} episodes of {}\n",
         r.model.display(),
         r.method,
         r.inference_steps,
+        r.retrieval,
         r.episodes,
         r.task,
         r.data.display()
@@ -363,18 +387,6 @@ fn summary(r: &Report) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wilson_interval_golden_values() {
-        // Reference values from the closed form evaluated independently (Python, float64).
-        let close =
-            |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12;
-        assert!(close(wilson_interval(8, 10), [0.49016247153664183, 0.9433178485456247]));
-        assert!(close(wilson_interval(0, 5), [0.0, 0.43448246478317476]));
-        assert!(close(wilson_interval(5, 5), [0.5655175352168251, 1.0]));
-        assert!(close(wilson_interval(1, 2), [0.09453120573423074, 0.9054687942657693]));
-        assert_eq!(wilson_interval(0, 0), [0.0, 1.0]);
-    }
 
     #[test]
     fn median_of_odd_and_even_counts() {

@@ -1,0 +1,390 @@
+//! Which models to train and which evaluations to run for the selected tables.
+//!
+//! Every table cell is one evaluation ([`EvalSpec`]) of one trained model ([`Training`]) on
+//! one task's test split. Specs are normalised (N and READ-O's solver made explicit) so that
+//! a cell two tables share, such as READ at the default N in Table 1 and Table 3, is run once.
+
+use std::collections::BTreeSet;
+use std::fmt;
+use std::str::FromStr;
+
+use anyhow::{Context, bail};
+use read_planner::{Method, PlannerConfig, ReverseSolver};
+
+/// One of the paper's tables (or sub-tables).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Table {
+    /// Success per task and the average, per method.
+    T1,
+    /// Refinement from the i-th nearest motion to the truth, i = 1, 3, 10.
+    T2a,
+    /// Retrieval alone (N = 0), and the "Cheat" upper bound.
+    T2b,
+    /// READ-O with Euler-Maruyama against the cold-diffusion loop.
+    T2c,
+    /// Sweeps of READ's N, K, lambda and theta_max.
+    T3,
+}
+
+impl Table {
+    pub const ALL: [Table; 5] = [Table::T1, Table::T2a, Table::T2b, Table::T2c, Table::T3];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Table::T1 => "1",
+            Table::T2a => "2a",
+            Table::T2b => "2b",
+            Table::T2c => "2c",
+            Table::T3 => "3",
+        }
+    }
+}
+
+impl FromStr for Table {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Self> {
+        Table::ALL
+            .into_iter()
+            .find(|t| t.name() == s.trim())
+            .with_context(|| format!("unknown table `{s}` (1, 2a, 2b, 2c, 3)"))
+    }
+}
+
+/// A hyper-parameter Table 3 sweeps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Sweep {
+    /// N, the reverse-network calls per plan (inference only).
+    N,
+    /// K, the motion neighbours of training (retrains).
+    K,
+    /// lambda, the IR-SDE's stationary std (retrains).
+    Lambda,
+    /// theta_max (retrains).
+    ThetaMax,
+}
+
+impl Sweep {
+    pub const ALL: [Sweep; 4] = [Sweep::N, Sweep::K, Sweep::Lambda, Sweep::ThetaMax];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Sweep::N => "n",
+            Sweep::K => "k",
+            Sweep::Lambda => "lambda",
+            Sweep::ThetaMax => "theta-max",
+        }
+    }
+}
+
+impl FromStr for Sweep {
+    type Err = anyhow::Error;
+    fn from_str(s: &str) -> anyhow::Result<Self> {
+        Sweep::ALL
+            .into_iter()
+            .find(|w| w.name() == s.trim())
+            .with_context(|| format!("unknown sweep `{s}` (n, k, lambda, theta-max)"))
+    }
+}
+
+/// The values Table 3 of the paper tries (besides the defaults N = 10 here, K = 3,
+/// lambda = 0.5, theta_max = 2).
+pub const SWEEP_N: [usize; 3] = [1, 10, 100];
+pub const SWEEP_K: [usize; 2] = [1, 10];
+pub const SWEEP_LAMBDA: [f64; 2] = [0.1, 1.0];
+pub const SWEEP_THETA_MAX: [f64; 2] = [0.1, 20.0];
+/// The ranks of Table 2a.
+pub const TRUTH_RANKS: [usize; 3] = [1, 3, 10];
+
+/// A training hyper-parameter changed from the defaults (Table 3's retrained rows).
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub enum Variant {
+    Default,
+    K(usize),
+    Lambda(f64),
+    ThetaMax(f64),
+}
+
+impl Variant {
+    /// A file-name-safe name: `default`, `k1`, `lambda0.1`, `theta-max20`.
+    pub fn slug(self) -> String {
+        match self {
+            Variant::Default => "default".into(),
+            Variant::K(k) => format!("k{k}"),
+            Variant::Lambda(l) => format!("lambda{l}"),
+            Variant::ThetaMax(t) => format!("theta-max{t}"),
+        }
+    }
+
+    /// The `read-cli train` flags that make this variant.
+    pub fn train_flags(self) -> Vec<String> {
+        match self {
+            Variant::Default => Vec::new(),
+            Variant::K(k) => vec!["--neighbours".into(), k.to_string()],
+            Variant::Lambda(l) => vec!["--lambda".into(), l.to_string()],
+            Variant::ThetaMax(t) => vec!["--theta-max".into(), t.to_string()],
+        }
+    }
+
+    /// (K, lambda, theta_max) of this variant, for the tables.
+    pub fn hyper_parameters(self) -> (usize, f64, f64) {
+        match self {
+            Variant::Default => (3, 0.5, 2.0),
+            Variant::K(k) => (k, 0.5, 2.0),
+            Variant::Lambda(l) => (3, l, 2.0),
+            Variant::ThetaMax(t) => (3, 0.5, t),
+        }
+    }
+}
+
+impl fmt::Display for Variant {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.slug())
+    }
+}
+
+/// One model to train per task.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Training {
+    pub method: Method,
+    pub variant: Variant,
+}
+
+impl Training {
+    pub fn slug(self) -> String {
+        match self.variant {
+            Variant::Default => self.method.name().to_string(),
+            v => format!("{}-{}", self.method.name(), v.slug()),
+        }
+    }
+}
+
+/// Where a plan's starting motion comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Start {
+    /// Image retrieval (the method itself).
+    Image,
+    /// The rank-th nearest database motion to the ground truth.
+    TruthNeighbour(usize),
+}
+
+/// One evaluation on one task: a trained model, N, READ-O's solver, and the start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalSpec {
+    pub training: Training,
+    pub steps: usize,
+    pub solver: ReverseSolver,
+    pub start: Start,
+}
+
+impl EvalSpec {
+    /// The method's own defaults: image retrieval, default N, Euler-Maruyama for READ-O.
+    pub fn standard(method: Method) -> EvalSpec {
+        EvalSpec::of(Training { method, variant: Variant::Default })
+    }
+
+    /// The defaults for a trained model.
+    pub fn of(training: Training) -> EvalSpec {
+        let solver = ReverseSolver::EulerMaruyama;
+        EvalSpec {
+            training,
+            steps: PlannerConfig::default_inference_steps(training.method, solver),
+            solver,
+            start: Start::Image,
+        }
+    }
+
+    pub fn with_steps(self, steps: usize) -> EvalSpec {
+        EvalSpec { steps, ..self }
+    }
+
+    pub fn with_start(self, start: Start) -> EvalSpec {
+        EvalSpec { start, ..self }
+    }
+
+    pub fn with_solver(self, solver: ReverseSolver) -> EvalSpec {
+        // Only READ-O has a choice; the others' solver is fixed by the method.
+        let solver = if self.training.method == Method::ReadO { solver } else { self.solver };
+        EvalSpec { solver, ..self }
+    }
+
+    /// A file-name-safe name, unique per spec within a task.
+    pub fn slug(self) -> String {
+        let mut s = format!("{}-n{}", self.training.slug(), self.steps);
+        if self.training.method == Method::ReadO && self.solver == ReverseSolver::ColdDiffusion {
+            s.push_str("-cd");
+        }
+        if let Start::TruthNeighbour(rank) = self.start {
+            s.push_str(&format!("-truth{rank}"));
+        }
+        s
+    }
+
+    /// The `read-cli eval` flags beyond model, data and output.
+    pub fn eval_flags(self) -> Vec<String> {
+        let mut flags = vec!["--steps".to_string(), self.steps.to_string()];
+        if self.training.method == Method::ReadO {
+            let solver = match self.solver {
+                ReverseSolver::EulerMaruyama => "euler-maruyama",
+                ReverseSolver::ColdDiffusion => "cold-diffusion",
+            };
+            flags.extend(["--solver".to_string(), solver.to_string()]);
+        }
+        if let Start::TruthNeighbour(rank) = self.start {
+            flags.extend(["--truth-neighbour".to_string(), rank.to_string()]);
+        }
+        flags
+    }
+}
+
+/// What the tables need: the trainings and evaluations for one task (the same for every task).
+#[derive(Debug, Default)]
+pub struct Requirements {
+    pub trainings: Vec<Training>,
+    pub evals: Vec<EvalSpec>,
+}
+
+impl Requirements {
+    fn need(&mut self, spec: EvalSpec) {
+        if !self.evals.contains(&spec) {
+            self.evals.push(spec);
+        }
+        if !self.trainings.contains(&spec.training) {
+            self.trainings.push(spec.training);
+        }
+    }
+}
+
+/// The evaluations behind the cells of `tables` for `methods` (READ's rows of Table 3 and
+/// Table 2c's READ-O rows appear only when those methods are selected).
+pub fn requirements(
+    tables: &BTreeSet<Table>,
+    methods: &[Method],
+    sweeps: &BTreeSet<Sweep>,
+) -> anyhow::Result<Requirements> {
+    if methods.is_empty() {
+        bail!("no method selected");
+    }
+    let mut r = Requirements::default();
+    for &table in tables {
+        match table {
+            Table::T1 => methods.iter().for_each(|&m| r.need(EvalSpec::standard(m))),
+            Table::T2a => {
+                for &m in methods {
+                    for rank in TRUTH_RANKS {
+                        r.need(EvalSpec::standard(m).with_start(Start::TruthNeighbour(rank)));
+                    }
+                }
+            }
+            Table::T2b => {
+                for &m in methods {
+                    r.need(EvalSpec::standard(m).with_steps(0));
+                }
+                // "Cheat": motion-space nearest to the truth, unrefined. The database motions
+                // are the same for every method, so one model's evaluation serves.
+                r.need(cheat_spec(methods));
+            }
+            Table::T2c => {
+                if methods.contains(&Method::ReadO) {
+                    let em = EvalSpec::standard(Method::ReadO);
+                    r.need(em);
+                    r.need(em.with_solver(ReverseSolver::ColdDiffusion));
+                }
+            }
+            Table::T3 => {
+                if methods.contains(&Method::Read) {
+                    for spec in sweep_specs(sweeps) {
+                        r.need(spec);
+                    }
+                }
+            }
+        }
+    }
+    Ok(r)
+}
+
+/// The Cheat evaluation (run on the first selected method's model).
+pub fn cheat_spec(methods: &[Method]) -> EvalSpec {
+    EvalSpec::standard(methods[0]).with_steps(0).with_start(Start::TruthNeighbour(1))
+}
+
+/// Table 3's rows: the default first, then each selected sweep's values.
+pub fn sweep_specs(sweeps: &BTreeSet<Sweep>) -> Vec<EvalSpec> {
+    let read = |variant| EvalSpec::of(Training { method: Method::Read, variant });
+    let mut rows = vec![read(Variant::Default)];
+    for &sweep in sweeps {
+        match sweep {
+            Sweep::N => rows.extend(SWEEP_N.map(|n| read(Variant::Default).with_steps(n))),
+            Sweep::K => rows.extend(SWEEP_K.map(|k| read(Variant::K(k)))),
+            Sweep::Lambda => rows.extend(SWEEP_LAMBDA.map(|l| read(Variant::Lambda(l)))),
+            Sweep::ThetaMax => rows.extend(SWEEP_THETA_MAX.map(|t| read(Variant::ThetaMax(t)))),
+        }
+    }
+    let mut unique: Vec<EvalSpec> = Vec::new();
+    for spec in rows {
+        if !unique.contains(&spec) {
+            unique.push(spec);
+        }
+    }
+    unique
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn all_tables() -> BTreeSet<Table> {
+        Table::ALL.into_iter().collect()
+    }
+
+    #[test]
+    fn shared_cells_are_evaluated_once() {
+        let sweeps: BTreeSet<Sweep> = [Sweep::N].into_iter().collect();
+        let r = requirements(&all_tables(), &Method::ALL, &sweeps).unwrap();
+        // Table 1's READ (N = 10) is also Table 3's default row and its N = 10 row.
+        let read10 = EvalSpec::standard(Method::Read);
+        assert_eq!(r.evals.iter().filter(|&&e| e == read10).count(), 1);
+        // Table 2c's Euler-Maruyama row is Table 1's READ-O.
+        let em = EvalSpec::standard(Method::ReadO);
+        assert_eq!(r.evals.iter().filter(|&&e| e == em).count(), 1);
+        // 3 (T1) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c: CD) + 2 (T3: N = 1, 100).
+        assert_eq!(r.evals.len(), 19);
+        // Only the three default models: the N sweep needs no training.
+        assert_eq!(r.trainings.len(), 3);
+        let slugs: BTreeSet<String> = r.evals.iter().map(|e| e.slug()).collect();
+        assert_eq!(slugs.len(), r.evals.len(), "slugs must be unique: {slugs:?}");
+    }
+
+    #[test]
+    fn retrained_sweeps_add_one_model_per_value() {
+        let sweeps: BTreeSet<Sweep> = Sweep::ALL.into_iter().collect();
+        let tables: BTreeSet<Table> = [Table::T3].into_iter().collect();
+        let r = requirements(&tables, &[Method::Read], &sweeps).unwrap();
+        assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2);
+        assert_eq!(r.evals.len(), 1 + 2 + 6);
+        let k1 = r.trainings.iter().find(|t| t.variant == Variant::K(1)).unwrap();
+        assert_eq!(k1.slug(), "read-k1");
+        assert_eq!(Variant::ThetaMax(20.0).train_flags(), ["--theta-max", "20"]);
+        assert_eq!(Variant::Lambda(0.1).hyper_parameters(), (3, 0.1, 2.0));
+    }
+
+    #[test]
+    fn eval_flags_name_n_solver_and_start() {
+        let cd = EvalSpec::standard(Method::ReadO).with_solver(ReverseSolver::ColdDiffusion);
+        assert_eq!(cd.eval_flags(), ["--steps", "100", "--solver", "cold-diffusion"]);
+        assert_eq!(cd.slug(), "read-o-n100-cd");
+        let cheat = cheat_spec(&[Method::Read]);
+        assert_eq!(cheat.eval_flags(), ["--steps", "0", "--truth-neighbour", "1"]);
+        assert_eq!(cheat.slug(), "read-n0-truth1");
+        // READ has no solver choice: asking for one changes nothing.
+        let read = EvalSpec::standard(Method::Read);
+        assert_eq!(read.with_solver(ReverseSolver::ColdDiffusion), read);
+    }
+
+    #[test]
+    fn tables_and_sweeps_parse_by_name() {
+        assert_eq!("2a".parse::<Table>().unwrap(), Table::T2a);
+        assert!("4".parse::<Table>().is_err());
+        assert_eq!("theta-max".parse::<Sweep>().unwrap(), Sweep::ThetaMax);
+        assert!(requirements(&all_tables(), &[], &BTreeSet::new()).is_err());
+    }
+}
