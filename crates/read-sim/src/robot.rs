@@ -6,7 +6,9 @@
 //! 0.107 m along joint 7's axis; the hand is rotated -45 deg about that axis and the tool
 //! centre point (TCP, between the fingertips) is 0.1034 m past the flange.
 
-use nalgebra::{Isometry3, Matrix6, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{
+    Isometry3, Matrix6, Point3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
+};
 use serde::{Deserialize, Serialize};
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
@@ -305,125 +307,219 @@ impl Panda {
 
     /// The 6x7 geometric Jacobian of the TCP (rows: linear velocity, angular velocity).
     pub fn jacobian(&self, frames: &LinkFrames) -> nalgebra::Matrix6xX<f64> {
+        let j = Self::weighted_jacobian(frames, 1.0);
+        nalgebra::Matrix6xX::from_column_slice(j.as_slice())
+    }
+
+    /// The 6x7 geometric Jacobian of the TCP with its angular rows scaled by
+    /// `rotation_weight`, so that it maps joint steps onto the IK's stacked error.
+    fn weighted_jacobian(frames: &LinkFrames, rotation_weight: f64) -> Matrix6x7 {
         let p = frames.tcp.translation.vector;
-        let mut j = nalgebra::Matrix6xX::zeros(DOF);
+        let mut j = Matrix6x7::zeros();
         for i in 0..DOF {
             let z = frames.joints[i].rotation * Vector3::z();
             let o = frames.joints[i].translation.vector;
             let v = z.cross(&(p - o));
             for r in 0..3 {
                 j[(r, i)] = v[r];
-                j[(r + 3, i)] = z[r];
+                j[(r + 3, i)] = rotation_weight * z[r];
             }
         }
         j
     }
 
-    /// Damped-least-squares IK for a TCP pose, warm-started from `start`, staying within
-    /// the joint position limits. Always returns the best configuration found; check
+    /// Forward kinematics of `q` and its IK error with respect to `target`.
+    fn ik_residual(&self, target: &Isometry3<f64>, q: &Joints, cfg: &IkConfig) -> IkResidual {
+        let frames = self.forward(q);
+        let pos_err = target.translation.vector - frames.tcp.translation.vector;
+        let rot_err = (target.rotation * frames.tcp.rotation.inverse()).scaled_axis();
+        let mut error = Vector6::zeros();
+        for r in 0..3 {
+            error[r] = pos_err[r];
+            error[r + 3] = cfg.rotation_weight * rot_err[r];
+        }
+        IkResidual {
+            position_error: pos_err.norm(),
+            angle_error: rot_err.norm(),
+            cost: 0.5 * error.norm_squared(),
+            error,
+            frames,
+        }
+    }
+
+    /// IK for a TCP pose, warm-started from `start`, staying within the joint position
+    /// limits: a projected Levenberg-Marquardt descent on the stacked position and
+    /// (weighted) rotation error. Always returns the best configuration found; check
     /// [`IkSolution::within`] for success.
+    ///
+    /// Each iteration holds the joints that sit at a limit while the error gradient pushes
+    /// them further out (and frees them again as soon as it points inwards), solves the
+    /// damped step for the others, and adds a pull towards the middle of the joint ranges
+    /// in the null space of that step. A trial step is kept only if it lowers the error; the
+    /// damping then adapts to how well the linear model predicted the decrease (Nielsen's
+    /// rule). The posture pull is a secondary objective: a rejected step that contained it
+    /// is retried without it and the pull is halved for the rest of the solve, so it can
+    /// never hold the arm away from the target (it used to, by millimetres, near limits).
     pub fn inverse(&self, target: &Isometry3<f64>, start: &Joints, cfg: &IkConfig) -> IkSolution {
         let mut q = *start;
         clamp_to_limits(&mut q);
-        let target_rot = target.rotation.to_rotation_matrix();
-        let mut best = IkSolution {
-            joints: q,
-            position_error: f64::INFINITY,
-            angle_error: f64::INFINITY,
-            iterations: 0,
+        let mut current = self.ik_residual(target, &q, cfg);
+        let min_damping_sq = (IK_MIN_DAMPING_FRACTION * cfg.damping).powi(2);
+        let projector_damping_sq = min_damping_sq.max(f64::EPSILON);
+        // mu = lambda^2, the Levenberg-Marquardt damping of `J^T (J J^T + mu I)^-1`.
+        let mut mu = (cfg.damping * cfg.damping).max(min_damping_sq);
+        let mut mu_growth = 2.0;
+        let mut posture_scale = if cfg.posture_gain > 0.0 { 1.0 } else { 0.0 };
+        let mut iterations = 0;
+        let converged = |r: &IkResidual| {
+            r.position_error <= cfg.position_tolerance && r.angle_error <= cfg.angle_tolerance
         };
-        let mut damping = cfg.damping;
-        let mut best_cost = f64::INFINITY;
-        // After a revert the arm stands on the best point again: its cost equals the best,
-        // and the next step (with the harder damping) must still be taken from there.
-        let mut just_reverted = false;
-        for iteration in 0..=cfg.max_iterations {
-            let frames = self.forward(&q);
-            let pos_err = target.translation.vector - frames.tcp.translation.vector;
-            let current_rot = frames.tcp.rotation.to_rotation_matrix();
-            let rot_err = (target_rot * current_rot.inverse()).scaled_axis();
-            let position_error = pos_err.norm();
-            let angle_error = rot_err.norm();
-            let cost = position_error + cfg.rotation_weight * angle_error;
-            if cost < best_cost {
-                best_cost = cost;
-                best = IkSolution { joints: q, position_error, angle_error, iterations: iteration };
-                damping = (damping * 0.7).max(cfg.damping * 0.1);
-            } else if !just_reverted {
-                // The last step made things worse: go back to the best point, damp harder.
-                just_reverted = true;
-                q = best.joints;
-                damping = (damping * 4.0).min(1.0);
-                if iteration == cfg.max_iterations {
-                    break;
-                }
-                continue;
-            }
-            just_reverted = false;
-            if position_error <= cfg.position_tolerance && angle_error <= cfg.angle_tolerance {
-                break;
-            }
-            if iteration == cfg.max_iterations {
-                break;
-            }
-            let mut e = nalgebra::Vector6::zeros();
-            for r in 0..3 {
-                e[r] = pos_err[r];
-                e[r + 3] = cfg.rotation_weight * rot_err[r];
-            }
-            let mut j = self.jacobian(&frames);
-            for c in 0..DOF {
-                for r in 3..6 {
-                    j[(r, c)] *= cfg.rotation_weight;
-                }
-            }
-            // Joints pinned at a limit and pushed further out are taken out of the
-            // Jacobian and the step is solved again with the rest (an active set).
-            let mut dq = nalgebra::DVector::zeros(DOF);
-            for _ in 0..3 {
-                let jjt: Matrix6<f64> =
-                    &j * j.transpose() + Matrix6::identity() * damping * damping;
-                let Some(inv) = jjt.try_inverse() else { break };
-                dq = j.transpose() * (inv * e);
-                let mut pinned = false;
-                for i in 0..DOF {
-                    let at_low = q[i] <= Q_MIN[i] + 1e-9 && dq[i] < 0.0;
-                    let at_high = q[i] >= Q_MAX[i] - 1e-9 && dq[i] > 0.0;
-                    if (at_low || at_high) && j.column(i).iter().any(|v| *v != 0.0) {
-                        j.column_mut(i).fill(0.0);
-                        pinned = true;
-                    }
-                }
-                if !pinned {
-                    break;
-                }
-            }
-            // Self-motion in the null space of the (damped) task Jacobian steers the
-            // redundant degree of freedom towards the middle of the joint ranges, away from
-            // the limits where the arm would otherwise get stuck.
-            if cfg.posture_gain > 0.0 {
-                let jjt: Matrix6<f64> =
-                    &j * j.transpose() + Matrix6::identity() * damping * damping;
-                if let Some(inv) = jjt.try_inverse() {
-                    let mut g = nalgebra::DVector::zeros(DOF);
-                    for i in 0..DOF {
-                        let mid = 0.5 * (Q_MIN[i] + Q_MAX[i]);
-                        let half = 0.5 * (Q_MAX[i] - Q_MIN[i]);
-                        g[i] = cfg.posture_gain * (mid - q[i]) / half;
-                    }
-                    let projected = &g - j.transpose() * (inv * (&j * &g));
-                    dq += projected;
-                }
-            }
-            let largest = dq.amax();
-            let scale = if largest > cfg.max_step { cfg.max_step / largest } else { 1.0 };
+        while iterations < cfg.max_iterations && !converged(&current) {
+            let mut j = Self::weighted_jacobian(&current.frames, cfg.rotation_weight);
+            let full_jacobian = j;
+            // Active set from the first-order optimality conditions: the descent
+            // direction of 0.5 |e|^2 is J^T e.
+            let descent = j.transpose() * current.error;
+            let mut held = [false; DOF];
             for i in 0..DOF {
-                q[i] += dq[i] * scale;
+                held[i] = (q[i] <= Q_MIN[i] && descent[i] < 0.0)
+                    || (q[i] >= Q_MAX[i] && descent[i] > 0.0);
+                if held[i] {
+                    j.column_mut(i).fill(0.0);
+                }
             }
-            clamp_to_limits(&mut q);
+            // The damped step may still push a free joint that sits at a limit outwards
+            // (it is not the gradient): hold that one too and solve again.
+            let mut task_step = Vector7::zeros();
+            for _ in 0..DOF {
+                let normal = j * j.transpose() + Matrix6::identity() * mu;
+                let Some(chol) = normal.cholesky() else { break };
+                task_step = j.transpose() * chol.solve(&current.error);
+                let mut changed = false;
+                for i in 0..DOF {
+                    let outwards = (q[i] <= Q_MIN[i] && task_step[i] < 0.0)
+                        || (q[i] >= Q_MAX[i] && task_step[i] > 0.0);
+                    if outwards && !held[i] {
+                        held[i] = true;
+                        j.column_mut(i).fill(0.0);
+                        changed = true;
+                    }
+                }
+                if !changed {
+                    break;
+                }
+            }
+            let posture_step = if posture_scale > 0.0 {
+                posture_null_space_step(&q, &held, &j, projector_damping_sq)
+                    .map(|g| g * (posture_scale * cfg.posture_gain))
+            } else {
+                None
+            };
+
+            let mut accepted = false;
+            for step in [posture_step.map(|p| task_step + p), Some(task_step)].into_iter().flatten()
+            {
+                iterations += 1;
+                let largest = step.amax();
+                let scale = if largest > cfg.max_step { cfg.max_step / largest } else { 1.0 };
+                let mut candidate = q;
+                for i in 0..DOF {
+                    candidate[i] += step[i] * scale;
+                }
+                clamp_to_limits(&mut candidate);
+                let trial = self.ik_residual(target, &candidate, cfg);
+                if trial.cost < current.cost {
+                    let applied = Vector7::from_fn(|i, _| candidate[i] - q[i]);
+                    let predicted = current.cost
+                        - 0.5 * (current.error - full_jacobian * applied).norm_squared();
+                    let actual = current.cost - trial.cost;
+                    let gain_ratio = if predicted > 0.0 { actual / predicted } else { 1.0 };
+                    mu = (mu * (1.0 - (2.0 * gain_ratio - 1.0).powi(3)).max(1.0 / 3.0))
+                        .max(min_damping_sq);
+                    mu_growth = 2.0;
+                    q = candidate;
+                    current = trial;
+                    accepted = true;
+                    break;
+                }
+                if posture_step.is_some() && posture_scale > 0.0 {
+                    posture_scale *= 0.5;
+                }
+                if iterations >= cfg.max_iterations {
+                    break;
+                }
+            }
+            if !accepted {
+                mu *= mu_growth;
+                mu_growth *= 2.0;
+                // Steps this short change nothing: a (limit-constrained) local minimum.
+                if mu > IK_MAX_DAMPING_SQ {
+                    break;
+                }
+            }
         }
-        best
+        IkSolution {
+            joints: q,
+            position_error: current.position_error,
+            angle_error: current.angle_error,
+            iterations,
+        }
     }
+}
+
+/// The smallest Levenberg-Marquardt damping, as a fraction of [`IkConfig::damping`]: it
+/// keeps steps bounded next to singularities.
+const IK_MIN_DAMPING_FRACTION: f64 = 0.1;
+
+/// Squared damping beyond which a solve gives up: its steps are around 1e-8 of the
+/// gradient, so nothing within the limits lowers the error any more.
+const IK_MAX_DAMPING_SQ: f64 = 1e8;
+
+type Matrix6x7 = nalgebra::SMatrix<f64, 6, DOF>;
+type Vector7 = nalgebra::SVector<f64, DOF>;
+
+/// One configuration's forward kinematics and IK error.
+struct IkResidual {
+    frames: LinkFrames,
+    /// Stacked error: position (metres), then weighted rotation vector.
+    error: Vector6<f64>,
+    cost: f64,
+    position_error: f64,
+    angle_error: f64,
+}
+
+/// The pull of the free joints towards the middle of their ranges (each component in
+/// [-1, 1]), projected onto the null space of the free-joint Jacobian `j` (held joints'
+/// columns are zero) so that, to first order, it leaves the TCP where it is. The
+/// projector `I - J^T (J J^T + eps I)^-1 J` is regularised only slightly, and not by the
+/// solver's adaptive damping: a heavily damped projector would let the pull leak into the
+/// task. `None` when the pull is zero.
+fn posture_null_space_step(
+    q: &Joints,
+    held: &[bool; DOF],
+    j: &Matrix6x7,
+    projector_damping_sq: f64,
+) -> Option<Vector7> {
+    let mut pull = Vector7::zeros();
+    for i in 0..DOF {
+        if !held[i] {
+            let mid = 0.5 * (Q_MIN[i] + Q_MAX[i]);
+            let half = 0.5 * (Q_MAX[i] - Q_MIN[i]);
+            pull[i] = (mid - q[i]) / half;
+        }
+    }
+    if pull.iter().all(|v| *v == 0.0) {
+        return None;
+    }
+    let normal = j * j.transpose() + Matrix6::identity() * projector_damping_sq;
+    let chol = normal.cholesky()?;
+    let mut projected = pull - j.transpose() * chol.solve(&(j * pull));
+    for i in 0..DOF {
+        if held[i] {
+            projected[i] = 0.0;
+        }
+    }
+    Some(projected)
 }
 
 /// Which part of the arm a collision shape belongs to.
@@ -736,10 +832,13 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "known IK weakness near joint limits: since the revert fix it no longer freezes after one step, but it stalls at 1.7 mm here (issue 4)"]
     fn ik_keeps_stepping_after_a_step_that_made_things_worse() {
         // Found by `fk_and_ik_agree_everywhere`: near the limits of joints 1 and 3 the first
-        // step overshoots; the solver used to revert and then never step again.
+        // step overshoots; the solver used to revert and then never step again. Once that
+        // was fixed it stalled at 1.7 mm instead: the posture pull towards the middle of
+        // the joint ranges was added to every step at full strength, and its second-order
+        // (and, with the damping grown, first-order) effect on the TCP undid what the task
+        // step gained, so the damping climbed to its cap and the same rejected step repeated.
         let u = [
             0.05,
             0.8714908644427467,
