@@ -1,12 +1,14 @@
-//! Simulator benchmarks: rendering at three resolutions, one full execution, one expert.
+//! Simulator benchmarks: rendering at three resolutions, one full execution, the IK solves
+//! of that execution alone, one expert.
 //! `cargo bench -p read-sim --bench sim`.
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
+use nalgebra::{Isometry3, Translation3, UnitQuaternion};
 use read_sim::{
-    ExecuteConfig, ExpertConfig, RayScene, RenderConfig, Scene, Task, demonstrate, execute_world,
-    front_camera,
+    ExecuteConfig, ExpertConfig, IkConfig, Panda, RayScene, RenderConfig, Scene, Task, demonstrate,
+    execute_world, front_camera,
 };
 
 fn render(c: &mut Criterion) {
@@ -33,6 +35,34 @@ fn execute(c: &mut Criterion) {
     });
 }
 
+/// The 101 IK solves of one execution, each warm-started from the previous solution as
+/// `execute` does, without the physics around them.
+fn inverse_kinematics(c: &mut Criterion) {
+    let scene = Scene::sample(Task::PR, 3, 128).expect("scene");
+    let demo = demonstrate(&scene, &ExpertConfig::standard()).expect("demo");
+    let targets: Vec<Isometry3<f64>> = demo
+        .motion
+        .poses()
+        .iter()
+        .map(|p| {
+            Isometry3::from_parts(
+                Translation3::from(p.position.coords),
+                UnitQuaternion::from_rotation_matrix(&p.rotation),
+            )
+        })
+        .collect();
+    let cfg = IkConfig::standard();
+    c.bench_function("ik/PR 101 poses warm-started", |b| {
+        b.iter(|| {
+            let mut q = scene.start_joints;
+            for target in &targets {
+                q = Panda.inverse(target, &q, &cfg).joints;
+            }
+            black_box(q)
+        })
+    });
+}
+
 fn expert(c: &mut Criterion) {
     let scene = Scene::sample(Task::PC, 5, 128).expect("scene");
     let cfg = ExpertConfig::standard();
@@ -44,6 +74,6 @@ fn expert(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = render, execute, expert
+    targets = render, execute, inverse_kinematics, expert
 }
 criterion_main!(benches);
