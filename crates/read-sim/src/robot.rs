@@ -64,15 +64,17 @@ pub struct LinkFrames {
 /// Settings of the damped-least-squares IK solver.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct IkConfig {
-    /// Maximum number of iterations per solve.
+    /// Maximum number of iterations (trial steps, one forward kinematics each) per solve.
     pub max_iterations: usize,
-    /// Damping factor lambda of `J^T (J J^T + lambda^2 I)^-1`.
+    /// Initial damping lambda of the step `J^T (J J^T + lambda^2 I)^-1 e`; the solver adapts
+    /// it and never goes below a tenth of it.
     pub damping: f64,
     /// Weight of the rotation error (metres per radian) in the stacked error.
     pub rotation_weight: f64,
     /// Largest joint change per iteration (radians), for stability far from the target.
     pub max_step: f64,
-    /// Gain of the null-space pull towards the middle of the joint ranges (0 for none).
+    /// Gain of the null-space pull towards the middle of the joint ranges (0 for none);
+    /// backed off whenever it stands in the way of reaching the target.
     pub posture_gain: f64,
     /// Converged when the position error is below this (metres) ...
     pub position_tolerance: f64,
@@ -861,6 +863,31 @@ mod tests {
 
     proptest::proptest! {
         #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        /// Any reachable pose, up to and including the joint limits, from a warm start up to
+        /// 0.1 rad off in every joint (execution's warm starts are closer): within 1 mm and
+        /// 0.5 deg, inside the limits.
+        #[test]
+        fn ik_converges_from_any_nearby_start(
+            u in proptest::collection::vec(0.0f64..=1.0, DOF),
+            offset in proptest::collection::vec(-0.1f64..0.1, DOF),
+        ) {
+            let mut q = [0.0; DOF];
+            let mut start = [0.0; DOF];
+            for i in 0..DOF {
+                q[i] = Q_MIN[i] + u[i] * (Q_MAX[i] - Q_MIN[i]);
+                start[i] = q[i] + offset[i];
+            }
+            let target = Panda.tcp(&q);
+            let sol = Panda.inverse(&target, &start, &IkConfig::standard());
+            let achieved = Panda.tcp(&sol.joints);
+            let dp = (achieved.translation.vector - target.translation.vector).norm();
+            let da = achieved.rotation.angle_to(&target.rotation);
+            proptest::prop_assert!(dp < 1e-3 && da < 0.5f64.to_radians(), "{:?}", sol);
+            for i in 0..DOF {
+                proptest::prop_assert!(sol.joints[i] >= Q_MIN[i] && sol.joints[i] <= Q_MAX[i]);
+            }
+        }
 
         /// Any configuration within the limits: FK gives a proper rotation, the TCP lies
         /// within the arm's reach of the shoulder, and a small IK step from the answer
