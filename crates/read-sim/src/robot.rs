@@ -419,8 +419,8 @@ impl Panda {
             };
 
             let mut accepted = false;
-            for step in [posture_step.map(|p| task_step + p), Some(task_step)].into_iter().flatten()
-            {
+            let with_posture = posture_step.map(|p| (task_step + p, true));
+            for (step, includes_posture) in with_posture.into_iter().chain([(task_step, false)]) {
                 iterations += 1;
                 let largest = step.amax();
                 let scale = if largest > cfg.max_step { cfg.max_step / largest } else { 1.0 };
@@ -444,8 +444,12 @@ impl Panda {
                     accepted = true;
                     break;
                 }
-                if posture_step.is_some() && posture_scale > 0.0 {
-                    posture_scale *= 0.5;
+                if includes_posture {
+                    posture_scale = if posture_scale > IK_MIN_POSTURE_SCALE {
+                        0.5 * posture_scale
+                    } else {
+                        0.0
+                    };
                 }
                 if iterations >= cfg.max_iterations {
                     break;
@@ -472,6 +476,10 @@ impl Panda {
 /// The smallest Levenberg-Marquardt damping, as a fraction of [`IkConfig::damping`]: it
 /// keeps steps bounded next to singularities.
 const IK_MIN_DAMPING_FRACTION: f64 = 0.1;
+
+/// Below this fraction of [`IkConfig::posture_gain`] the posture pull is dropped for the
+/// rest of a solve rather than halved again (each try costs a forward kinematics).
+const IK_MIN_POSTURE_SCALE: f64 = 1.0 / 64.0;
 
 /// Squared damping beyond which a solve gives up: its steps are around 1e-8 of the
 /// gradient, so nothing within the limits lowers the error any more.
