@@ -8,6 +8,7 @@ mod bench_nets;
 mod bench_retrieval;
 mod ci;
 mod datasets;
+mod fixtures;
 
 use clap::{Parser, Subcommand};
 
@@ -29,6 +30,8 @@ enum Command {
     Ci(ci::Args),
     /// Build the benchmark datasets (train and test per task) from the simulator's experts.
     Datasets(datasets::Args),
+    /// Rebuild the default model and observation `read-cli infer` uses with no arguments.
+    Fixtures(fixtures::Args),
 }
 
 #[derive(Subcommand)]
@@ -46,5 +49,6 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),
         Command::Ci(args) => ci::run(args),
         Command::Datasets(args) => datasets::run(args),
+        Command::Fixtures(args) => fixtures::run(args),
     }
 }

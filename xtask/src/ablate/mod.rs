@@ -29,6 +29,7 @@ use read_sim::Task;
 use experiments::{EvalSpec, Sweep, Table, Training, requirements};
 use report::{EvalReport, Provenance, Results};
 use runner::Job;
+pub(crate) use runner::write_atomic;
 
 /// Options of `cargo xtask ablate`.
 #[derive(clap::Args, Debug)]
@@ -62,13 +63,13 @@ pub struct Args {
     /// Network preset (tiny, small, paper).
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Reverse-network training steps [default: quick 1500, else 5000].
+    /// Reverse-network training steps [default: quick 600, else 5000 (the small preset's)].
     #[arg(long)]
     steps: Option<u64>,
-    /// Motion-VAE pretraining steps [default: quick 600, else 2000].
+    /// Motion-VAE pretraining steps [default: quick 300, else 2000 (the small preset's)].
     #[arg(long)]
     vae_steps: Option<u64>,
-    /// Episodes per training step [default: quick 8, else 16].
+    /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
     #[arg(long)]
     batch_size: Option<usize>,
     /// Seed of every training run.
@@ -114,7 +115,7 @@ struct Settings {
 }
 
 /// First seed of the test split (the same as `cargo xtask datasets`'s default).
-const TEST_SEED: u64 = 1_000_000_000;
+pub(crate) const TEST_SEED: u64 = 1_000_000_000;
 
 fn list<T: std::str::FromStr<Err = E>, E: Into<anyhow::Error>>(
     text: &str,
@@ -171,8 +172,8 @@ impl Settings {
             test: args.test.unwrap_or(if quick { 50 } else { 100 }),
             resolution: args.resolution,
             preset: args.preset.clone(),
-            steps: args.steps.unwrap_or(if quick { 1500 } else { 5000 }),
-            vae_steps: args.vae_steps.unwrap_or(if quick { 600 } else { 2000 }),
+            steps: args.steps.unwrap_or(if quick { 600 } else { 5000 }),
+            vae_steps: args.vae_steps.unwrap_or(if quick { 300 } else { 2000 }),
             batch_size: args.batch_size.unwrap_or(if quick { 8 } else { 16 }),
             seed: args.seed,
             jobs,
@@ -265,7 +266,7 @@ fn commit() -> anyhow::Result<String> {
 
 /// Builds `read-cli` beside this xtask binary (same profile: `cargo xtask` is a release
 /// build) and returns its path.
-fn build_read_cli(dry_run: bool) -> anyhow::Result<PathBuf> {
+pub(crate) fn build_read_cli(dry_run: bool) -> anyhow::Result<PathBuf> {
     let exe = std::env::current_exe().context("cannot find the xtask binary")?;
     let path = exe.with_file_name(format!("read-cli{}", std::env::consts::EXE_SUFFIX));
     if dry_run {

@@ -323,8 +323,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Trainer::new(&set, &config, &schedule).context("cannot set up training")?
     };
     let progress = if args.quiet { Progress::Hidden } else { Progress::Bar };
+    let (started, first_step) = (std::time::Instant::now(), trainer.step());
     trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
     let last_loss = trainer.losses().last().copied();
+    let (seconds, steps) = (started.elapsed().as_secs_f64(), trainer.step() - first_step);
     let model = trainer.finish().context("training did not finish")?;
 
     let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
@@ -345,11 +347,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let loss = last_loss.map_or_else(|| "-".into(), |l| format!("{l:.5}"));
     println!(
-        "{}: {} model, {} database entries, N = {}, final loss {loss}",
+        "{}: {} model, {} database entries, N = {}, final loss {loss}, {steps} steps in {seconds:.0} s \
+         ({:.2} steps/s)",
         args.out.display(),
         config.method,
         database.len(),
-        config.inference_steps
+        config.inference_steps,
+        steps as f64 / seconds.max(1e-9)
     );
     Ok(ExitCode::SUCCESS)
 }
