@@ -72,6 +72,9 @@ pub struct Args {
     /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
     #[arg(long)]
     batch_size: Option<usize>,
+    /// Adam's base learning rate [default: 1e-4, the paper's].
+    #[arg(long)]
+    learning_rate: Option<f64>,
     /// Seed of every training run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -107,6 +110,7 @@ struct Settings {
     steps: u64,
     vae_steps: u64,
     batch_size: usize,
+    learning_rate: f64,
     seed: u64,
     jobs: usize,
     overlays: usize,
@@ -175,6 +179,7 @@ impl Settings {
             steps: args.steps.unwrap_or(if quick { 600 } else { 5000 }),
             vae_steps: args.vae_steps.unwrap_or(if quick { 300 } else { 2000 }),
             batch_size: args.batch_size.unwrap_or(if quick { 8 } else { 16 }),
+            learning_rate: args.learning_rate.unwrap_or(1e-4),
             seed: args.seed,
             jobs,
             overlays: args.overlays,
@@ -356,6 +361,8 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 s.vae_steps.to_string(),
                 "--batch-size".into(),
                 s.batch_size.to_string(),
+                "--learning-rate".into(),
+                s.learning_rate.to_string(),
                 "--seed".into(),
                 s.seed.to_string(),
             ];
@@ -468,8 +475,8 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
             ),
             format!(
                 "training: preset {}, {} motion-VAE steps (READ, READ-L) then {} reverse-network \
-                 steps at batch {}, learning rate 1e-4, training seed {}; inference noise seed 0",
-                s.preset, s.vae_steps, s.steps, s.batch_size, s.seed
+                 steps at batch {}, learning rate {}, training seed {}; inference noise seed 0",
+                s.preset, s.vae_steps, s.steps, s.batch_size, s.learning_rate, s.seed
             ),
             format!(
                 "run: {minutes:.1} min wall time on {cpus} CPU(s) with {} worker process(es) of \

@@ -20,12 +20,15 @@ pub struct EvalReport {
     pub episodes: usize,
     pub successes: usize,
     pub failures: BTreeMap<String, usize>,
-    pub plan_time_ms: PlanTimes,
+    pub plan_time_ms: Median,
+    /// Absent in reports of read-cli versions before the motion distances.
+    pub plan_distance: Option<Median>,
+    pub retrieved_distance: Option<Median>,
 }
 
-/// Plan-time summary of an evaluation.
+/// The median of a summary in the report.
 #[derive(Debug, Clone, Deserialize)]
-pub struct PlanTimes {
+pub struct Median {
     pub median: f64,
 }
 
@@ -278,11 +281,19 @@ fn grids(
     out
 }
 
+fn distance(d: &Option<Median>) -> String {
+    d.as_ref().map_or_else(|| "-".into(), |d| format!("{:.3}", d.median))
+}
+
 /// Per task and method: median plan time and the failure reasons of the Table 1 runs.
 fn details(results: &Results, methods: &[Method]) -> String {
     let mut out = String::from(
-        "## Plan times and failures (Table 1 runs)\n\n| task | method | success | median plan \
-         time | failures |\n|---|---|---|---|---|\n",
+        "## Plan times, motion errors and failures (Table 1 runs)\n\nMotion distance \
+         (read_motion::distance: camera-frame positions in metres and 0.1 x the 6D rotations) \
+         from the retrieved motion and from the refined plan to the expert motion, medians over \
+         the test episodes: refinement helps where the second is smaller.\n\n| task | method | \
+         success | median plan time | distance retrieved | distance plan | failures |\n\
+         |---|---|---|---|---|---|---|\n",
     );
     for &task in &results.tasks {
         for &m in methods {
@@ -291,12 +302,14 @@ fn details(results: &Results, methods: &[Method]) -> String {
                 r.failures.iter().map(|(kind, n)| format!("{n} {kind}")).collect();
             let _ = writeln!(
                 out,
-                "| {} | {} | {}/{} | {:.1} ms | {} |",
+                "| {} | {} | {}/{} | {:.1} ms | {} | {} | {} |",
                 task.code(),
                 method_label(m),
                 r.successes,
                 r.episodes,
                 r.plan_time_ms.median,
+                distance(&r.retrieved_distance),
+                distance(&r.plan_distance),
                 if failures.is_empty() { "none".into() } else { failures.join(", ") }
             );
         }
@@ -377,7 +390,9 @@ mod tests {
             episodes,
             successes,
             failures: BTreeMap::from([("condition not met".to_string(), episodes - successes)]),
-            plan_time_ms: PlanTimes { median: 12.5 },
+            plan_time_ms: Median { median: 12.5 },
+            plan_distance: Some(Median { median: 0.25 }),
+            retrieved_distance: Some(Median { median: 0.5 }),
         }
     }
 
@@ -408,7 +423,10 @@ mod tests {
         // READ-O was not evaluated: dashes, and no average.
         assert!(md.contains("| READ-O | 100 | - | - | - |"), "{md}");
         assert!(md.contains("cargo xtask ablate --quick") && md.contains("abc1234"));
-        assert!(md.contains("| RT | READ | 8/10 | 12.5 ms | 2 condition not met |"), "{md}");
+        assert!(
+            md.contains("| RT | READ | 8/10 | 12.5 ms | 0.500 | 0.250 | 2 condition not met |"),
+            "{md}"
+        );
         let (name, csv) = &csvs[0];
         assert_eq!(name, "table1.csv");
         assert!(csv.starts_with("# command: cargo xtask ablate --quick\n# commit: abc1234\n"));

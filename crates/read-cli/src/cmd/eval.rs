@@ -106,21 +106,25 @@ struct EpisodeResult {
     invalid_poses: usize,
     retrieved_index: usize,
     retrieved_score: f32,
+    /// Motion distance (read_motion::distance) from the plan to the expert motion.
+    plan_distance: f64,
+    /// The same for the retrieved motion the plan started from.
+    retrieved_distance: f64,
     plan_ms: f64,
     execute_ms: f64,
 }
 
-/// Summary of a set of durations.
+/// Median, mean and maximum of a set of values (durations, distances).
 #[derive(Debug, Serialize)]
-struct Times {
+struct Summary {
     median: f64,
     mean: f64,
     max: f64,
 }
 
-impl Times {
-    fn of(values: &[f64]) -> Times {
-        Times {
+impl Summary {
+    fn of(values: &[f64]) -> Summary {
+        Summary {
             median: median(values),
             mean: values.iter().sum::<f64>() / values.len().max(1) as f64,
             max: values.iter().copied().fold(0.0, f64::max),
@@ -146,8 +150,12 @@ struct Report {
     success_rate: f64,
     wilson95: [f64; 2],
     failures: BTreeMap<String, usize>,
-    plan_time_ms: Times,
-    execute_time_ms: Times,
+    plan_time_ms: Summary,
+    /// Motion distance from the plans to the expert motions.
+    plan_distance: Summary,
+    /// Motion distance from the retrieved motions to the expert motions.
+    retrieved_distance: Summary,
+    execute_time_ms: Summary,
     results: Vec<EpisodeResult>,
 }
 
@@ -275,14 +283,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let scene = Scene::sample(task, seed, resolution)?;
         check_scene(&scene, dataset.camera(), &episode, args.scene_check)?;
         let observation = Observation::from_episode(&episode)?;
+        let flat: Vec<f32> = episode.motion.iter().copied().collect();
+        let expert = Motion::from_flat(&flat, episode.motion.nrows())
+            .with_context(|| format!("episode {index} (seed {seed}): its expert motion"))?;
         let truth = match mode {
             RetrievalMode::Image => Vec::new(),
-            RetrievalMode::NearestToTruth { .. } => {
-                let flat: Vec<f32> = episode.motion.iter().copied().collect();
-                vec![Motion::from_flat(&flat, episode.motion.nrows()).with_context(|| {
-                    format!("episode {index} (seed {seed}): its expert motion")
-                })?]
-            }
+            RetrievalMode::NearestToTruth { .. } => vec![expert.clone()],
         };
         let plan = planner
             .plan_with(std::slice::from_ref(&observation), mode, &truth)
@@ -293,6 +299,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let outcome = execute(&scene, &plan.motion, &execute_config)
             .with_context(|| format!("executing episode {index} (seed {seed})"))?;
         let execute_ms = started.elapsed().as_secs_f64() * 1e3;
+        let distance = |m: &Motion| {
+            read_motion::distance::motion_distance(m, &expert, dataset.camera())
+                .with_context(|| format!("episode {index} (seed {seed}): motion distance"))
+        };
+        let (plan_distance, retrieved_distance) =
+            (distance(&plan.motion)?, distance(&plan.retrieved.motion)?);
         successes += usize::from(outcome.is_success());
         results.push(EpisodeResult {
             episode: index,
@@ -303,6 +315,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             invalid_poses: outcome.invalid_poses,
             retrieved_index: plan.retrieved.index,
             retrieved_score: plan.retrieved.score,
+            plan_distance,
+            retrieved_distance,
             plan_ms: plan.timing.total().as_secs_f64() * 1e3,
             execute_ms,
         });
@@ -319,6 +333,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     }
     let plan_times: Vec<f64> = results.iter().map(|r| r.plan_ms).collect();
     let execute_times: Vec<f64> = results.iter().map(|r| r.execute_ms).collect();
+    let plan_distances: Vec<f64> = results.iter().map(|r| r.plan_distance).collect();
+    let retrieved_distances: Vec<f64> = results.iter().map(|r| r.retrieved_distance).collect();
     let report = Report {
         model: args.model.clone(),
         method: planner.model().config.method.to_string(),
@@ -337,8 +353,10 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         success_rate: successes as f64 / count as f64,
         wilson95: SuccessRate { successes, trials: count }.wilson95(),
         failures,
-        plan_time_ms: Times::of(&plan_times),
-        execute_time_ms: Times::of(&execute_times),
+        plan_time_ms: Summary::of(&plan_times),
+        plan_distance: Summary::of(&plan_distances),
+        retrieved_distance: Summary::of(&retrieved_distances),
+        execute_time_ms: Summary::of(&execute_times),
         results,
     };
     print!("{}", summary(&report));
@@ -381,6 +399,10 @@ fn summary(r: &Report) -> String {
     );
     out +=
         &format!("execution  median {:.1} ms per episode (simulation)\n", r.execute_time_ms.median);
+    out += &format!(
+        "distance   median {:.3} from the plan to the expert motion, {:.3} from the retrieved one\n",
+        r.plan_distance.median, r.retrieved_distance.median
+    );
     out
 }
 
