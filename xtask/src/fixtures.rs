@@ -31,17 +31,19 @@ pub struct Args {
 const TASK: Task = Task::RT;
 const TRAIN_EPISODES: usize = 100;
 const RESOLUTION: u32 = 64;
-const TRAIN_FLAGS: [&str; 12] = [
+const TRAIN_FLAGS: [&str; 14] = [
     "--method",
     "read",
     "--preset",
     "small",
     "--steps",
-    "600",
+    "900",
     "--vae-steps",
-    "300",
+    "600",
     "--batch-size",
     "8",
+    "--learning-rate",
+    "1e-3",
     "--seed",
     "0",
 ];

@@ -34,8 +34,9 @@ pub(crate) use runner::write_atomic;
 /// Options of `cargo xtask ablate`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The 30-minute profile: RT, PB, RW; 200 train / 50 test episodes; a short schedule;
-    /// Table 3 sweeps N only. Flags given explicitly override it.
+    /// The 30-minute profile: RT, PB, RW; 200 train / 50 test episodes; a short schedule
+    /// (600 VAE + 900 reverse-network steps at batch 8, learning rate 1e-3); Table 3 sweeps
+    /// N only. Flags given explicitly override it.
     #[arg(long)]
     quick: bool,
     /// Comma-separated task codes [default: RT,PB,RW with --quick, else all six].
@@ -63,16 +64,17 @@ pub struct Args {
     /// Network preset (tiny, small, paper).
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Reverse-network training steps [default: quick 600, else 5000 (the small preset's)].
+    /// Reverse-network training steps [default: quick 900, else 5000 (the small preset's)].
     #[arg(long)]
     steps: Option<u64>,
-    /// Motion-VAE pretraining steps [default: quick 300, else 2000 (the small preset's)].
+    /// Motion-VAE pretraining steps [default: quick 600, else 2000 (the small preset's)].
     #[arg(long)]
     vae_steps: Option<u64>,
     /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
     #[arg(long)]
     batch_size: Option<usize>,
-    /// Adam's base learning rate [default: 1e-4, the paper's].
+    /// Adam's base learning rate [default: quick 1e-3 (its 900 steps barely move the
+    /// weights at the paper's rate: success rose from 3/50 to 37/50 on RW), else 1e-4 (the paper's)].
     #[arg(long)]
     learning_rate: Option<f64>,
     /// Seed of every training run.
@@ -176,10 +178,10 @@ impl Settings {
             test: args.test.unwrap_or(if quick { 50 } else { 100 }),
             resolution: args.resolution,
             preset: args.preset.clone(),
-            steps: args.steps.unwrap_or(if quick { 600 } else { 5000 }),
-            vae_steps: args.vae_steps.unwrap_or(if quick { 300 } else { 2000 }),
+            steps: args.steps.unwrap_or(if quick { 900 } else { 5000 }),
+            vae_steps: args.vae_steps.unwrap_or(if quick { 600 } else { 2000 }),
             batch_size: args.batch_size.unwrap_or(if quick { 8 } else { 16 }),
-            learning_rate: args.learning_rate.unwrap_or(1e-4),
+            learning_rate: args.learning_rate.unwrap_or(if quick { 1e-3 } else { 1e-4 }),
             seed: args.seed,
             jobs,
             overlays: args.overlays,
