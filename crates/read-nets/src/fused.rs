@@ -193,14 +193,18 @@ pub fn fast_exp(x: f32) -> f32 {
     // Round to nearest with the 1.5 * 2^23 trick (f32::round is a libm call on baseline
     // x86-64 and would stop the loop from vectorising).
     const SHIFT: f32 = 12_582_912.0;
-    let k = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let k = shifted - SHIFT;
     // Two-step ln 2 for an exact-enough reduction.
     let r = x - k * 0.693_145_75 - k * 1.428_606_8e-6;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let bits = (((k as i32) + 127) as u32) << 23;
+    // `shifted` lies in [2^23, 2^24), where the ulp is 1: its low mantissa bits are
+    // `k + 2^22`. Reading k from the bits keeps the loop in vector integer ops (`k as i32`
+    // is a saturating cast that LLVM compiles lane by lane).
+    let bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(127) << 23;
     p * f32::from_bits(bits)
 }
 
@@ -487,115 +491,8 @@ impl CustomOp1 for Im2Col3x3 {
 
 // ---------------------------------------------------------------- attention
 
-/// Scaled dot-product attention per (batch x head) slice: `q [N, T, dh]`, `k, v [N, M, dh]`
-/// -> `softmax(q k^T * scale) v`, `[N, T, dh]`, without materialising the `T x M` weights
-/// (they are recomputed row by row in the backward pass).
-#[derive(Debug, Clone, Copy)]
-pub struct Attention {
-    /// Multiplier of the scores (`1 / sqrt(dh)`).
-    pub scale: f32,
-}
-
-/// Dot product with eight independent accumulators (vectorisable, unlike a plain
-/// sequential sum).
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-    acc.iter().sum::<f32>() + tail
-}
-
-#[inline(always)]
-fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-    y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x);
-}
-
-/// `[rows, cols]` -> `[cols, rows]`.
-fn transpose(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0f32; x.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = x[r * cols + c];
-        }
-    }
-    t
-}
-
-impl Attention {
-    /// Normalised attention weights of query row `qi` into `p` (length M), from the
-    /// transposed keys `kt [dh, M]`: the scores are `dh` vectorised row updates.
-    #[inline(always)]
-    fn weights(&self, qi: &[f32], kt: &[f32], p: &mut [f32]) {
-        let m = p.len();
-        p.fill(0.0);
-        for (d, &qd) in qi.iter().enumerate() {
-            axpy(qd * self.scale, &kt[d * m..(d + 1) * m], p);
-        }
-        let max = p.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        p.iter_mut().for_each(|v| *v = fast_exp(*v - max));
-        let inv = 1.0 / p.iter().sum::<f32>();
-        p.iter_mut().for_each(|v| *v *= inv);
-    }
-
-    #[inline(always)]
-    fn forward_generic(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        let m = k.len() / dh;
-        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
-        let mut p = vec![0f32; m];
-        for (qi, oi) in q.chunks(dh).zip(o.chunks_mut(dh)) {
-            self.weights(qi, &kt, &mut p);
-            for (d, od) in oi.iter_mut().enumerate() {
-                *od = dot(&p, &vt[d * m..(d + 1) * m]);
-            }
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn backward_generic(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        let m = k.len() / dh;
-        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
-        // Gradients of the transposed keys and values, `[dh, M]`.
-        let (mut dkt, mut dvt) = (vec![0f32; m * dh], vec![0f32; m * dh]);
-        let mut p = vec![0f32; m];
-        let mut ds = vec![0f32; m];
-        for ((qi, goi), dqi) in q.chunks(dh).zip(go.chunks(dh)).zip(dq.chunks_mut(dh)) {
-            self.weights(qi, &kt, &mut p);
-            // dP = dO_i V^T.
-            ds.fill(0.0);
-            for (d, &g) in goi.iter().enumerate() {
-                axpy(g, &vt[d * m..(d + 1) * m], &mut ds);
-            }
-            let pdp = dot(&p, &ds);
-            ds.iter_mut().zip(&p).for_each(|(s, &pj)| *s = pj * (*s - pdp) * self.scale);
-            for d in 0..dh {
-                let row = d * m..(d + 1) * m;
-                dqi[d] = dot(&ds, &kt[row.clone()]);
-                axpy(qi[d], &ds, &mut dkt[row.clone()]);
-                axpy(goi[d], &p, &mut dvt[row]);
-            }
-        }
-        dk.copy_from_slice(&transpose(&dkt, dh, m));
-        dv.copy_from_slice(&transpose(&dvt, dh, m));
-    }
-}
+mod attention;
+pub use attention::Attention;
 
 /// Whether AVX2 is available (checked once): the hot kernels are compiled twice, for the
 /// baseline target and with AVX2 enabled, and dispatched at run time.
@@ -603,138 +500,6 @@ impl Attention {
 fn has_avx2() -> bool {
     static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *AVX2.get_or_init(|| std::is_x86_feature_detected!("avx2"))
-}
-
-impl Attention {
-    fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time.
-            return unsafe { self.forward_avx2(q, k, v, o, dh) };
-        }
-        self.forward_generic(q, k, v, o, dh)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn forward_avx2(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        self.forward_generic(q, k, v, o, dh)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn backward_slice(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time.
-            return unsafe { self.backward_avx2(q, k, v, go, dq, dk, dv, dh) };
-        }
-        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    fn backward_avx2(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
-    }
-}
-
-fn dims3(shape: &Shape) -> Result<(usize, usize, usize)> {
-    shape.dims3()
-}
-
-impl CustomOp3 for Attention {
-    fn name(&self) -> &'static str {
-        "read-attention"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (q, k, v) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
-        let (n, t, dh) = dims3(l1.shape())?;
-        let (_, m, _) = dims3(l2.shape())?;
-        let mut o = vec![0f32; n * t * dh];
-        o.par_chunks_mut(t * dh).enumerate().for_each(|(i, oc)| {
-            let kv = i * m * dh..(i + 1) * m * dh;
-            self.forward_slice(&q[i * t * dh..(i + 1) * t * dh], &k[kv.clone()], &v[kv], oc, dh);
-        });
-        Ok((CpuStorage::F32(o), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        q: &Tensor,
-        k: &Tensor,
-        v: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (n, t, dh) = q.dims3()?;
-        let m = k.dim(1)?;
-        let (dq, dk, dv) = with_data(q, |qd| {
-            with_data(k, |kd| {
-                with_data(v, |vd| {
-                    with_data(grad, |gd| {
-                        let mut dq = vec![0f32; n * t * dh];
-                        let mut dk = vec![0f32; n * m * dh];
-                        let mut dv = vec![0f32; n * m * dh];
-                        dq.par_chunks_mut(t * dh)
-                            .zip(dk.par_chunks_mut(m * dh))
-                            .zip(dv.par_chunks_mut(m * dh))
-                            .enumerate()
-                            .for_each(|(i, ((dqc, dkc), dvc))| {
-                                let qs = i * t * dh..(i + 1) * t * dh;
-                                let ks = i * m * dh..(i + 1) * m * dh;
-                                self.backward_slice(
-                                    &qd[qs.clone()],
-                                    &kd[ks.clone()],
-                                    &vd[ks],
-                                    &gd[qs],
-                                    dqc,
-                                    dkc,
-                                    dvc,
-                                    dh,
-                                );
-                            });
-                        Ok((dq, dk, dv))
-                    })
-                })
-            })
-        })?;
-        let dev = q.device();
-        Ok((
-            Some(Tensor::from_vec(dq, q.shape(), dev)?),
-            Some(Tensor::from_vec(dk, k.shape(), dev)?),
-            Some(Tensor::from_vec(dv, v.shape(), dev)?),
-        ))
-    }
 }
 
 // ---------------------------------------------------------------- bias add

@@ -113,6 +113,37 @@ pub mod primitive {
         super::softmax_last(&scores)?.matmul(v)
     }
 
+    /// Multi-head attention of `q [B, T, d]` to `k, v [B, M, d]`: heads split off the
+    /// last dimension (`d / heads` each), attended separately, concatenated back.
+    pub fn multi_head_attention(
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        heads: usize,
+    ) -> Result<Tensor> {
+        let (b, t, d) = q.dims3()?;
+        let m = k.dim(1)?;
+        let dh = d / heads;
+        let split = |x: &Tensor, n: usize| {
+            x.reshape((b, n, heads, dh))?.transpose(1, 2)?.contiguous()?.reshape((b * heads, n, dh))
+        };
+        let (q, k, v) = (split(q, t)?, split(k, m)?, split(v, m)?);
+        attention(&q, &k, &v)?.reshape((b, heads, t, dh))?.transpose(1, 2)?.reshape((b, t, d))
+    }
+
+    /// Self-attention on a packed `qkv [B, T, 3 d]` (q, k, v side by side).
+    pub fn self_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
+        let d = qkv.dim(D::Minus1)? / 3;
+        let (q, k, v) = (qkv.narrow(2, 0, d)?, qkv.narrow(2, d, d)?, qkv.narrow(2, 2 * d, d)?);
+        multi_head_attention(&q, &k, &v, heads)
+    }
+
+    /// Cross-attention of `q [B, T, d]` to a packed `kv [B, M, 2 d]`.
+    pub fn cross_attention(q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
+        let d = q.dim(D::Minus1)?;
+        multi_head_attention(q, &kv.narrow(2, 0, d)?, &kv.narrow(2, d, d)?, heads)
+    }
+
     /// im2col for a 3x3, padding-1 convolution of a channels-last map `[B, H, W, C]`:
     /// returns `[B, H, W, 9 C]`, tap-major (`(dy, dx, c)`).
     pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
@@ -172,13 +203,51 @@ pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
 /// Scaled dot-product attention of `q [N, T, dh]`, `k, v [N, M, dh]` (N = batch x
 /// heads): `softmax(q k^T / sqrt(dh)) v`.
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
-    let dh = q.dim(D::Minus1)?;
-    let scale = 1.0 / (dh as f64).sqrt();
     if use_fused(FusedOps::ATTENTION, q) {
-        let op = Attention { scale: scale as f32 };
+        let op = Attention { heads: 1, scale: head_scale(q.dim(D::Minus1)?) };
         return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
     }
     primitive::attention(q, k, v)
+}
+
+fn head_scale(dh: usize) -> f32 {
+    (1.0 / (dh as f64).sqrt()) as f32
+}
+
+fn heads_op(d: usize, heads: usize) -> Result<Attention> {
+    if heads == 0 || !d.is_multiple_of(heads) {
+        candle_core::bail!("attention: width {d} does not split into {heads} heads");
+    }
+    Ok(Attention { heads, scale: head_scale(d / heads) })
+}
+
+/// Multi-head attention of `q [B, T, d]` to `k, v [B, M, d]` (`d / heads` per head);
+/// returns `[B, T, d]`.
+pub fn multi_head_attention(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, q) {
+        let op = heads_op(q.dim(D::Minus1)?, heads)?;
+        return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
+    }
+    primitive::multi_head_attention(q, k, v, heads)
+}
+
+/// Self-attention on a packed `qkv [B, T, 3 d]` (the output of one projection); returns
+/// `[B, T, d]`. The fused kernel reads the heads in place and returns the packed gradient.
+pub fn self_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, qkv) {
+        let op = heads_op(qkv.dim(D::Minus1)? / 3, heads)?;
+        return qkv.contiguous()?.apply_op1(op);
+    }
+    primitive::self_attention(qkv, heads)
+}
+
+/// Cross-attention of `q [B, T, d]` to a packed `kv [B, M, 2 d]`; returns `[B, T, d]`.
+pub fn cross_attention(q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, q) {
+        let op = heads_op(q.dim(D::Minus1)?, heads)?;
+        return q.contiguous()?.apply_op2(&kv.contiguous()?, op);
+    }
+    primitive::cross_attention(q, kv, heads)
 }
 
 /// `x + bias`, the bias broadcast over every leading dimension of `x`.
@@ -331,9 +400,13 @@ mod tests {
 
     #[test]
     fn fused_attention_matches_primitive() {
-        for (n, t, m, dh, seed) in
-            [(2usize, 5usize, 7usize, 4usize, 11u64), (8, 40, 40, 8, 12), (3, 6, 1, 4, 13)]
-        {
+        // Single-head slices; T and M off the block and lane multiples, dh 4, 8 and 12.
+        for (n, t, m, dh, seed) in [
+            (2usize, 5usize, 7usize, 4usize, 11u64),
+            (8, 40, 40, 8, 12),
+            (3, 6, 1, 4, 13),
+            (2, 17, 23, 12, 16),
+        ] {
             let inputs = [
                 random(&[n, t, dh], seed),
                 random(&[n, m, dh], seed + 1),
@@ -342,8 +415,8 @@ mod tests {
             compare(
                 &inputs,
                 |x| {
-                    x[0].apply_op3(&x[1], &x[2], Attention { scale: 1.0 / (dh as f32).sqrt() })
-                        .unwrap()
+                    let op = Attention { heads: 1, scale: 1.0 / (dh as f32).sqrt() };
+                    x[0].apply_op3(&x[1], &x[2], op).unwrap()
                 },
                 |x| {
                     let s = (x[0].matmul(&x[1].t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
@@ -353,6 +426,89 @@ mod tests {
                 "attention",
             );
         }
+    }
+
+    /// The three packed layouts of the multi-head kernel against the primitive head split
+    /// (itself built on candle matmuls and candle's softmax here).
+    #[test]
+    fn fused_multi_head_attention_matches_primitive() {
+        let reference = |q: &Tensor, k: &Tensor, v: &Tensor, heads: usize| {
+            let (b, t, d) = q.dims3().unwrap();
+            let m = k.dim(1).unwrap();
+            let dh = d / heads;
+            let split = |x: &Tensor, n: usize| {
+                x.reshape((b, n, heads, dh))
+                    .unwrap()
+                    .transpose(1, 2)
+                    .unwrap()
+                    .contiguous()
+                    .unwrap()
+                    .reshape((b * heads, n, dh))
+                    .unwrap()
+            };
+            let (q, k, v) = (split(q, t), split(k, m), split(v, m));
+            let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt())).unwrap();
+            candle_nn::ops::softmax(&s, D::Minus1)
+                .unwrap()
+                .matmul(&v)
+                .unwrap()
+                .reshape((b, heads, t, dh))
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap()
+                .reshape((b, t, d))
+                .unwrap()
+        };
+        for (b, t, m, d, heads, seed) in [
+            (2usize, 11usize, 1usize, 16usize, 2usize, 20u64),
+            (3, 21, 9, 24, 4, 21),
+            (1, 9, 9, 32, 4, 22),
+        ] {
+            let scale = 1.0 / ((d / heads) as f32).sqrt();
+            let op = Attention { heads, scale };
+            // Self-attention on packed qkv.
+            compare(
+                &[random(&[b, t, 3 * d], seed)],
+                |x| x[0].apply_op1(op).unwrap(),
+                |x| {
+                    let n = |i: usize| x[0].narrow(2, i * d, d).unwrap();
+                    reference(&n(0), &n(1), &n(2), heads)
+                },
+                "self-attention",
+            );
+            // Cross-attention with packed kv.
+            compare(
+                &[random(&[b, t, d], seed + 1), random(&[b, m, 2 * d], seed + 2)],
+                |x| x[0].apply_op2(&x[1], op).unwrap(),
+                |x| {
+                    let n = |i: usize| x[1].narrow(2, i * d, d).unwrap();
+                    reference(&x[0], &n(0), &n(1), heads)
+                },
+                "cross-attention",
+            );
+            // Separate q, k, v.
+            compare(
+                &[
+                    random(&[b, t, d], seed + 3),
+                    random(&[b, m, d], seed + 4),
+                    random(&[b, m, d], seed + 5),
+                ],
+                |x| x[0].apply_op3(&x[1], &x[2], op).unwrap(),
+                |x| reference(&x[0], &x[1], &x[2], heads),
+                "multi-head attention",
+            );
+        }
+    }
+
+    #[test]
+    fn attention_rejects_bad_shapes() {
+        let op = Attention { heads: 3, scale: 1.0 };
+        assert!(random(&[1, 4, 3 * 8], 30).apply_op1(op).is_err(), "8 into 3 heads");
+        let op = Attention { heads: 2, scale: 1.0 };
+        assert!(random(&[1, 4, 10], 31).apply_op1(op).is_err(), "qkv width not 3 d");
+        let q = random(&[1, 4, 8], 32);
+        assert!(q.apply_op2(&random(&[1, 3, 8], 33), op).is_err(), "kv width not 2 d");
+        assert!(q.apply_op2(&random(&[2, 3, 16], 34), op).is_err(), "batch mismatch");
     }
 
     #[test]

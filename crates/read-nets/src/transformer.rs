@@ -20,7 +20,6 @@ pub struct MultiHeadAttention {
     projection: Projection,
     out: Dense,
     heads: usize,
-    d_model: usize,
 }
 
 #[derive(Debug, Clone)]
@@ -76,42 +75,30 @@ impl MultiHeadAttention {
             zero,
             vb.pp("out"),
         )?;
-        Ok(MultiHeadAttention { projection, out, heads, d_model })
+        Ok(MultiHeadAttention { projection, out, heads })
     }
 
     /// Attends from `x [B, T, d]` to itself (self-attention) or to `memory [B, M, d]`.
     pub fn forward(&self, x: &Tensor, memory: Option<&Tensor>) -> Result<Tensor> {
-        let (b, t, _) = x.dims3()?;
-        let d = self.d_model;
-        let (q, k, v) = match (&self.projection, memory) {
+        let attended = match (&self.projection, memory) {
             (Projection::SelfAttention { qkv }, _) => {
-                let all = qkv.forward(x)?;
-                (all.narrow(2, 0, d)?, all.narrow(2, d, d)?, all.narrow(2, 2 * d, d)?)
+                ops::self_attention(&qkv.forward(x)?, self.heads)?
             }
             (Projection::Cross { q, kv }, Some(mem)) => {
-                let kv = kv.forward(mem)?;
-                (q.forward(x)?, kv.narrow(2, 0, d)?, kv.narrow(2, d, d)?)
+                ops::cross_attention(&q.forward(x)?, &kv.forward(mem)?, self.heads)?
             }
             (Projection::Cross { .. }, None) => {
                 candle_core::bail!("cross-attention needs a memory sequence")
             }
         };
-        let attended = attention(&q, &k, &v, self.heads)?;
-        self.out.forward(&attended.reshape((b, t, d))?)
+        self.out.forward(&attended)
     }
 }
 
 /// Scaled dot-product attention of `q [B, T, d]`, `k, v [B, M, d]` split into `heads`
 /// heads; returns `[B, T, d]`.
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
-    let (b, t, d) = q.dims3()?;
-    let m = k.dim(1)?;
-    let dh = d / heads;
-    let split = |x: &Tensor, n: usize| {
-        x.reshape((b, n, heads, dh))?.transpose(1, 2)?.contiguous()?.reshape((b * heads, n, dh))
-    };
-    let (q, k, v) = (split(q, t)?, split(k, m)?, split(v, m)?);
-    ops::attention(&q, &k, &v)?.reshape((b, heads, t, dh))?.transpose(1, 2)?.reshape((b, t, d))
+    ops::multi_head_attention(q, k, v, heads)
 }
 
 /// Feed-forward block `linear2(gelu(linear1(x)))`.
