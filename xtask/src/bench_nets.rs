@@ -198,6 +198,7 @@ pub fn run(args: Args) -> Result<()> {
             ("im2col", FusedOps::IM2COL),
             ("attention", FusedOps::ATTENTION),
             ("bias add", FusedOps::BIAS),
+            ("upsample at the STE taps", FusedOps::UPSAMPLE_SAMPLE),
         ];
         set_fused_ops(FusedOps::NONE);
         rows.push(("candle, primitives only".into(), candle_times(&rcfg, &vcfg, &args)?));

@@ -291,17 +291,17 @@ impl Unpatchify {
     }
 }
 
+impl Unpatchify {
+    /// The output map sampled bilinearly at `uv [B, S, 2]` (as [`crate::sample_bilinear`]
+    /// of [`Module::forward`]), computed only at the sample taps when the fused kernel is
+    /// on: `[B, S, out]`.
+    pub fn forward_sampled(&self, x: &Tensor, uv: &Tensor) -> crate::Result<Tensor> {
+        ops::unpatchify_sample(x, &self.weight, &self.bias, self.k, uv)
+    }
+}
+
 impl Module for Unpatchify {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, h, w, c) = x.dims4()?;
-        let k = self.k;
-        let out_ch = self.bias.dim(0)?;
-        x.reshape((b * h * w, c))?
-            .matmul(&self.weight.reshape((c, k * k * out_ch))?)?
-            .reshape((b * h * w * k * k, out_ch))
-            .and_then(|y| ops::add_bias(&y, &self.bias))?
-            .reshape((b, h, w, k, k, out_ch))?
-            .permute((0, 1, 3, 2, 4, 5))?
-            .reshape((b, h * k, w * k, out_ch))
+        ops::primitive::unpatchify(x, &self.weight, &self.bias, self.k)
     }
 }

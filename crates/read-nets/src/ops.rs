@@ -12,7 +12,9 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use candle_core::{D, Result, Tensor};
 
-use crate::fused::{self, Attention, BiasAdd, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
+use crate::fused::{
+    self, Attention, BiasAdd, Gelu, Im2Col3x3, RowNorm, SoftmaxLast, UnpatchifySample,
+};
 
 /// A set of fused kernels (a bit set).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -35,8 +37,11 @@ impl FusedOps {
     pub const ATTENTION: FusedOps = FusedOps(32);
     /// Bias addition with a contiguous bias-gradient reduction.
     pub const BIAS: FusedOps = FusedOps(64);
+    /// The last transposed convolution of the image encoder evaluated only at the STE
+    /// sample taps (no full-resolution map).
+    pub const UPSAMPLE_SAMPLE: FusedOps = FusedOps(128);
     /// Every fused kernel.
-    pub const ALL: FusedOps = FusedOps(127);
+    pub const ALL: FusedOps = FusedOps(255);
 
     /// Both sets.
     pub fn union(self, other: FusedOps) -> FusedOps {
@@ -142,6 +147,20 @@ pub mod primitive {
     pub fn cross_attention(q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
         let d = q.dim(D::Minus1)?;
         multi_head_attention(q, &kv.narrow(2, 0, d)?, &kv.narrow(2, d, d)?, heads)
+    }
+
+    /// A `k x k`, stride-k transposed convolution on channels-last `x [B, h, w, c]` with
+    /// `weight [c, k, k, out]`: every input pixel becomes a `k x k` patch.
+    pub fn unpatchify(x: &Tensor, weight: &Tensor, bias: &Tensor, k: usize) -> Result<Tensor> {
+        let (b, h, w, c) = x.dims4()?;
+        let out_ch = bias.dim(0)?;
+        x.reshape((b * h * w, c))?
+            .matmul(&weight.reshape((c, k * k * out_ch))?)?
+            .reshape((b * h * w * k * k, out_ch))
+            .and_then(|y| super::add_bias(&y, bias))?
+            .reshape((b, h, w, k, k, out_ch))?
+            .permute((0, 1, 3, 2, 4, 5))?
+            .reshape((b, h * k, w * k, out_ch))
     }
 
     /// im2col for a 3x3, padding-1 convolution of a channels-last map `[B, H, W, C]`:
@@ -256,6 +275,26 @@ pub fn add_bias(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
         return x.contiguous()?.apply_op2(&bias.contiguous()?, BiasAdd);
     }
     x.broadcast_add(bias)
+}
+
+/// The output of a `k x k`, stride-k transposed convolution `x [B, h, w, c]` ->
+/// `[B, h k, w k, out]` (`weight [c, k, k, out]`, `bias [out]`) sampled bilinearly at
+/// `uv [B, S, 2]` like [`crate::sample_bilinear`]; returns `[B, S, out]`. The fused kernel
+/// evaluates the convolution only at the sample taps.
+pub fn unpatchify_sample(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    k: usize,
+    uv: &Tensor,
+) -> crate::Result<Tensor> {
+    let (b, h, w, _) = x.dims4()?;
+    if use_fused(FusedOps::UPSAMPLE_SAMPLE, x) {
+        let (index, tap_weight) = crate::ste::sample_taps(uv, b, h * k, w * k)?;
+        let op = UnpatchifySample { k, index, weight: tap_weight };
+        return Ok(x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?);
+    }
+    crate::sample_bilinear(&primitive::unpatchify(x, weight, bias, k)?, uv)
 }
 
 /// im2col for a 3x3 padding-1 convolution, channels-last.
@@ -509,6 +548,33 @@ mod tests {
         let q = random(&[1, 4, 8], 32);
         assert!(q.apply_op2(&random(&[1, 3, 8], 33), op).is_err(), "kv width not 2 d");
         assert!(q.apply_op2(&random(&[2, 3, 16], 34), op).is_err(), "batch mismatch");
+    }
+
+    #[test]
+    fn fused_unpatchify_sample_matches_primitive() {
+        // uv partly outside [-1, 1] (border clamp), k 2 and 4, several batches.
+        for (b, h, w, c, out, k, s, seed) in [
+            (2usize, 3usize, 4usize, 5usize, 6usize, 2usize, 7usize, 40u64),
+            (3, 4, 4, 16, 8, 4, 11, 41),
+        ] {
+            let uv = (random(&[b, s, 2], seed) * 0.8).unwrap();
+            let (index, tap_weight) = crate::ste::sample_taps(&uv, b, h * k, w * k).unwrap();
+            let op = UnpatchifySample { k, index, weight: tap_weight };
+            let inputs = [
+                random(&[b, h, w, c], seed + 1),
+                random(&[c, k, k, out], seed + 2),
+                random(&[out], seed + 3),
+            ];
+            compare(
+                &inputs,
+                |t| t[0].apply_op3(&t[1], &t[2], op.clone()).unwrap(),
+                |t| {
+                    let map = primitive::unpatchify(&t[0], &t[1], &t[2], k).unwrap();
+                    crate::sample_bilinear(&map, &uv).unwrap()
+                },
+                "unpatchify-sample",
+            );
+        }
     }
 
     #[test]

@@ -107,10 +107,14 @@ impl ReverseNet {
     }
 
     /// `Reverse(I, M(t), t)`: `images [B, H, W, 4]`, `poses [B, S, 10]`, `t [B]` ->
-    /// predicted clean motion `[B, S, 10]`.
+    /// predicted clean motion `[B, S, 10]`. Equal to [`ReverseNet::forward_with_features`]
+    /// of [`ReverseNet::encode_image`], but the image features are only computed where STE
+    /// samples them.
     pub fn forward(&self, images: &Tensor, poses: &Tensor, t: &Tensor) -> Result<Tensor> {
-        let features = self.encode_image(images)?;
-        self.forward_with_features(&features, poses, t)
+        self.image_encoder.check_input(images)?;
+        self.check_motion(images.dim(0)?, poses, t)?;
+        let sampled = self.image_encoder.encode_sampled(images, &poses.narrow(2, 0, 2)?)?;
+        self.forward_sampled(&sampled, poses, t)
     }
 
     /// As [`ReverseNet::forward`], from precomputed image features `[B, H, W, d]`.
@@ -120,17 +124,28 @@ impl ReverseNet {
         poses: &Tensor,
         t: &Tensor,
     ) -> Result<Tensor> {
-        let (b, s, d) = (features.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
+        let (b, d) = (features.dim(0)?, self.cfg.transformer.d_model);
         let [h, w] = self.cfg.image.image_size;
         check_shape("features", features, &[b, h, w, d], format!("[B, {h}, {w}, {d}]"))?;
+        self.check_motion(b, poses, t)?;
+        let sampled = sample_bilinear(features, &poses.narrow(2, 0, 2)?)?;
+        self.forward_sampled(&sampled, poses, t)
+    }
+
+    fn check_motion(&self, b: usize, poses: &Tensor, t: &Tensor) -> Result<()> {
+        let s = self.cfg.horizon;
         check_shape("poses", poses, &[b, s, POSE_DIM], format!("[{b}, {s}, {POSE_DIM}]"))?;
         check_shape("t", t, &[b], format!("[{b}]"))?;
         check_finite("poses", poses)?;
-        check_finite("t", t)?;
+        check_finite("t", t)
+    }
+
+    /// Steps 2 to 6 from the STE samples `[B, S, d]` of the image features.
+    fn forward_sampled(&self, sampled: &Tensor, poses: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let (b, s, d) = (sampled.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
         let pose_pe = self.positions.narrow(0, 0, s)?;
         let time_pe = self.positions.narrow(0, s, 1)?;
-        let image_tokens =
-            sample_bilinear(features, &poses.narrow(2, 0, 2)?)?.broadcast_add(&pose_pe)?;
+        let image_tokens = sampled.broadcast_add(&pose_pe)?;
         let pose_tokens = self.pose_embed.forward(poses)?.broadcast_add(&pose_pe)?;
         let time_token = self.time_embed.forward(t)?.reshape((b, 1, d))?.broadcast_add(&time_pe)?;
         let tokens = Tensor::cat(&[&pose_tokens, &time_token, &image_tokens], 1)?;

@@ -40,10 +40,15 @@ pub fn bilinear_taps(u: f32, v: f32, h: usize, w: usize) -> BilinearTaps {
     }
 }
 
-/// Samples `features [B, H, W, C]` at `uv [B, S, 2]` (`u, v` in [-1, 1], clamped) and
-/// returns `[B, S, C]`. Differentiable in `features`.
-pub fn sample_bilinear(features: &Tensor, uv: &Tensor) -> Result<Tensor> {
-    let (b, h, w, c) = features.dims4()?;
+/// The taps of every sample of `uv [B, S, 2]` on `B` maps of `h x w` pixels: flat
+/// indices `(b * h + row) * w + col` and weights, four per sample, sample-major. Checks
+/// the shape and finiteness of `uv`.
+pub(crate) fn sample_taps(
+    uv: &Tensor,
+    b: usize,
+    h: usize,
+    w: usize,
+) -> Result<(Vec<u32>, Vec<f32>)> {
     let uv_dims = uv.dims();
     if uv_dims.len() != 3 || uv_dims[0] != b || uv_dims[2] != 2 {
         return Err(NetsError::InputShape {
@@ -67,6 +72,15 @@ pub fn sample_bilinear(features: &Tensor, uv: &Tensor) -> Result<Tensor> {
             weight.extend_from_slice(&taps.weight);
         }
     }
+    Ok((index, weight))
+}
+
+/// Samples `features [B, H, W, C]` at `uv [B, S, 2]` (`u, v` in [-1, 1], clamped) and
+/// returns `[B, S, C]`. Differentiable in `features`.
+pub fn sample_bilinear(features: &Tensor, uv: &Tensor) -> Result<Tensor> {
+    let (b, h, w, c) = features.dims4()?;
+    let (index, weight) = sample_taps(uv, b, h, w)?;
+    let s = uv.dim(1)?;
     let device: &Device = features.device();
     let index = Tensor::from_vec(index, b * s * 4, device)?;
     let weight = Tensor::from_vec(weight, (b * s, 4, 1), device)?.to_dtype(features.dtype())?;

@@ -165,10 +165,17 @@ impl ImageEncoder {
         self.check_input(images)?;
         Ok(self.forward(images)?)
     }
-}
 
-impl Module for ImageEncoder {
-    fn forward(&self, images: &Tensor) -> Result<Tensor> {
+    /// The features of [`ImageEncoder::encode`] sampled bilinearly at `uv [B, S, 2]`
+    /// (like [`crate::sample_bilinear`]): `[B, S, C]`. The last up-sampling is evaluated
+    /// only at the sample taps, so the full-resolution map is never built.
+    pub fn encode_sampled(&self, images: &Tensor, uv: &Tensor) -> crate::Result<Tensor> {
+        self.check_input(images)?;
+        self.last.forward_sampled(&self.forward_coarse(images)?, uv)
+    }
+
+    /// Everything but the last up-sampling: `[B, H / 4, W / 4, dims[0]]`.
+    fn forward_coarse(&self, images: &Tensor) -> Result<Tensor> {
         let mut x = Activation::Gelu.apply(&self.stem.forward(images)?)?;
         let mut skips = Vec::with_capacity(self.stages.len());
         for stage in &self.stages {
@@ -188,6 +195,12 @@ impl Module for ImageEncoder {
             let cat = Tensor::cat(&[&up, &skips[i]], 3)?;
             feature = run(&level.blocks, level.fuse.forward(&cat)?)?;
         }
-        self.last.forward(&feature)
+        Ok(feature)
+    }
+}
+
+impl Module for ImageEncoder {
+    fn forward(&self, images: &Tensor) -> Result<Tensor> {
+        self.last.forward(&self.forward_coarse(images)?)
     }
 }

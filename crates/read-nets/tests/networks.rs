@@ -79,6 +79,23 @@ fn same_seed_same_weights() {
     assert_ne!(run(&a.network), run(&c.network));
 }
 
+/// `forward` evaluates the last up-sampling only at the STE taps; it must equal the
+/// forward pass from the full feature map, for the fused kernel and the primitive path.
+#[test]
+fn reverse_forward_equals_forward_from_features() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let net = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 31).unwrap().network;
+    let (img, m, t) =
+        (images(3, cfg.image.image_size, 32), poses(3, cfg.horizon, 33), times(3, 34));
+    let values = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let direct = values(net.forward(&img, &m, &t).unwrap());
+    let features = net.encode_image(&img).unwrap();
+    let via_features = values(net.forward_with_features(&features, &m, &t).unwrap());
+    for (i, (a, b)) in direct.iter().zip(&via_features).enumerate() {
+        assert!((a - b).abs() <= 1e-4 * (1.0 + b.abs()), "output {i}: {a} vs {b}");
+    }
+}
+
 #[test]
 fn every_reverse_net_parameter_gets_a_gradient() {
     let cfg = ReverseNetConfig::preset(Preset::Tiny);
