@@ -6,13 +6,13 @@
 //! backward pass through them: the op returns the gradient of the packed tensor itself.
 //!
 //! Per (batch, head) the queries are processed in blocks of [`BLOCK`] rows, flash-attention
-//! style: the block's `BLOCK x M` scores, softmax weights and (backward) their gradients
+//! style: the block's `M x BLOCK` scores, softmax weights and (backward) their gradients
 //! stay in L1 and are recomputed in the backward pass rather than stored (for `small`,
-//! storing them would write and re-read 21 MB per layer). Head dimensions and key counts
-//! are zero-padded to multiples of [`LANES`], so every inner loop is a fixed-width
-//! multiply-add on `[f32; LANES]` that compiles to one AVX2 FMA; padded keys are masked
-//! out of the softmax and padded queries have zero output gradient, so padding never
-//! changes a result.
+//! storing them would write and re-read 21 MB per layer). The block is held with one
+//! vector lane per query row, so the softmax is lane-wise (no horizontal reductions) and
+//! every inner loop is a fixed-width multiply-add on `[f32; 8]` that compiles to one AVX2
+//! FMA. Head dimensions are zero-padded to multiples of [`LANES`] and queries to whole
+//! blocks; padded queries have zero output gradient, so padding never changes a result.
 
 use candle_core::{
     CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, bail,
@@ -63,117 +63,123 @@ fn lanes(x: &[f32], at: usize) -> [f32; LANES] {
     x[at..at + LANES].try_into().expect("LANES values")
 }
 
-/// `s[r, j] = scale * x[r, :] . yt[:, j]` for a block: `x [BLOCK, dp]`, `yt [dp, mp]`
-/// (transposed, padded), `s [BLOCK, mp]`.
 #[inline(always)]
-fn block_scores<A: MulAdd>(x: &[f32], yt: &[f32], s: &mut [f32], dp: usize, scale: f32) {
-    let mp = yt.len() / dp;
-    for jb in (0..mp).step_by(LANES) {
-        let mut acc = [[0f32; LANES]; BLOCK];
-        for d in 0..dp {
-            let y = lanes(yt, d * mp + jb);
-            for (r, a) in acc.iter_mut().enumerate() {
-                let xv = x[r * dp + d];
-                for l in 0..LANES {
-                    a[l] = A::mul_add(xv, y[l], a[l]);
-                }
-            }
-        }
-        for (r, a) in acc.iter().enumerate() {
-            for l in 0..LANES {
-                s[r * mp + jb + l] = a[l] * scale;
-            }
-        }
-    }
+fn rows(x: &[f32], at: usize) -> [f32; BLOCK] {
+    x[at..at + BLOCK].try_into().expect("BLOCK values")
 }
 
-/// `out[r, :] = sum_j w[r, j] y[j, :]`: `w [BLOCK, mp]`, `y [m, dp]`, `out [BLOCK, dp]`.
+/// Scores of a query block, one lane per query row: `s[j, r] = y[j, :] . xt[:, r]` with
+/// `xt [dp, BLOCK]` (the block transposed, scale folded in), `y [m, dp]`, `s [m, BLOCK]`.
 #[inline(always)]
-fn block_weighted_sum<A: MulAdd>(w: &[f32], y: &[f32], out: &mut [f32], dp: usize) {
-    let mp = w.len() / BLOCK;
-    let m = y.len() / dp;
+fn block_scores<A: MulAdd>(xt: &[f32], y: &[f32], s: &mut [f32], dp: usize) {
     for c in (0..dp).step_by(LANES) {
-        let mut acc = [[0f32; LANES]; BLOCK];
-        for j in 0..m {
-            let yv = lanes(y, j * dp + c);
-            for (r, a) in acc.iter_mut().enumerate() {
-                let wv = w[r * mp + j];
-                for l in 0..LANES {
-                    a[l] = A::mul_add(wv, yv[l], a[l]);
+        let xs: [[f32; BLOCK]; LANES] = std::array::from_fn(|d| rows(xt, (c + d) * BLOCK));
+        for (j, sj) in s.chunks_exact_mut(BLOCK).enumerate() {
+            let yr = lanes(y, j * dp + c);
+            // Two accumulators halve the dependency chain.
+            let mut even: [f32; BLOCK] = if c == 0 { [0.0; BLOCK] } else { rows(sj, 0) };
+            let mut odd = [0f32; BLOCK];
+            for d in (0..LANES).step_by(2) {
+                for r in 0..BLOCK {
+                    even[r] = A::mul_add(yr[d], xs[d][r], even[r]);
+                    odd[r] = A::mul_add(yr[d + 1], xs[d + 1][r], odd[r]);
                 }
             }
-        }
-        for (r, a) in acc.iter().enumerate() {
-            out[r * dp + c..r * dp + c + LANES].copy_from_slice(a);
+            let sj: &mut [f32; BLOCK] = sj.try_into().expect("BLOCK values");
+            for r in 0..BLOCK {
+                sj[r] = even[r] + odd[r];
+            }
         }
     }
 }
 
-/// `out[j, :] += sum_r w[r, j] x[r, :]`: `w [BLOCK, mp]`, `x [BLOCK, dp]`, `out [m, dp]`.
+/// `out_t[d, r] = sum_j w[j, r] y[j, d]`: `w [m, BLOCK]`, `y [m, dp]`, `out_t [dp, BLOCK]`
+/// (the block's output rows, transposed).
 #[inline(always)]
-fn block_accumulate_transposed<A: MulAdd>(w: &[f32], x: &[f32], out: &mut [f32], dp: usize) {
-    let mp = w.len() / BLOCK;
-    let m = out.len() / dp;
+fn block_weighted_sum<A: MulAdd>(w: &[f32], y: &[f32], out_t: &mut [f32], dp: usize) {
+    for c in (0..dp).step_by(LANES) {
+        let mut acc = [[0f32; BLOCK]; LANES];
+        for (j, wj) in w.chunks_exact(BLOCK).enumerate() {
+            let (wj, yr) = (rows(wj, 0), lanes(y, j * dp + c));
+            for (d, a) in acc.iter_mut().enumerate() {
+                for r in 0..BLOCK {
+                    a[r] = A::mul_add(yr[d], wj[r], a[r]);
+                }
+            }
+        }
+        for (d, a) in acc.iter().enumerate() {
+            out_t[(c + d) * BLOCK..(c + d + 1) * BLOCK].copy_from_slice(a);
+        }
+    }
+}
+
+/// `out[j, :] += sum_r w[j, r] x[r, :]`: `w [m, BLOCK]`, `x [BLOCK, dp]`, `out [m, dp]`.
+#[inline(always)]
+fn block_accumulate<A: MulAdd>(w: &[f32], x: &[f32], out: &mut [f32], dp: usize) {
     for c in (0..dp).step_by(LANES) {
         let xs: [[f32; LANES]; BLOCK] = std::array::from_fn(|r| lanes(x, r * dp + c));
-        for j in 0..m {
-            let mut acc = lanes(out, j * dp + c);
-            for (r, xr) in xs.iter().enumerate() {
-                let wv = w[r * mp + j];
+        for (wj, oj) in w.chunks_exact(BLOCK).zip(out.chunks_exact_mut(dp)) {
+            let wj = rows(wj, 0);
+            let mut even = lanes(oj, c);
+            let mut odd = [0f32; LANES];
+            for r in (0..BLOCK).step_by(2) {
                 for l in 0..LANES {
-                    acc[l] = A::mul_add(wv, xr[l], acc[l]);
+                    even[l] = A::mul_add(wj[r], xs[r][l], even[l]);
+                    odd[l] = A::mul_add(wj[r + 1], xs[r + 1][l], odd[l]);
                 }
             }
-            out[j * dp + c..j * dp + c + LANES].copy_from_slice(&acc);
+            let oj: &mut [f32; LANES] = (&mut oj[c..c + LANES]).try_into().expect("LANES values");
+            for l in 0..LANES {
+                oj[l] = even[l] + odd[l];
+            }
         }
     }
 }
 
+/// Softmax over keys of every query lane of `s [m, BLOCK]`, in place.
 #[inline(always)]
-fn lane_max(x: &[f32]) -> f32 {
-    let mut acc = [f32::NEG_INFINITY; LANES];
-    for chunk in x.chunks_exact(LANES) {
-        for l in 0..LANES {
-            acc[l] = if chunk[l] > acc[l] { chunk[l] } else { acc[l] };
+fn block_softmax(s: &mut [f32]) {
+    let mut max = [f32::NEG_INFINITY; BLOCK];
+    for sj in s.chunks_exact(BLOCK) {
+        let sj = rows(sj, 0);
+        for r in 0..BLOCK {
+            max[r] = if sj[r] > max[r] { sj[r] } else { max[r] };
         }
     }
-    acc.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b))
-}
-
-#[inline(always)]
-fn lane_dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0f32; LANES];
-    for (x, y) in a.chunks_exact(LANES).zip(b.chunks_exact(LANES)) {
-        for l in 0..LANES {
-            acc[l] += x[l] * y[l];
+    let mut sum = [0f32; BLOCK];
+    for sj in s.chunks_exact_mut(BLOCK) {
+        let sj: &mut [f32; BLOCK] = sj.try_into().expect("BLOCK values");
+        for r in 0..BLOCK {
+            sj[r] = fast_exp(sj[r] - max[r]);
+            sum[r] += sj[r];
         }
     }
-    acc.iter().sum()
-}
-
-#[inline(always)]
-fn lane_sum(x: &[f32]) -> f32 {
-    let mut acc = [0f32; LANES];
-    for chunk in x.chunks_exact(LANES) {
-        for l in 0..LANES {
-            acc[l] += chunk[l];
+    let inv: [f32; BLOCK] = std::array::from_fn(|r| 1.0 / sum[r]);
+    for sj in s.chunks_exact_mut(BLOCK) {
+        let sj: &mut [f32; BLOCK] = sj.try_into().expect("BLOCK values");
+        for r in 0..BLOCK {
+            sj[r] *= inv[r];
         }
     }
-    acc.iter().sum()
 }
 
-/// Softmax of each row of `s [BLOCK, mp]` over its first `m` entries; the padded tail
-/// becomes 0.
+/// `[dp, BLOCK]` -> `[BLOCK, dp]`.
 #[inline(always)]
-fn block_softmax(s: &mut [f32], m: usize) {
-    let mp = s.len() / BLOCK;
-    for row in s.chunks_exact_mut(mp) {
-        row[m..].fill(f32::NEG_INFINITY);
-        let max = lane_max(row);
-        row.iter_mut().for_each(|v| *v = fast_exp(*v - max));
-        row[m..].fill(0.0);
-        let inv = 1.0 / lane_sum(row);
-        row.iter_mut().for_each(|v| *v *= inv);
+fn transpose_block_back(xt: &[f32], x: &mut [f32], dp: usize) {
+    for r in 0..BLOCK {
+        for d in 0..dp {
+            x[r * dp + d] = xt[d * BLOCK + r];
+        }
+    }
+}
+
+/// `[BLOCK, dp]` -> `[dp, BLOCK]`, times `scale`.
+#[inline(always)]
+fn transpose_block(x: &[f32], xt: &mut [f32], dp: usize, scale: f32) {
+    for r in 0..BLOCK {
+        for d in 0..dp {
+            xt[d * BLOCK + r] = x[r * dp + d] * scale;
+        }
     }
 }
 
@@ -208,16 +214,12 @@ impl Dims {
     fn padded_dh(&self) -> usize {
         round_up(self.dh, LANES)
     }
-    fn padded_m(&self) -> usize {
-        round_up(self.m, LANES)
-    }
     fn padded_t(&self) -> usize {
         round_up(self.t, BLOCK)
     }
 }
 
-/// One head's operands, copied into padded layouts: `rows [rows_p, dp]` (natural) and,
-/// for keys and values, `[dp, mp]` (transposed).
+/// One head's operand rows `0..n`, copied into `[rows_p, dp]` (zero padding).
 fn gather(op: &Operand<'_>, dims: &Dims, b: usize, h: usize, n: usize, rows_p: usize) -> Vec<f32> {
     let dp = dims.padded_dh();
     let mut out = vec![0f32; rows_p * dp];
@@ -225,16 +227,6 @@ fn gather(op: &Operand<'_>, dims: &Dims, b: usize, h: usize, n: usize, rows_p: u
         out[i * dp..i * dp + dims.dh].copy_from_slice(op.row(b, i, h, dims.dh));
     }
     out
-}
-
-fn transpose_padded(x: &[f32], rows: usize, dp: usize, rows_p: usize) -> Vec<f32> {
-    let mut t = vec![0f32; dp * rows_p];
-    for i in 0..rows {
-        for d in 0..dp {
-            t[d * rows_p + i] = x[i * dp + d];
-        }
-    }
-    t
 }
 
 /// Gradients of one head: `dq [t_p, dp]`, `dk, dv [m, dp]` (padded head dimension).
@@ -277,16 +269,19 @@ impl Attention {
         b: usize,
         h: usize,
     ) -> Vec<f32> {
-        let (dp, mp, tp) = (dims.padded_dh(), dims.padded_m(), dims.padded_t());
+        let (dp, tp, m) = (dims.padded_dh(), dims.padded_t(), dims.m);
         let qp = gather(q, dims, b, h, dims.t, tp);
-        let kt = transpose_padded(&gather(k, dims, b, h, dims.m, dims.m), dims.m, dp, mp);
-        let vn = gather(v, dims, b, h, dims.m, dims.m);
+        let kn = gather(k, dims, b, h, m, m);
+        let vn = gather(v, dims, b, h, m, m);
         let mut out = vec![0f32; tp * dp];
-        let mut s = vec![0f32; BLOCK * mp];
+        let (mut qt, mut ot) = (vec![0f32; dp * BLOCK], vec![0f32; dp * BLOCK]);
+        let mut s = vec![0f32; m * BLOCK];
         for (qb, ob) in qp.chunks_exact(BLOCK * dp).zip(out.chunks_exact_mut(BLOCK * dp)) {
-            block_scores::<A>(qb, &kt, &mut s, dp, self.scale);
-            block_softmax(&mut s, dims.m);
-            block_weighted_sum::<A>(&s, &vn, ob, dp);
+            transpose_block(qb, &mut qt, dp, self.scale);
+            block_scores::<A>(&qt, &kn, &mut s, dp);
+            block_softmax(&mut s);
+            block_weighted_sum::<A>(&s, &vn, &mut ot, dp);
+            transpose_block_back(&ot, ob, dp);
         }
         out
     }
@@ -303,33 +298,43 @@ impl Attention {
         b: usize,
         h: usize,
     ) -> HeadGrads {
-        let (dp, mp, tp) = (dims.padded_dh(), dims.padded_m(), dims.padded_t());
+        let (dp, tp, m) = (dims.padded_dh(), dims.padded_t(), dims.m);
         let qp = gather(q, dims, b, h, dims.t, tp);
         let gp = gather(grad, dims, b, h, dims.t, tp);
-        let kn = gather(k, dims, b, h, dims.m, dims.m);
-        let vn = gather(v, dims, b, h, dims.m, dims.m);
-        let kt = transpose_padded(&kn, dims.m, dp, mp);
-        let vt = transpose_padded(&vn, dims.m, dp, mp);
-        let mut g = HeadGrads {
-            dq: vec![0f32; tp * dp],
-            dk: vec![0f32; dims.m * dp],
-            dv: vec![0f32; dims.m * dp],
-        };
-        let (mut p, mut ds) = (vec![0f32; BLOCK * mp], vec![0f32; BLOCK * mp]);
+        let kn = gather(k, dims, b, h, m, m);
+        let vn = gather(v, dims, b, h, m, m);
+        let mut g =
+            HeadGrads { dq: vec![0f32; tp * dp], dk: vec![0f32; m * dp], dv: vec![0f32; m * dp] };
+        let (mut qt, mut gt, mut dqt) =
+            (vec![0f32; dp * BLOCK], vec![0f32; dp * BLOCK], vec![0f32; dp * BLOCK]);
+        let (mut p, mut ds) = (vec![0f32; m * BLOCK], vec![0f32; m * BLOCK]);
         let blocks = qp.chunks_exact(BLOCK * dp).zip(gp.chunks_exact(BLOCK * dp));
         for ((qb, gb), dqb) in blocks.zip(g.dq.chunks_exact_mut(BLOCK * dp)) {
-            block_scores::<A>(qb, &kt, &mut p, dp, self.scale);
-            block_softmax(&mut p, dims.m);
-            // dP = dO V^T, then dS = P (dP - rowsum(P dP)) * scale.
-            block_scores::<A>(gb, &vt, &mut ds, dp, 1.0);
-            for (pr, dr) in p.chunks_exact(mp).zip(ds.chunks_exact_mut(mp)) {
-                let pdp = lane_dot(pr, dr);
-                dr.iter_mut().zip(pr).for_each(|(d, &pj)| *d = pj * (*d - pdp) * self.scale);
+            transpose_block(qb, &mut qt, dp, self.scale);
+            transpose_block(gb, &mut gt, dp, 1.0);
+            block_scores::<A>(&qt, &kn, &mut p, dp);
+            block_softmax(&mut p);
+            // dP = dO V^T, then dS = P (dP - rowsum(P dP)) * scale, per query lane.
+            block_scores::<A>(&gt, &vn, &mut ds, dp);
+            let mut pdp = [0f32; BLOCK];
+            for (pj, dj) in p.chunks_exact(BLOCK).zip(ds.chunks_exact(BLOCK)) {
+                let (pj, dj) = (rows(pj, 0), rows(dj, 0));
+                for r in 0..BLOCK {
+                    pdp[r] += pj[r] * dj[r];
+                }
             }
-            block_weighted_sum::<A>(&ds, &kn, dqb, dp);
+            for (pj, dj) in p.chunks_exact(BLOCK).zip(ds.chunks_exact_mut(BLOCK)) {
+                let (pj, dj): (_, &mut [f32; BLOCK]) =
+                    (rows(pj, 0), dj.try_into().expect("BLOCK values"));
+                for r in 0..BLOCK {
+                    dj[r] = pj[r] * (dj[r] - pdp[r]) * self.scale;
+                }
+            }
+            block_weighted_sum::<A>(&ds, &kn, &mut dqt, dp);
+            transpose_block_back(&dqt, dqb, dp);
             // Padded query rows have zero output gradient, hence zero dS: no contribution.
-            block_accumulate_transposed::<A>(&ds, qb, &mut g.dk, dp);
-            block_accumulate_transposed::<A>(&p, gb, &mut g.dv, dp);
+            block_accumulate::<A>(&ds, qb, &mut g.dk, dp);
+            block_accumulate::<A>(&p, gb, &mut g.dv, dp);
         }
         g
     }
