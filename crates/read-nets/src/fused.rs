@@ -50,21 +50,38 @@ pub struct RowNorm {
     pub eps: f32,
 }
 
+/// Sum with eight independent accumulators (vectorisable, unlike a sequential sum).
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0f32; 8];
+    let chunks = x.chunks_exact(8);
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
+    for chunk in chunks {
+        for l in 0..8 {
+            acc[l] += f(chunk[l]);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 impl RowNorm {
     fn stats(&self, row: &[f32]) -> (f32, f32) {
         let n = row.len() as f32;
-        let mean = row.iter().sum::<f32>() / n;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        let mean = lane_sum(row, |v| v) / n;
+        let var = lane_sum(row, |v| (v - mean) * (v - mean)) / n;
         (mean, 1.0 / (var + self.eps).sqrt())
     }
 
     fn forward_rows(&self, x: &[f32], w: &[f32], b: &[f32], y: &mut [f32]) {
         let c = self.channels;
+        let (w, b) = (&w[..c], &b[..c]);
         for (xr, yr) in x.chunks(self.row_len).zip(y.chunks_mut(self.row_len)) {
             let (mean, rstd) = self.stats(xr);
-            for (i, (xv, yv)) in xr.iter().zip(yr.iter_mut()).enumerate() {
-                let ch = i % c;
-                *yv = (xv - mean) * rstd * w[ch] + b[ch];
+            // Rows are whole multiples of the channel count: one pass per pixel.
+            for (xc, yc) in xr.chunks_exact(c).zip(yr.chunks_exact_mut(c)) {
+                for ch in 0..c {
+                    yc[ch] = (xc[ch] - mean) * rstd * w[ch] + b[ch];
+                }
             }
         }
     }
@@ -81,25 +98,34 @@ impl RowNorm {
     ) {
         let c = self.channels;
         let n = self.row_len as f32;
+        let (w, dw, db) = (&w[..c], &mut dw[..c], &mut db[..c]);
+        // Per-channel partial sums of g w and g w xhat (vectorisable across channels).
+        let (mut acc_g, mut acc_gx) = (vec![0f32; c], vec![0f32; c]);
         for ((xr, dyr), dxr) in
             x.chunks(self.row_len).zip(dy.chunks(self.row_len)).zip(dx.chunks_mut(self.row_len))
         {
             let (mean, rstd) = self.stats(xr);
-            let mut sum_g = 0f32;
-            let mut sum_gx = 0f32;
-            for (i, (xv, g)) in xr.iter().zip(dyr).enumerate() {
-                let ch = i % c;
-                let xhat = (xv - mean) * rstd;
-                let gh = g * w[ch];
-                sum_g += gh;
-                sum_gx += gh * xhat;
-                dw[ch] += g * xhat;
-                db[ch] += g;
+            acc_g.fill(0.0);
+            acc_gx.fill(0.0);
+            for (xc, gc) in xr.chunks_exact(c).zip(dyr.chunks_exact(c)) {
+                for ch in 0..c {
+                    let xhat = (xc[ch] - mean) * rstd;
+                    let gh = gc[ch] * w[ch];
+                    acc_g[ch] += gh;
+                    acc_gx[ch] += gh * xhat;
+                    dw[ch] += gc[ch] * xhat;
+                    db[ch] += gc[ch];
+                }
             }
-            let (mg, mgx) = (sum_g / n, sum_gx / n);
-            for (i, ((xv, g), d)) in xr.iter().zip(dyr).zip(dxr.iter_mut()).enumerate() {
-                let xhat = (xv - mean) * rstd;
-                *d = rstd * (g * w[i % c] - mg - xhat * mgx);
+            let mg = lane_sum(&acc_g, |v| v) / n;
+            let mgx = lane_sum(&acc_gx, |v| v) / n;
+            for ((xc, gc), dc) in
+                xr.chunks_exact(c).zip(dyr.chunks_exact(c)).zip(dxr.chunks_exact_mut(c))
+            {
+                for ch in 0..c {
+                    let xhat = (xc[ch] - mean) * rstd;
+                    dc[ch] = rstd * (gc[ch] * w[ch] - mg - xhat * mgx);
+                }
             }
         }
     }
@@ -120,6 +146,21 @@ impl CustomOp3 for RowNorm {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, w, b) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
+        let c = self.channels;
+        if c == 0
+            || !self.row_len.is_multiple_of(c)
+            || !x.len().is_multiple_of(self.row_len)
+            || w.len() != c
+            || b.len() != c
+        {
+            bail!(
+                "row norm: {} values, rows of {}, {c} channels, weight {} / bias {}",
+                x.len(),
+                self.row_len,
+                w.len(),
+                b.len()
+            );
+        }
         let mut y = vec![0f32; x.len()];
         let chunk = rows_per_task(self.row_len) * self.row_len;
         if x.len() >= PARALLEL_MIN {
@@ -247,12 +288,22 @@ fn gelu_grad(v: f32, g: f32) -> f32 {
 
 #[inline(always)]
 fn gelu_forward_generic(x: &[f32], y: &mut [f32]) {
-    y.iter_mut().zip(x).for_each(|(y, &v)| *y = gelu_value(v));
+    // Index loops over equal-length slices, not iterator adaptors: `Zip::fold` can stay
+    // out of line and would then miss the caller's AVX2 target feature.
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &mut y[..n]);
+    for i in 0..n {
+        y[i] = gelu_value(x[i]);
+    }
 }
 
 #[inline(always)]
 fn gelu_backward_generic(x: &[f32], g: &[f32], dx: &mut [f32]) {
-    dx.iter_mut().zip(x.iter().zip(g)).for_each(|(d, (&v, &gv))| *d = gelu_grad(v, gv));
+    let n = x.len().min(g.len()).min(dx.len());
+    let (x, g, dx) = (&x[..n], &g[..n], &mut dx[..n]);
+    for i in 0..n {
+        dx[i] = gelu_grad(x[i], g[i]);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
