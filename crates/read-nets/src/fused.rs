@@ -621,6 +621,47 @@ impl CustomOp2 for BiasAdd {
     }
 }
 
+// ---------------------------------------------------------------- constant-lhs matmul
+
+/// `lhs [N, K] x rhs [K, M]` for a left operand that needs no gradient (the im2col
+/// columns of the input images): candle's matmul backward always computes the left
+/// gradient (for the stem, a `[B 64 64, 36]` product, zero fill and add per step); this
+/// op returns only `lhs^T grad`.
+#[derive(Debug, Clone, Copy)]
+pub struct MatMulConstLhs;
+
+impl CustomOp2 for MatMulConstLhs {
+    fn name(&self) -> &'static str {
+        "read-matmul-const-lhs"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        use candle_core::backend::BackendStorage;
+        let (n, k) = l1.shape().dims2()?;
+        let (k2, m) = l2.shape().dims2()?;
+        if k != k2 {
+            bail!("matmul: lhs {:?} and rhs {:?} do not chain", l1.dims(), l2.dims());
+        }
+        Ok((s1.matmul(s2, (1, n, m, k), l1, l2)?, Shape::from((n, m))))
+    }
+
+    fn bwd(
+        &self,
+        lhs: &Tensor,
+        _rhs: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        Ok((None, Some(lhs.t()?.matmul(grad)?)))
+    }
+}
+
 // ---------------------------------------------------------------- upsample + sample
 
 /// The output of a `k x k`, stride-k transposed convolution (`Unpatchify`) sampled

@@ -226,8 +226,7 @@ impl Module for Conv3x3 {
         let out_ch = self.bias.dim(0)?;
         let cols = ops::im2col3x3(x)?;
         let w2 = self.weight.reshape((9 * c, out_ch))?;
-        cols.reshape((b * h * w, 9 * c))?
-            .matmul(&w2)
+        ops::matmul(&cols.reshape((b * h * w, 9 * c))?, &w2)
             .and_then(|y| ops::add_bias(&y, &self.bias))?
             .reshape((b, h, w, out_ch))
     }

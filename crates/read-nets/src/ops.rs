@@ -13,7 +13,8 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use candle_core::{D, Result, Tensor};
 
 use crate::fused::{
-    self, Attention, BiasAdd, Gelu, Im2Col3x3, RowNorm, SoftmaxLast, UnpatchifySample,
+    self, Attention, BiasAdd, Gelu, Im2Col3x3, MatMulConstLhs, RowNorm, SoftmaxLast,
+    UnpatchifySample,
 };
 
 /// A set of fused kernels (a bit set).
@@ -297,6 +298,16 @@ pub fn unpatchify_sample(
     crate::sample_bilinear(&primitive::unpatchify(x, weight, bias, k)?, uv)
 }
 
+/// `lhs [N, K] x rhs [K, M]`. When `lhs` needs no gradient (it depends on no variable),
+/// the fused path skips candle's left-operand gradient (part of the [`FusedOps::IM2COL`]
+/// set: it serves the stem convolution's image columns).
+pub fn matmul(lhs: &Tensor, rhs: &Tensor) -> Result<Tensor> {
+    if !lhs.track_op() && use_fused(FusedOps::IM2COL, lhs) && lhs.rank() == 2 {
+        return lhs.contiguous()?.apply_op2(&rhs.contiguous()?, MatMulConstLhs);
+    }
+    lhs.matmul(rhs)
+}
+
 /// im2col for a 3x3 padding-1 convolution, channels-last.
 pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
     if use_fused(FusedOps::IM2COL, x) {
@@ -575,6 +586,26 @@ mod tests {
                 "unpatchify-sample",
             );
         }
+    }
+
+    #[test]
+    fn constant_lhs_matmul_matches_primitive() {
+        let lhs = random(&[37, 9], 50);
+        let rhs = Var::from_tensor(&random(&[9, 5], 51)).unwrap();
+        let probe = random(&[37, 5], 52);
+        let grad_of = |out: Tensor| {
+            let grads = out.mul(&probe).unwrap().sum_all().unwrap().backward().unwrap();
+            (values(&out), values(grads.get(&rhs).unwrap()))
+        };
+        let (fv, fg) = grad_of(lhs.apply_op2(rhs.as_tensor(), MatMulConstLhs).unwrap());
+        let (pv, pg) = grad_of(lhs.matmul(rhs.as_tensor()).unwrap());
+        assert_close(&fv, &pv, 1e-5, "const-lhs matmul value");
+        assert_close(&fg, &pg, 1e-5, "const-lhs matmul rhs grad");
+        // The wrapper only takes the fused path for a left operand without gradient.
+        let tracked = Var::from_tensor(&lhs).unwrap();
+        let y = matmul(tracked.as_tensor(), rhs.as_tensor()).unwrap();
+        let grads = y.sum_all().unwrap().backward().unwrap();
+        assert!(grads.get(&tracked).is_some(), "a variable lhs keeps its gradient");
     }
 
     #[test]
