@@ -67,20 +67,28 @@ impl Dense {
     }
 }
 
-impl Module for Dense {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+impl Dense {
+    /// `activation(x W^T + b)`, with the bias and a GELU applied in one pass.
+    pub fn forward_activated(&self, x: &Tensor, activation: Activation) -> Result<Tensor> {
         let dims = x.dims();
         let in_dim = dims[dims.len() - 1];
         let rows = x.elem_count() / in_dim.max(1);
         let out_dim = self.weight.dim(0)?;
         let y = x.reshape((rows, in_dim))?.matmul(&self.weight.t()?)?;
-        let y = match &self.bias {
-            Some(b) => ops::add_bias(&y, b)?,
-            None => y,
+        let y = match (&self.bias, activation) {
+            (Some(b), Activation::Gelu) => ops::bias_gelu(&y, b)?,
+            (Some(b), Activation::Identity) => ops::add_bias(&y, b)?,
+            (None, a) => a.apply(&y)?,
         };
         let mut out_dims = dims.to_vec();
         *out_dims.last_mut().expect("rank >= 1") = out_dim;
         y.reshape(out_dims)
+    }
+}
+
+impl Module for Dense {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_activated(x, Activation::Identity)
     }
 }
 
@@ -168,10 +176,12 @@ impl Module for Mlp {
         let mut h = x.clone();
         let n = self.layers.len();
         for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(&h)?;
-            if i + 1 < n || self.activate_last {
-                h = self.activation.apply(&h)?;
-            }
+            let activation = if i + 1 < n || self.activate_last {
+                self.activation
+            } else {
+                Activation::Identity
+            };
+            h = layer.forward_activated(&h, activation)?;
         }
         Ok(h)
     }
@@ -220,15 +230,25 @@ impl Conv3x3 {
     }
 }
 
-impl Module for Conv3x3 {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+impl Conv3x3 {
+    /// `activation(conv(x) + b)`, with the bias and a GELU applied in one pass.
+    pub fn forward_activated(&self, x: &Tensor, activation: Activation) -> Result<Tensor> {
         let (b, h, w, c) = x.dims4()?;
         let out_ch = self.bias.dim(0)?;
         let cols = ops::im2col3x3(x)?;
         let w2 = self.weight.reshape((9 * c, out_ch))?;
-        ops::matmul(&cols.reshape((b * h * w, 9 * c))?, &w2)
-            .and_then(|y| ops::add_bias(&y, &self.bias))?
-            .reshape((b, h, w, out_ch))
+        let y = ops::matmul(&cols.reshape((b * h * w, 9 * c))?, &w2)?;
+        let y = match activation {
+            Activation::Gelu => ops::bias_gelu(&y, &self.bias)?,
+            Activation::Identity => ops::add_bias(&y, &self.bias)?,
+        };
+        y.reshape((b, h, w, out_ch))
+    }
+}
+
+impl Module for Conv3x3 {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_activated(x, Activation::Identity)
     }
 }
 

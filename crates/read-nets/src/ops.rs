@@ -13,7 +13,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use candle_core::{D, Result, Tensor};
 
 use crate::fused::{
-    self, Attention, BiasAdd, Gelu, Im2Col3x3, MatMulConstLhs, RowNorm, SoftmaxLast,
+    self, Attention, BiasAdd, BiasGelu, Gelu, Im2Col3x3, MatMulConstLhs, RowNorm, SoftmaxLast,
     UnpatchifySample,
 };
 
@@ -306,6 +306,15 @@ pub fn matmul(lhs: &Tensor, rhs: &Tensor) -> Result<Tensor> {
         return lhs.contiguous()?.apply_op2(&rhs.contiguous()?, MatMulConstLhs);
     }
     lhs.matmul(rhs)
+}
+
+/// `gelu(x + bias)`, the bias broadcast over every leading dimension of `x` (fused when
+/// both the bias-add and the GELU kernels are on).
+pub fn bias_gelu(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::BIAS.union(FusedOps::GELU), x) {
+        return x.contiguous()?.apply_op2(&bias.contiguous()?, BiasGelu);
+    }
+    gelu(&add_bias(x, bias)?)
 }
 
 /// im2col for a 3x3 padding-1 convolution, channels-last.
@@ -606,6 +615,19 @@ mod tests {
         let y = matmul(tracked.as_tensor(), rhs.as_tensor()).unwrap();
         let grads = y.sum_all().unwrap().backward().unwrap();
         assert!(grads.get(&tracked).is_some(), "a variable lhs keeps its gradient");
+    }
+
+    #[test]
+    fn fused_bias_gelu_matches_primitive() {
+        for (rows, c, seed) in [(5usize, 3usize, 60u64), (3000, 16, 61)] {
+            let inputs = [(random(&[rows, c], seed) * 2.0).unwrap(), random(&[c], seed + 1)];
+            compare(
+                &inputs,
+                |t| t[0].apply_op2(&t[1], BiasGelu).unwrap(),
+                |t| primitive::gelu(&t[0].broadcast_add(&t[1]).unwrap()).unwrap(),
+                "bias + GELU",
+            );
+        }
     }
 
     #[test]

@@ -117,7 +117,7 @@ impl FeedForward {
     }
 
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.linear2.forward(&Activation::Gelu.apply(&self.linear1.forward(x)?)?)
+        self.linear2.forward(&self.linear1.forward_activated(x, Activation::Gelu)?)
     }
 }
 

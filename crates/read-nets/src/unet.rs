@@ -176,7 +176,7 @@ impl ImageEncoder {
 
     /// Everything but the last up-sampling: `[B, H / 4, W / 4, dims[0]]`.
     fn forward_coarse(&self, images: &Tensor) -> Result<Tensor> {
-        let mut x = Activation::Gelu.apply(&self.stem.forward(images)?)?;
+        let mut x = self.stem.forward_activated(images, Activation::Gelu)?;
         let mut skips = Vec::with_capacity(self.stages.len());
         for stage in &self.stages {
             if let Some(n) = &stage.pre_norm {
