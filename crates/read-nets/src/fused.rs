@@ -50,21 +50,38 @@ pub struct RowNorm {
     pub eps: f32,
 }
 
+/// Sum with eight independent accumulators (vectorisable, unlike a sequential sum).
+#[inline(always)]
+fn lane_sum(x: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    let mut acc = [0f32; 8];
+    let chunks = x.chunks_exact(8);
+    let tail: f32 = chunks.remainder().iter().map(|&v| f(v)).sum();
+    for chunk in chunks {
+        for l in 0..8 {
+            acc[l] += f(chunk[l]);
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
 impl RowNorm {
     fn stats(&self, row: &[f32]) -> (f32, f32) {
         let n = row.len() as f32;
-        let mean = row.iter().sum::<f32>() / n;
-        let var = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+        let mean = lane_sum(row, |v| v) / n;
+        let var = lane_sum(row, |v| (v - mean) * (v - mean)) / n;
         (mean, 1.0 / (var + self.eps).sqrt())
     }
 
     fn forward_rows(&self, x: &[f32], w: &[f32], b: &[f32], y: &mut [f32]) {
         let c = self.channels;
+        let (w, b) = (&w[..c], &b[..c]);
         for (xr, yr) in x.chunks(self.row_len).zip(y.chunks_mut(self.row_len)) {
             let (mean, rstd) = self.stats(xr);
-            for (i, (xv, yv)) in xr.iter().zip(yr.iter_mut()).enumerate() {
-                let ch = i % c;
-                *yv = (xv - mean) * rstd * w[ch] + b[ch];
+            // Rows are whole multiples of the channel count: one pass per pixel.
+            for (xc, yc) in xr.chunks_exact(c).zip(yr.chunks_exact_mut(c)) {
+                for ch in 0..c {
+                    yc[ch] = (xc[ch] - mean) * rstd * w[ch] + b[ch];
+                }
             }
         }
     }
@@ -81,25 +98,34 @@ impl RowNorm {
     ) {
         let c = self.channels;
         let n = self.row_len as f32;
+        let (w, dw, db) = (&w[..c], &mut dw[..c], &mut db[..c]);
+        // Per-channel partial sums of g w and g w xhat (vectorisable across channels).
+        let (mut acc_g, mut acc_gx) = (vec![0f32; c], vec![0f32; c]);
         for ((xr, dyr), dxr) in
             x.chunks(self.row_len).zip(dy.chunks(self.row_len)).zip(dx.chunks_mut(self.row_len))
         {
             let (mean, rstd) = self.stats(xr);
-            let mut sum_g = 0f32;
-            let mut sum_gx = 0f32;
-            for (i, (xv, g)) in xr.iter().zip(dyr).enumerate() {
-                let ch = i % c;
-                let xhat = (xv - mean) * rstd;
-                let gh = g * w[ch];
-                sum_g += gh;
-                sum_gx += gh * xhat;
-                dw[ch] += g * xhat;
-                db[ch] += g;
+            acc_g.fill(0.0);
+            acc_gx.fill(0.0);
+            for (xc, gc) in xr.chunks_exact(c).zip(dyr.chunks_exact(c)) {
+                for ch in 0..c {
+                    let xhat = (xc[ch] - mean) * rstd;
+                    let gh = gc[ch] * w[ch];
+                    acc_g[ch] += gh;
+                    acc_gx[ch] += gh * xhat;
+                    dw[ch] += gc[ch] * xhat;
+                    db[ch] += gc[ch];
+                }
             }
-            let (mg, mgx) = (sum_g / n, sum_gx / n);
-            for (i, ((xv, g), d)) in xr.iter().zip(dyr).zip(dxr.iter_mut()).enumerate() {
-                let xhat = (xv - mean) * rstd;
-                *d = rstd * (g * w[i % c] - mg - xhat * mgx);
+            let mg = lane_sum(&acc_g, |v| v) / n;
+            let mgx = lane_sum(&acc_gx, |v| v) / n;
+            for ((xc, gc), dc) in
+                xr.chunks_exact(c).zip(dyr.chunks_exact(c)).zip(dxr.chunks_exact_mut(c))
+            {
+                for ch in 0..c {
+                    let xhat = (xc[ch] - mean) * rstd;
+                    dc[ch] = rstd * (gc[ch] * w[ch] - mg - xhat * mgx);
+                }
             }
         }
     }
@@ -120,6 +146,21 @@ impl CustomOp3 for RowNorm {
         l3: &Layout,
     ) -> Result<(CpuStorage, Shape)> {
         let (x, w, b) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
+        let c = self.channels;
+        if c == 0
+            || !self.row_len.is_multiple_of(c)
+            || !x.len().is_multiple_of(self.row_len)
+            || w.len() != c
+            || b.len() != c
+        {
+            bail!(
+                "row norm: {} values, rows of {}, {c} channels, weight {} / bias {}",
+                x.len(),
+                self.row_len,
+                w.len(),
+                b.len()
+            );
+        }
         let mut y = vec![0f32; x.len()];
         let chunk = rows_per_task(self.row_len) * self.row_len;
         if x.len() >= PARALLEL_MIN {
@@ -193,14 +234,18 @@ pub fn fast_exp(x: f32) -> f32 {
     // Round to nearest with the 1.5 * 2^23 trick (f32::round is a libm call on baseline
     // x86-64 and would stop the loop from vectorising).
     const SHIFT: f32 = 12_582_912.0;
-    let k = (x * std::f32::consts::LOG2_E + SHIFT) - SHIFT;
+    let shifted = x * std::f32::consts::LOG2_E + SHIFT;
+    let k = shifted - SHIFT;
     // Two-step ln 2 for an exact-enough reduction.
     let r = x - k * 0.693_145_75 - k * 1.428_606_8e-6;
     let p = 1.0
         + r * (1.0
             + r * (0.5
                 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0))))));
-    let bits = (((k as i32) + 127) as u32) << 23;
+    // `shifted` lies in [2^23, 2^24), where the ulp is 1: its low mantissa bits are
+    // `k + 2^22`. Reading k from the bits keeps the loop in vector integer ops (`k as i32`
+    // is a saturating cast that LLVM compiles lane by lane).
+    let bits = shifted.to_bits().wrapping_sub(SHIFT.to_bits()).wrapping_add(127) << 23;
     p * f32::from_bits(bits)
 }
 
@@ -243,12 +288,22 @@ fn gelu_grad(v: f32, g: f32) -> f32 {
 
 #[inline(always)]
 fn gelu_forward_generic(x: &[f32], y: &mut [f32]) {
-    y.iter_mut().zip(x).for_each(|(y, &v)| *y = gelu_value(v));
+    // Index loops over equal-length slices, not iterator adaptors: `Zip::fold` can stay
+    // out of line and would then miss the caller's AVX2 target feature.
+    let n = x.len().min(y.len());
+    let (x, y) = (&x[..n], &mut y[..n]);
+    for i in 0..n {
+        y[i] = gelu_value(x[i]);
+    }
 }
 
 #[inline(always)]
 fn gelu_backward_generic(x: &[f32], g: &[f32], dx: &mut [f32]) {
-    dx.iter_mut().zip(x.iter().zip(g)).for_each(|(d, (&v, &gv))| *d = gelu_grad(v, gv));
+    let n = x.len().min(g.len()).min(dx.len());
+    let (x, g, dx) = (&x[..n], &g[..n], &mut dx[..n]);
+    for i in 0..n {
+        dx[i] = gelu_grad(x[i], g[i]);
+    }
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -487,115 +542,8 @@ impl CustomOp1 for Im2Col3x3 {
 
 // ---------------------------------------------------------------- attention
 
-/// Scaled dot-product attention per (batch x head) slice: `q [N, T, dh]`, `k, v [N, M, dh]`
-/// -> `softmax(q k^T * scale) v`, `[N, T, dh]`, without materialising the `T x M` weights
-/// (they are recomputed row by row in the backward pass).
-#[derive(Debug, Clone, Copy)]
-pub struct Attention {
-    /// Multiplier of the scores (`1 / sqrt(dh)`).
-    pub scale: f32,
-}
-
-/// Dot product with eight independent accumulators (vectorisable, unlike a plain
-/// sequential sum).
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0f32; 8];
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for l in 0..8 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let tail: f32 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
-    acc.iter().sum::<f32>() + tail
-}
-
-#[inline(always)]
-fn axpy(alpha: f32, x: &[f32], y: &mut [f32]) {
-    y.iter_mut().zip(x).for_each(|(y, x)| *y += alpha * x);
-}
-
-/// `[rows, cols]` -> `[cols, rows]`.
-fn transpose(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    let mut t = vec![0f32; x.len()];
-    for r in 0..rows {
-        for c in 0..cols {
-            t[c * rows + r] = x[r * cols + c];
-        }
-    }
-    t
-}
-
-impl Attention {
-    /// Normalised attention weights of query row `qi` into `p` (length M), from the
-    /// transposed keys `kt [dh, M]`: the scores are `dh` vectorised row updates.
-    #[inline(always)]
-    fn weights(&self, qi: &[f32], kt: &[f32], p: &mut [f32]) {
-        let m = p.len();
-        p.fill(0.0);
-        for (d, &qd) in qi.iter().enumerate() {
-            axpy(qd * self.scale, &kt[d * m..(d + 1) * m], p);
-        }
-        let max = p.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        p.iter_mut().for_each(|v| *v = fast_exp(*v - max));
-        let inv = 1.0 / p.iter().sum::<f32>();
-        p.iter_mut().for_each(|v| *v *= inv);
-    }
-
-    #[inline(always)]
-    fn forward_generic(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        let m = k.len() / dh;
-        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
-        let mut p = vec![0f32; m];
-        for (qi, oi) in q.chunks(dh).zip(o.chunks_mut(dh)) {
-            self.weights(qi, &kt, &mut p);
-            for (d, od) in oi.iter_mut().enumerate() {
-                *od = dot(&p, &vt[d * m..(d + 1) * m]);
-            }
-        }
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    #[inline(always)]
-    fn backward_generic(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        let m = k.len() / dh;
-        let (kt, vt) = (transpose(k, m, dh), transpose(v, m, dh));
-        // Gradients of the transposed keys and values, `[dh, M]`.
-        let (mut dkt, mut dvt) = (vec![0f32; m * dh], vec![0f32; m * dh]);
-        let mut p = vec![0f32; m];
-        let mut ds = vec![0f32; m];
-        for ((qi, goi), dqi) in q.chunks(dh).zip(go.chunks(dh)).zip(dq.chunks_mut(dh)) {
-            self.weights(qi, &kt, &mut p);
-            // dP = dO_i V^T.
-            ds.fill(0.0);
-            for (d, &g) in goi.iter().enumerate() {
-                axpy(g, &vt[d * m..(d + 1) * m], &mut ds);
-            }
-            let pdp = dot(&p, &ds);
-            ds.iter_mut().zip(&p).for_each(|(s, &pj)| *s = pj * (*s - pdp) * self.scale);
-            for d in 0..dh {
-                let row = d * m..(d + 1) * m;
-                dqi[d] = dot(&ds, &kt[row.clone()]);
-                axpy(qi[d], &ds, &mut dkt[row.clone()]);
-                axpy(goi[d], &p, &mut dvt[row]);
-            }
-        }
-        dk.copy_from_slice(&transpose(&dkt, dh, m));
-        dv.copy_from_slice(&transpose(&dvt, dh, m));
-    }
-}
+mod attention;
+pub use attention::Attention;
 
 /// Whether AVX2 is available (checked once): the hot kernels are compiled twice, for the
 /// baseline target and with AVX2 enabled, and dispatched at run time.
@@ -603,138 +551,6 @@ impl Attention {
 fn has_avx2() -> bool {
     static AVX2: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *AVX2.get_or_init(|| std::is_x86_feature_detected!("avx2"))
-}
-
-impl Attention {
-    fn forward_slice(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time.
-            return unsafe { self.forward_avx2(q, k, v, o, dh) };
-        }
-        self.forward_generic(q, k, v, o, dh)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn forward_avx2(&self, q: &[f32], k: &[f32], v: &[f32], o: &mut [f32], dh: usize) {
-        self.forward_generic(q, k, v, o, dh)
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn backward_slice(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if has_avx2() {
-            // SAFETY: AVX2 support was checked at run time.
-            return unsafe { self.backward_avx2(q, k, v, go, dq, dk, dv, dh) };
-        }
-        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    fn backward_avx2(
-        &self,
-        q: &[f32],
-        k: &[f32],
-        v: &[f32],
-        go: &[f32],
-        dq: &mut [f32],
-        dk: &mut [f32],
-        dv: &mut [f32],
-        dh: usize,
-    ) {
-        self.backward_generic(q, k, v, go, dq, dk, dv, dh)
-    }
-}
-
-fn dims3(shape: &Shape) -> Result<(usize, usize, usize)> {
-    shape.dims3()
-}
-
-impl CustomOp3 for Attention {
-    fn name(&self) -> &'static str {
-        "read-attention"
-    }
-
-    fn cpu_fwd(
-        &self,
-        s1: &CpuStorage,
-        l1: &Layout,
-        s2: &CpuStorage,
-        l2: &Layout,
-        s3: &CpuStorage,
-        l3: &Layout,
-    ) -> Result<(CpuStorage, Shape)> {
-        let (q, k, v) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
-        let (n, t, dh) = dims3(l1.shape())?;
-        let (_, m, _) = dims3(l2.shape())?;
-        let mut o = vec![0f32; n * t * dh];
-        o.par_chunks_mut(t * dh).enumerate().for_each(|(i, oc)| {
-            let kv = i * m * dh..(i + 1) * m * dh;
-            self.forward_slice(&q[i * t * dh..(i + 1) * t * dh], &k[kv.clone()], &v[kv], oc, dh);
-        });
-        Ok((CpuStorage::F32(o), l1.shape().clone()))
-    }
-
-    fn bwd(
-        &self,
-        q: &Tensor,
-        k: &Tensor,
-        v: &Tensor,
-        _res: &Tensor,
-        grad: &Tensor,
-    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
-        let (n, t, dh) = q.dims3()?;
-        let m = k.dim(1)?;
-        let (dq, dk, dv) = with_data(q, |qd| {
-            with_data(k, |kd| {
-                with_data(v, |vd| {
-                    with_data(grad, |gd| {
-                        let mut dq = vec![0f32; n * t * dh];
-                        let mut dk = vec![0f32; n * m * dh];
-                        let mut dv = vec![0f32; n * m * dh];
-                        dq.par_chunks_mut(t * dh)
-                            .zip(dk.par_chunks_mut(m * dh))
-                            .zip(dv.par_chunks_mut(m * dh))
-                            .enumerate()
-                            .for_each(|(i, ((dqc, dkc), dvc))| {
-                                let qs = i * t * dh..(i + 1) * t * dh;
-                                let ks = i * m * dh..(i + 1) * m * dh;
-                                self.backward_slice(
-                                    &qd[qs.clone()],
-                                    &kd[ks.clone()],
-                                    &vd[ks],
-                                    &gd[qs],
-                                    dqc,
-                                    dkc,
-                                    dvc,
-                                    dh,
-                                );
-                            });
-                        Ok((dq, dk, dv))
-                    })
-                })
-            })
-        })?;
-        let dev = q.device();
-        Ok((
-            Some(Tensor::from_vec(dq, q.shape(), dev)?),
-            Some(Tensor::from_vec(dk, k.shape(), dev)?),
-            Some(Tensor::from_vec(dv, v.shape(), dev)?),
-        ))
-    }
 }
 
 // ---------------------------------------------------------------- bias add
@@ -779,29 +595,313 @@ impl CustomOp2 for BiasAdd {
         _res: &Tensor,
         grad: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        let db = with_data(grad, |g| Ok(column_sums(g, b.elem_count())))?;
+        Ok((Some(grad.clone()), Some(Tensor::from_vec(db, b.shape(), b.device())?)))
+    }
+}
+
+/// Sums of the columns of a row-major `[rows, c]` slice (contiguous row additions).
+fn column_sums(g: &[f32], c: usize) -> Vec<f32> {
+    let sum_rows = |rows: &[f32]| {
+        let mut acc = vec![0f32; c];
+        for row in rows.chunks(c) {
+            acc.iter_mut().zip(row).for_each(|(a, v)| *a += v);
+        }
+        acc
+    };
+    if g.len() >= PARALLEL_MIN {
+        let chunk = rows_per_task(c) * c;
+        g.par_chunks(chunk).map(sum_rows).reduce(
+            || vec![0f32; c],
+            |mut a, b| {
+                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                a
+            },
+        )
+    } else {
+        sum_rows(g)
+    }
+}
+
+// ---------------------------------------------------------------- bias add + GELU
+
+/// `gelu(x + b)` with `b` broadcast over the rows of `x` (a dense layer's bias and its
+/// activation in one pass and one graph node); the backward recomputes `x + b`.
+#[derive(Debug, Clone, Copy)]
+pub struct BiasGelu;
+
+impl CustomOp2 for BiasGelu {
+    fn name(&self) -> &'static str {
+        "read-bias-gelu"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, b) = (slice_of(s1, l1)?, slice_of(s2, l2)?);
+        let c = b.len();
+        if c == 0 || x.len() % c != 0 {
+            bail!("bias + GELU: {} values do not split into rows of {c}", x.len());
+        }
+        let mut y = vec![0f32; x.len()];
+        let rows = |(xc, yc): (&[f32], &mut [f32])| {
+            let mut z = vec![0f32; c];
+            for (xr, yr) in xc.chunks_exact(c).zip(yc.chunks_exact_mut(c)) {
+                z.iter_mut().zip(xr.iter().zip(b)).for_each(|(z, (xv, bv))| *z = xv + bv);
+                gelu_forward_block(&z, yr);
+            }
+        };
+        if x.len() >= PARALLEL_MIN {
+            let chunk = rows_per_task(c) * c;
+            x.par_chunks(chunk).zip(y.par_chunks_mut(chunk)).for_each(rows);
+        } else {
+            rows((x, &mut y));
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        b: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
         let c = b.elem_count();
-        let db = with_data(grad, |g| {
-            let sum_rows = |rows: &[f32]| {
-                let mut acc = vec![0f32; c];
-                for row in rows.chunks(c) {
-                    acc.iter_mut().zip(row).for_each(|(a, v)| *a += v);
-                }
-                acc
-            };
-            Ok(if g.len() >= PARALLEL_MIN {
-                let chunk = rows_per_task(c) * c;
-                g.par_chunks(chunk).map(sum_rows).reduce(
-                    || vec![0f32; c],
-                    |mut a, b| {
-                        a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-                        a
-                    },
-                )
-            } else {
-                sum_rows(g)
+        let (dx, db) = with_data(x, |xd| {
+            with_data(b, |bd| {
+                with_data(grad, |g| {
+                    let mut dx = vec![0f32; xd.len()];
+                    let rows = |((xc, gc), dc): ((&[f32], &[f32]), &mut [f32])| {
+                        let mut z = vec![0f32; c];
+                        for ((xr, gr), dr) in
+                            xc.chunks_exact(c).zip(gc.chunks_exact(c)).zip(dc.chunks_exact_mut(c))
+                        {
+                            z.iter_mut()
+                                .zip(xr.iter().zip(bd))
+                                .for_each(|(z, (xv, bv))| *z = xv + bv);
+                            gelu_backward_block(&z, gr, dr);
+                        }
+                    };
+                    if xd.len() >= PARALLEL_MIN {
+                        let chunk = rows_per_task(c) * c;
+                        xd.par_chunks(chunk)
+                            .zip(g.par_chunks(chunk))
+                            .zip(dx.par_chunks_mut(chunk))
+                            .for_each(rows);
+                    } else {
+                        rows(((xd, g), &mut dx));
+                    }
+                    let db = column_sums(&dx, c);
+                    Ok((dx, db))
+                })
             })
         })?;
-        Ok((Some(grad.clone()), Some(Tensor::from_vec(db, b.shape(), b.device())?)))
+        Ok((
+            Some(Tensor::from_vec(dx, x.shape(), x.device())?),
+            Some(Tensor::from_vec(db, b.shape(), b.device())?),
+        ))
+    }
+}
+
+// ---------------------------------------------------------------- constant-lhs matmul
+
+/// `lhs [N, K] x rhs [K, M]` for a left operand that needs no gradient (the im2col
+/// columns of the input images): candle's matmul backward always computes the left
+/// gradient (for the stem, a `[B 64 64, 36]` product, zero fill and add per step); this
+/// op returns only `lhs^T grad`.
+#[derive(Debug, Clone, Copy)]
+pub struct MatMulConstLhs;
+
+impl CustomOp2 for MatMulConstLhs {
+    fn name(&self) -> &'static str {
+        "read-matmul-const-lhs"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        use candle_core::backend::BackendStorage;
+        let (n, k) = l1.shape().dims2()?;
+        let (k2, m) = l2.shape().dims2()?;
+        if k != k2 {
+            bail!("matmul: lhs {:?} and rhs {:?} do not chain", l1.dims(), l2.dims());
+        }
+        Ok((s1.matmul(s2, (1, n, m, k), l1, l2)?, Shape::from((n, m))))
+    }
+
+    fn bwd(
+        &self,
+        lhs: &Tensor,
+        _rhs: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>)> {
+        Ok((None, Some(lhs.t()?.matmul(grad)?)))
+    }
+}
+
+// ---------------------------------------------------------------- upsample + sample
+
+/// The output of a `k x k`, stride-k transposed convolution (`Unpatchify`) sampled
+/// bilinearly at given full-resolution taps, without computing the full-resolution map:
+/// `x [B, h, w, c]`, `weight [c, k, k, out]`, `bias [out]` -> `[B, S, out]`.
+///
+/// Sample `n` reads the full-resolution pixels `index[4 n..4 n + 4]` (flat over
+/// `B x (h k) x (w k)`) with weights `weight[4 n..4 n + 4]`; each such pixel is one
+/// `c x out` slice of the kernel applied to one input pixel. For the reverse network this
+/// replaces a `[B, 64, 64, d]` map and its backward pass by `4 B S` small products.
+#[derive(Debug, Clone)]
+pub struct UnpatchifySample {
+    /// Kernel size and stride.
+    pub k: usize,
+    /// Flat full-resolution pixel index of every tap.
+    pub index: Vec<u32>,
+    /// Bilinear weight of every tap.
+    pub weight: Vec<f32>,
+}
+
+/// One tap resolved to the input pixel and the kernel position it reads.
+struct UpsampleTap {
+    pixel: usize,
+    kernel: usize,
+    weight: f32,
+}
+
+impl UnpatchifySample {
+    fn resolve(&self, b: usize, h: usize, w: usize) -> Result<Vec<UpsampleTap>> {
+        let (k, full_w) = (self.k, w * self.k);
+        let full = b * h * k * full_w;
+        if self.index.len() != self.weight.len() || !self.index.len().is_multiple_of(4 * b.max(1)) {
+            bail!("upsample-sample: {} taps for batch {b}", self.index.len());
+        }
+        self.index
+            .iter()
+            .zip(&self.weight)
+            .map(|(&i, &weight)| {
+                let i = i as usize;
+                if i >= full {
+                    bail!("upsample-sample: tap {i} outside {b} x {} x {full_w}", h * k);
+                }
+                let (bi, rest) = (i / (h * k * full_w), i % (h * k * full_w));
+                let (row, col) = (rest / full_w, rest % full_w);
+                Ok(UpsampleTap {
+                    pixel: (bi * h + row / k) * w + col / k,
+                    kernel: (row % k) * k + col % k,
+                    weight,
+                })
+            })
+            .collect()
+    }
+
+    fn check(
+        &self,
+        x: &Shape,
+        weight: &Shape,
+        bias: &Shape,
+    ) -> Result<(usize, usize, usize, usize, usize)> {
+        let (b, h, w, c) = x.dims4()?;
+        let (wc, k1, k2, out) = weight.dims4()?;
+        if wc != c || k1 != self.k || k2 != self.k || bias.dims() != [out] {
+            bail!(
+                "upsample-sample: weight {:?} / bias {:?} do not fit x {:?} with k {}",
+                weight.dims(),
+                bias.dims(),
+                x.dims(),
+                self.k
+            );
+        }
+        Ok((b, h, w, c, out))
+    }
+}
+
+impl CustomOp3 for UnpatchifySample {
+    fn name(&self) -> &'static str {
+        "read-unpatchify-sample"
+    }
+
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (x, wt, bias) = (slice_of(s1, l1)?, slice_of(s2, l2)?, slice_of(s3, l3)?);
+        let (b, h, w, c, out) = self.check(l1.shape(), l2.shape(), l3.shape())?;
+        let taps = self.resolve(b, h, w)?;
+        let kk = self.k * self.k;
+        let mut y = vec![0f32; taps.len() / 4 * out];
+        for (yr, sample) in y.chunks_exact_mut(out).zip(taps.chunks_exact(4)) {
+            for tap in sample {
+                let xp = &x[tap.pixel * c..(tap.pixel + 1) * c];
+                for (ci, &xv) in xp.iter().enumerate() {
+                    let a = xv * tap.weight;
+                    let row = (ci * kk + tap.kernel) * out;
+                    yr.iter_mut().zip(&wt[row..row + out]).for_each(|(y, &wv)| *y += a * wv);
+                }
+                yr.iter_mut().zip(bias).for_each(|(y, &bv)| *y += tap.weight * bv);
+            }
+        }
+        Ok((CpuStorage::F32(y), Shape::from((b, taps.len() / 4 / b.max(1), out))))
+    }
+
+    fn bwd(
+        &self,
+        x: &Tensor,
+        weight: &Tensor,
+        bias: &Tensor,
+        _res: &Tensor,
+        grad: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (b, h, w, c, out) = self.check(x.shape(), weight.shape(), bias.shape())?;
+        let taps = self.resolve(b, h, w)?;
+        let kk = self.k * self.k;
+        let (dx, dw, db) = with_data(x, |xd| {
+            with_data(weight, |wt| {
+                with_data(grad, |g| {
+                    let mut dx = vec![0f32; xd.len()];
+                    let mut dw = vec![0f32; wt.len()];
+                    let mut db = vec![0f32; out];
+                    for (gr, sample) in g.chunks_exact(out).zip(taps.chunks_exact(4)) {
+                        for tap in sample {
+                            let xp = &xd[tap.pixel * c..(tap.pixel + 1) * c];
+                            let dxp = &mut dx[tap.pixel * c..(tap.pixel + 1) * c];
+                            for ci in 0..c {
+                                let row = (ci * kk + tap.kernel) * out;
+                                let a = xp[ci] * tap.weight;
+                                let mut dot = 0f32;
+                                for ((dwv, &wv), &gv) in
+                                    dw[row..row + out].iter_mut().zip(&wt[row..row + out]).zip(gr)
+                                {
+                                    *dwv += a * gv;
+                                    dot += wv * gv;
+                                }
+                                dxp[ci] += tap.weight * dot;
+                            }
+                            db.iter_mut().zip(gr).for_each(|(d, &gv)| *d += tap.weight * gv);
+                        }
+                    }
+                    Ok((dx, dw, db))
+                })
+            })
+        })?;
+        let dev = x.device();
+        Ok((
+            Some(Tensor::from_vec(dx, x.shape(), dev)?),
+            Some(Tensor::from_vec(dw, weight.shape(), dev)?),
+            Some(Tensor::from_vec(db, bias.shape(), dev)?),
+        ))
     }
 }
 

@@ -67,20 +67,28 @@ impl Dense {
     }
 }
 
-impl Module for Dense {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+impl Dense {
+    /// `activation(x W^T + b)`, with the bias and a GELU applied in one pass.
+    pub fn forward_activated(&self, x: &Tensor, activation: Activation) -> Result<Tensor> {
         let dims = x.dims();
         let in_dim = dims[dims.len() - 1];
         let rows = x.elem_count() / in_dim.max(1);
         let out_dim = self.weight.dim(0)?;
         let y = x.reshape((rows, in_dim))?.matmul(&self.weight.t()?)?;
-        let y = match &self.bias {
-            Some(b) => ops::add_bias(&y, b)?,
-            None => y,
+        let y = match (&self.bias, activation) {
+            (Some(b), Activation::Gelu) => ops::bias_gelu(&y, b)?,
+            (Some(b), Activation::Identity) => ops::add_bias(&y, b)?,
+            (None, a) => a.apply(&y)?,
         };
         let mut out_dims = dims.to_vec();
         *out_dims.last_mut().expect("rank >= 1") = out_dim;
         y.reshape(out_dims)
+    }
+}
+
+impl Module for Dense {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_activated(x, Activation::Identity)
     }
 }
 
@@ -168,10 +176,12 @@ impl Module for Mlp {
         let mut h = x.clone();
         let n = self.layers.len();
         for (i, layer) in self.layers.iter().enumerate() {
-            h = layer.forward(&h)?;
-            if i + 1 < n || self.activate_last {
-                h = self.activation.apply(&h)?;
-            }
+            let activation = if i + 1 < n || self.activate_last {
+                self.activation
+            } else {
+                Activation::Identity
+            };
+            h = layer.forward_activated(&h, activation)?;
         }
         Ok(h)
     }
@@ -220,16 +230,25 @@ impl Conv3x3 {
     }
 }
 
-impl Module for Conv3x3 {
-    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+impl Conv3x3 {
+    /// `activation(conv(x) + b)`, with the bias and a GELU applied in one pass.
+    pub fn forward_activated(&self, x: &Tensor, activation: Activation) -> Result<Tensor> {
         let (b, h, w, c) = x.dims4()?;
         let out_ch = self.bias.dim(0)?;
         let cols = ops::im2col3x3(x)?;
         let w2 = self.weight.reshape((9 * c, out_ch))?;
-        cols.reshape((b * h * w, 9 * c))?
-            .matmul(&w2)
-            .and_then(|y| ops::add_bias(&y, &self.bias))?
-            .reshape((b, h, w, out_ch))
+        let y = ops::matmul(&cols.reshape((b * h * w, 9 * c))?, &w2)?;
+        let y = match activation {
+            Activation::Gelu => ops::bias_gelu(&y, &self.bias)?,
+            Activation::Identity => ops::add_bias(&y, &self.bias)?,
+        };
+        y.reshape((b, h, w, out_ch))
+    }
+}
+
+impl Module for Conv3x3 {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.forward_activated(x, Activation::Identity)
     }
 }
 
@@ -291,17 +310,17 @@ impl Unpatchify {
     }
 }
 
+impl Unpatchify {
+    /// The output map sampled bilinearly at `uv [B, S, 2]` (as [`crate::sample_bilinear`]
+    /// of [`Module::forward`]), computed only at the sample taps when the fused kernel is
+    /// on: `[B, S, out]`.
+    pub fn forward_sampled(&self, x: &Tensor, uv: &Tensor) -> crate::Result<Tensor> {
+        ops::unpatchify_sample(x, &self.weight, &self.bias, self.k, uv)
+    }
+}
+
 impl Module for Unpatchify {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let (b, h, w, c) = x.dims4()?;
-        let k = self.k;
-        let out_ch = self.bias.dim(0)?;
-        x.reshape((b * h * w, c))?
-            .matmul(&self.weight.reshape((c, k * k * out_ch))?)?
-            .reshape((b * h * w * k * k, out_ch))
-            .and_then(|y| ops::add_bias(&y, &self.bias))?
-            .reshape((b, h, w, k, k, out_ch))?
-            .permute((0, 1, 3, 2, 4, 5))?
-            .reshape((b, h * k, w * k, out_ch))
+        ops::primitive::unpatchify(x, &self.weight, &self.bias, self.k)
     }
 }

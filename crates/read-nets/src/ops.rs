@@ -12,7 +12,10 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 use candle_core::{D, Result, Tensor};
 
-use crate::fused::{self, Attention, BiasAdd, Gelu, Im2Col3x3, RowNorm, SoftmaxLast};
+use crate::fused::{
+    self, Attention, BiasAdd, BiasGelu, Gelu, Im2Col3x3, MatMulConstLhs, RowNorm, SoftmaxLast,
+    UnpatchifySample,
+};
 
 /// A set of fused kernels (a bit set).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -35,8 +38,11 @@ impl FusedOps {
     pub const ATTENTION: FusedOps = FusedOps(32);
     /// Bias addition with a contiguous bias-gradient reduction.
     pub const BIAS: FusedOps = FusedOps(64);
+    /// The last transposed convolution of the image encoder evaluated only at the STE
+    /// sample taps (no full-resolution map).
+    pub const UPSAMPLE_SAMPLE: FusedOps = FusedOps(128);
     /// Every fused kernel.
-    pub const ALL: FusedOps = FusedOps(127);
+    pub const ALL: FusedOps = FusedOps(255);
 
     /// Both sets.
     pub fn union(self, other: FusedOps) -> FusedOps {
@@ -113,6 +119,51 @@ pub mod primitive {
         super::softmax_last(&scores)?.matmul(v)
     }
 
+    /// Multi-head attention of `q [B, T, d]` to `k, v [B, M, d]`: heads split off the
+    /// last dimension (`d / heads` each), attended separately, concatenated back.
+    pub fn multi_head_attention(
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        heads: usize,
+    ) -> Result<Tensor> {
+        let (b, t, d) = q.dims3()?;
+        let m = k.dim(1)?;
+        let dh = d / heads;
+        let split = |x: &Tensor, n: usize| {
+            x.reshape((b, n, heads, dh))?.transpose(1, 2)?.contiguous()?.reshape((b * heads, n, dh))
+        };
+        let (q, k, v) = (split(q, t)?, split(k, m)?, split(v, m)?);
+        attention(&q, &k, &v)?.reshape((b, heads, t, dh))?.transpose(1, 2)?.reshape((b, t, d))
+    }
+
+    /// Self-attention on a packed `qkv [B, T, 3 d]` (q, k, v side by side).
+    pub fn self_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
+        let d = qkv.dim(D::Minus1)? / 3;
+        let (q, k, v) = (qkv.narrow(2, 0, d)?, qkv.narrow(2, d, d)?, qkv.narrow(2, 2 * d, d)?);
+        multi_head_attention(&q, &k, &v, heads)
+    }
+
+    /// Cross-attention of `q [B, T, d]` to a packed `kv [B, M, 2 d]`.
+    pub fn cross_attention(q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
+        let d = q.dim(D::Minus1)?;
+        multi_head_attention(q, &kv.narrow(2, 0, d)?, &kv.narrow(2, d, d)?, heads)
+    }
+
+    /// A `k x k`, stride-k transposed convolution on channels-last `x [B, h, w, c]` with
+    /// `weight [c, k, k, out]`: every input pixel becomes a `k x k` patch.
+    pub fn unpatchify(x: &Tensor, weight: &Tensor, bias: &Tensor, k: usize) -> Result<Tensor> {
+        let (b, h, w, c) = x.dims4()?;
+        let out_ch = bias.dim(0)?;
+        x.reshape((b * h * w, c))?
+            .matmul(&weight.reshape((c, k * k * out_ch))?)?
+            .reshape((b * h * w * k * k, out_ch))
+            .and_then(|y| super::add_bias(&y, bias))?
+            .reshape((b, h, w, k, k, out_ch))?
+            .permute((0, 1, 3, 2, 4, 5))?
+            .reshape((b, h * k, w * k, out_ch))
+    }
+
     /// im2col for a 3x3, padding-1 convolution of a channels-last map `[B, H, W, C]`:
     /// returns `[B, H, W, 9 C]`, tap-major (`(dy, dx, c)`).
     pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
@@ -172,13 +223,51 @@ pub fn softmax_last(x: &Tensor) -> Result<Tensor> {
 /// Scaled dot-product attention of `q [N, T, dh]`, `k, v [N, M, dh]` (N = batch x
 /// heads): `softmax(q k^T / sqrt(dh)) v`.
 pub fn attention(q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
-    let dh = q.dim(D::Minus1)?;
-    let scale = 1.0 / (dh as f64).sqrt();
     if use_fused(FusedOps::ATTENTION, q) {
-        let op = Attention { scale: scale as f32 };
+        let op = Attention { heads: 1, scale: head_scale(q.dim(D::Minus1)?) };
         return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
     }
     primitive::attention(q, k, v)
+}
+
+fn head_scale(dh: usize) -> f32 {
+    (1.0 / (dh as f64).sqrt()) as f32
+}
+
+fn heads_op(d: usize, heads: usize) -> Result<Attention> {
+    if heads == 0 || !d.is_multiple_of(heads) {
+        candle_core::bail!("attention: width {d} does not split into {heads} heads");
+    }
+    Ok(Attention { heads, scale: head_scale(d / heads) })
+}
+
+/// Multi-head attention of `q [B, T, d]` to `k, v [B, M, d]` (`d / heads` per head);
+/// returns `[B, T, d]`.
+pub fn multi_head_attention(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, q) {
+        let op = heads_op(q.dim(D::Minus1)?, heads)?;
+        return q.contiguous()?.apply_op3(&k.contiguous()?, &v.contiguous()?, op);
+    }
+    primitive::multi_head_attention(q, k, v, heads)
+}
+
+/// Self-attention on a packed `qkv [B, T, 3 d]` (the output of one projection); returns
+/// `[B, T, d]`. The fused kernel reads the heads in place and returns the packed gradient.
+pub fn self_attention(qkv: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, qkv) {
+        let op = heads_op(qkv.dim(D::Minus1)? / 3, heads)?;
+        return qkv.contiguous()?.apply_op1(op);
+    }
+    primitive::self_attention(qkv, heads)
+}
+
+/// Cross-attention of `q [B, T, d]` to a packed `kv [B, M, 2 d]`; returns `[B, T, d]`.
+pub fn cross_attention(q: &Tensor, kv: &Tensor, heads: usize) -> Result<Tensor> {
+    if use_fused(FusedOps::ATTENTION, q) {
+        let op = heads_op(q.dim(D::Minus1)?, heads)?;
+        return q.contiguous()?.apply_op2(&kv.contiguous()?, op);
+    }
+    primitive::cross_attention(q, kv, heads)
 }
 
 /// `x + bias`, the bias broadcast over every leading dimension of `x`.
@@ -187,6 +276,45 @@ pub fn add_bias(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
         return x.contiguous()?.apply_op2(&bias.contiguous()?, BiasAdd);
     }
     x.broadcast_add(bias)
+}
+
+/// The output of a `k x k`, stride-k transposed convolution `x [B, h, w, c]` ->
+/// `[B, h k, w k, out]` (`weight [c, k, k, out]`, `bias [out]`) sampled bilinearly at
+/// `uv [B, S, 2]` like [`crate::sample_bilinear`]; returns `[B, S, out]`. The fused kernel
+/// evaluates the convolution only at the sample taps.
+pub fn unpatchify_sample(
+    x: &Tensor,
+    weight: &Tensor,
+    bias: &Tensor,
+    k: usize,
+    uv: &Tensor,
+) -> crate::Result<Tensor> {
+    let (b, h, w, _) = x.dims4()?;
+    if use_fused(FusedOps::UPSAMPLE_SAMPLE, x) {
+        let (index, tap_weight) = crate::ste::sample_taps(uv, b, h * k, w * k)?;
+        let op = UnpatchifySample { k, index, weight: tap_weight };
+        return Ok(x.contiguous()?.apply_op3(&weight.contiguous()?, &bias.contiguous()?, op)?);
+    }
+    crate::sample_bilinear(&primitive::unpatchify(x, weight, bias, k)?, uv)
+}
+
+/// `lhs [N, K] x rhs [K, M]`. When `lhs` needs no gradient (it depends on no variable),
+/// the fused path skips candle's left-operand gradient (part of the [`FusedOps::IM2COL`]
+/// set: it serves the stem convolution's image columns).
+pub fn matmul(lhs: &Tensor, rhs: &Tensor) -> Result<Tensor> {
+    if !lhs.track_op() && use_fused(FusedOps::IM2COL, lhs) && lhs.rank() == 2 {
+        return lhs.contiguous()?.apply_op2(&rhs.contiguous()?, MatMulConstLhs);
+    }
+    lhs.matmul(rhs)
+}
+
+/// `gelu(x + bias)`, the bias broadcast over every leading dimension of `x` (fused when
+/// both the bias-add and the GELU kernels are on).
+pub fn bias_gelu(x: &Tensor, bias: &Tensor) -> Result<Tensor> {
+    if use_fused(FusedOps::BIAS.union(FusedOps::GELU), x) {
+        return x.contiguous()?.apply_op2(&bias.contiguous()?, BiasGelu);
+    }
+    gelu(&add_bias(x, bias)?)
 }
 
 /// im2col for a 3x3 padding-1 convolution, channels-last.
@@ -331,9 +459,13 @@ mod tests {
 
     #[test]
     fn fused_attention_matches_primitive() {
-        for (n, t, m, dh, seed) in
-            [(2usize, 5usize, 7usize, 4usize, 11u64), (8, 40, 40, 8, 12), (3, 6, 1, 4, 13)]
-        {
+        // Single-head slices; T and M off the block and lane multiples, dh 4, 8 and 12.
+        for (n, t, m, dh, seed) in [
+            (2usize, 5usize, 7usize, 4usize, 11u64),
+            (8, 40, 40, 8, 12),
+            (3, 6, 1, 4, 13),
+            (2, 17, 23, 12, 16),
+        ] {
             let inputs = [
                 random(&[n, t, dh], seed),
                 random(&[n, m, dh], seed + 1),
@@ -342,8 +474,8 @@ mod tests {
             compare(
                 &inputs,
                 |x| {
-                    x[0].apply_op3(&x[1], &x[2], Attention { scale: 1.0 / (dh as f32).sqrt() })
-                        .unwrap()
+                    let op = Attention { heads: 1, scale: 1.0 / (dh as f32).sqrt() };
+                    x[0].apply_op3(&x[1], &x[2], op).unwrap()
                 },
                 |x| {
                     let s = (x[0].matmul(&x[1].t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
@@ -351,6 +483,149 @@ mod tests {
                     primitive::softmax_last(&s).unwrap().matmul(&x[2]).unwrap()
                 },
                 "attention",
+            );
+        }
+    }
+
+    /// The three packed layouts of the multi-head kernel against the primitive head split
+    /// (itself built on candle matmuls and candle's softmax here).
+    #[test]
+    fn fused_multi_head_attention_matches_primitive() {
+        let reference = |q: &Tensor, k: &Tensor, v: &Tensor, heads: usize| {
+            let (b, t, d) = q.dims3().unwrap();
+            let m = k.dim(1).unwrap();
+            let dh = d / heads;
+            let split = |x: &Tensor, n: usize| {
+                x.reshape((b, n, heads, dh))
+                    .unwrap()
+                    .transpose(1, 2)
+                    .unwrap()
+                    .contiguous()
+                    .unwrap()
+                    .reshape((b * heads, n, dh))
+                    .unwrap()
+            };
+            let (q, k, v) = (split(q, t), split(k, m), split(v, m));
+            let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt())).unwrap();
+            candle_nn::ops::softmax(&s, D::Minus1)
+                .unwrap()
+                .matmul(&v)
+                .unwrap()
+                .reshape((b, heads, t, dh))
+                .unwrap()
+                .transpose(1, 2)
+                .unwrap()
+                .reshape((b, t, d))
+                .unwrap()
+        };
+        for (b, t, m, d, heads, seed) in [
+            (2usize, 11usize, 1usize, 16usize, 2usize, 20u64),
+            (3, 21, 9, 24, 4, 21),
+            (1, 9, 9, 32, 4, 22),
+        ] {
+            let scale = 1.0 / ((d / heads) as f32).sqrt();
+            let op = Attention { heads, scale };
+            // Self-attention on packed qkv.
+            compare(
+                &[random(&[b, t, 3 * d], seed)],
+                |x| x[0].apply_op1(op).unwrap(),
+                |x| {
+                    let n = |i: usize| x[0].narrow(2, i * d, d).unwrap();
+                    reference(&n(0), &n(1), &n(2), heads)
+                },
+                "self-attention",
+            );
+            // Cross-attention with packed kv.
+            compare(
+                &[random(&[b, t, d], seed + 1), random(&[b, m, 2 * d], seed + 2)],
+                |x| x[0].apply_op2(&x[1], op).unwrap(),
+                |x| {
+                    let n = |i: usize| x[1].narrow(2, i * d, d).unwrap();
+                    reference(&x[0], &n(0), &n(1), heads)
+                },
+                "cross-attention",
+            );
+            // Separate q, k, v.
+            compare(
+                &[
+                    random(&[b, t, d], seed + 3),
+                    random(&[b, m, d], seed + 4),
+                    random(&[b, m, d], seed + 5),
+                ],
+                |x| x[0].apply_op3(&x[1], &x[2], op).unwrap(),
+                |x| reference(&x[0], &x[1], &x[2], heads),
+                "multi-head attention",
+            );
+        }
+    }
+
+    #[test]
+    fn attention_rejects_bad_shapes() {
+        let op = Attention { heads: 3, scale: 1.0 };
+        assert!(random(&[1, 4, 3 * 8], 30).apply_op1(op).is_err(), "8 into 3 heads");
+        let op = Attention { heads: 2, scale: 1.0 };
+        assert!(random(&[1, 4, 10], 31).apply_op1(op).is_err(), "qkv width not 3 d");
+        let q = random(&[1, 4, 8], 32);
+        assert!(q.apply_op2(&random(&[1, 3, 8], 33), op).is_err(), "kv width not 2 d");
+        assert!(q.apply_op2(&random(&[2, 3, 16], 34), op).is_err(), "batch mismatch");
+    }
+
+    #[test]
+    fn fused_unpatchify_sample_matches_primitive() {
+        // uv partly outside [-1, 1] (border clamp), k 2 and 4, several batches.
+        for (b, h, w, c, out, k, s, seed) in [
+            (2usize, 3usize, 4usize, 5usize, 6usize, 2usize, 7usize, 40u64),
+            (3, 4, 4, 16, 8, 4, 11, 41),
+        ] {
+            let uv = (random(&[b, s, 2], seed) * 0.8).unwrap();
+            let (index, tap_weight) = crate::ste::sample_taps(&uv, b, h * k, w * k).unwrap();
+            let op = UnpatchifySample { k, index, weight: tap_weight };
+            let inputs = [
+                random(&[b, h, w, c], seed + 1),
+                random(&[c, k, k, out], seed + 2),
+                random(&[out], seed + 3),
+            ];
+            compare(
+                &inputs,
+                |t| t[0].apply_op3(&t[1], &t[2], op.clone()).unwrap(),
+                |t| {
+                    let map = primitive::unpatchify(&t[0], &t[1], &t[2], k).unwrap();
+                    crate::sample_bilinear(&map, &uv).unwrap()
+                },
+                "unpatchify-sample",
+            );
+        }
+    }
+
+    #[test]
+    fn constant_lhs_matmul_matches_primitive() {
+        let lhs = random(&[37, 9], 50);
+        let rhs = Var::from_tensor(&random(&[9, 5], 51)).unwrap();
+        let probe = random(&[37, 5], 52);
+        let grad_of = |out: Tensor| {
+            let grads = out.mul(&probe).unwrap().sum_all().unwrap().backward().unwrap();
+            (values(&out), values(grads.get(&rhs).unwrap()))
+        };
+        let (fv, fg) = grad_of(lhs.apply_op2(rhs.as_tensor(), MatMulConstLhs).unwrap());
+        let (pv, pg) = grad_of(lhs.matmul(rhs.as_tensor()).unwrap());
+        assert_close(&fv, &pv, 1e-5, "const-lhs matmul value");
+        assert_close(&fg, &pg, 1e-5, "const-lhs matmul rhs grad");
+        // The wrapper only takes the fused path for a left operand without gradient.
+        let tracked = Var::from_tensor(&lhs).unwrap();
+        let y = matmul(tracked.as_tensor(), rhs.as_tensor()).unwrap();
+        let grads = y.sum_all().unwrap().backward().unwrap();
+        assert!(grads.get(&tracked).is_some(), "a variable lhs keeps its gradient");
+    }
+
+    #[test]
+    fn fused_bias_gelu_matches_primitive() {
+        for (rows, c, seed) in [(5usize, 3usize, 60u64), (3000, 16, 61)] {
+            let inputs = [(random(&[rows, c], seed) * 2.0).unwrap(), random(&[c], seed + 1)];
+            compare(
+                &inputs,
+                |t| t[0].apply_op2(&t[1], BiasGelu).unwrap(),
+                |t| primitive::gelu(&t[0].broadcast_add(&t[1]).unwrap()).unwrap(),
+                "bias + GELU",
             );
         }
     }
