@@ -37,7 +37,7 @@ const TRAIN_FLAGS: [&str; 14] = [
     "--preset",
     "small",
     "--steps",
-    "900",
+    "1200",
     "--vae-steps",
     "600",
     "--batch-size",

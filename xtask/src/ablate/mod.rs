@@ -35,7 +35,7 @@ pub(crate) use runner::write_atomic;
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The 30-minute profile: RT, PB, RW; 200 train / 50 test episodes; a short schedule
-    /// (600 VAE + 900 reverse-network steps at batch 8, learning rate 1e-3); Table 3 sweeps
+    /// (600 VAE + 1200 reverse-network steps at batch 8, learning rate 1e-3); Table 3 sweeps
     /// N only. Flags given explicitly override it.
     #[arg(long)]
     quick: bool,
@@ -64,7 +64,7 @@ pub struct Args {
     /// Network preset (tiny, small, paper).
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Reverse-network training steps [default: quick 900, else 5000 (the small preset's)].
+    /// Reverse-network training steps [default: quick 1200, else 5000 (the small preset's)].
     #[arg(long)]
     steps: Option<u64>,
     /// Motion-VAE pretraining steps [default: quick 600, else 2000 (the small preset's)].
@@ -73,7 +73,7 @@ pub struct Args {
     /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
     #[arg(long)]
     batch_size: Option<usize>,
-    /// Adam's base learning rate [default: quick 1e-3 (its 900 steps barely move the
+    /// Adam's base learning rate [default: quick 1e-3 (its 1200 steps barely move the
     /// weights at the paper's rate: success rose from 3/50 to 37/50 on RW), else 1e-4 (the paper's)].
     #[arg(long)]
     learning_rate: Option<f64>,
@@ -178,7 +178,7 @@ impl Settings {
             test: args.test.unwrap_or(if quick { 50 } else { 100 }),
             resolution: args.resolution,
             preset: args.preset.clone(),
-            steps: args.steps.unwrap_or(if quick { 900 } else { 5000 }),
+            steps: args.steps.unwrap_or(if quick { 1200 } else { 5000 }),
             vae_steps: args.vae_steps.unwrap_or(if quick { 600 } else { 2000 }),
             batch_size: args.batch_size.unwrap_or(if quick { 8 } else { 16 }),
             learning_rate: args.learning_rate.unwrap_or(if quick { 1e-3 } else { 1e-4 }),
