@@ -73,8 +73,9 @@ pub struct Args {
     /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
     #[arg(long)]
     batch_size: Option<usize>,
-    /// Adam's base learning rate [default: quick 1e-3 (its 1200 steps barely move the
-    /// weights at the paper's rate: success rose from 3/50 to 37/50 on RW), else 1e-4 (the paper's)].
+    /// Adam's base learning rate [default: quick 1e-3, else 1e-4 (the paper's)]. A short
+    /// schedule barely moves the weights at 1e-4: with 600 steps, READ's success on RW rose
+    /// from 3/50 to 37/50 at 1e-3.
     #[arg(long)]
     learning_rate: Option<f64>,
     /// Seed of every training run.
