@@ -11,6 +11,8 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+mod embedded;
+
 /// Declares the modules under `src/cmd/`, the `Command` enum with one variant per
 /// module (its doc comment is the help text), and the dispatch to each `run`.
 macro_rules! subcommands {

@@ -469,7 +469,6 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         1,
         "--episode 7 does not exist",
     );
-    fails(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 2, "--dataset <DATASET>");
     fails(
         &[
             "train".as_ref(),
@@ -503,4 +502,20 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         "lambda",
     );
     assert!(!missing.exists());
+}
+
+#[test]
+fn infer_with_no_arguments_plans_with_the_embedded_default_model() {
+    let out = read_cli(&["infer"]);
+    let stderr = text(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(stderr.contains("embedded default model"), "{stderr}");
+    let report = json(&text(&out.stdout));
+    assert_eq!(report["model"], "(embedded default model)");
+    assert_eq!(report["method"], "read");
+    assert_eq!(rows(&report["motion"]["camera"]).len(), read_motion::DEFAULT_HORIZON);
+    // Half an invocation is an error, not the default.
+    fails(&["infer", "--image", "x.png", "--depth", "y.png"], 1, "--model is needed");
+    let f = fixture();
+    fails(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 1, "give an observation");
 }

@@ -38,11 +38,12 @@ pub enum Format {
 /// network input with the near/far range the model was trained with (recorded by
 /// `read-cli train`; `--depth-near`/`--depth-far` override it).
 #[derive(clap::Args)]
-#[command(group(clap::ArgGroup::new("input").required(true).args(["dataset", "image"])))]
+#[command(group(clap::ArgGroup::new("input").args(["dataset", "image"])))]
 pub struct Args {
-    /// The model directory (written by `read-cli train`).
+    /// The model directory (written by `read-cli train`). With no model and no input,
+    /// `infer` plans with the embedded default model (READ on reach_target) on its test image.
     #[arg(long)]
-    model: PathBuf,
+    model: Option<PathBuf>,
     /// A dataset directory to take the observation from.
     #[arg(long, conflicts_with_all = ["image", "depth"])]
     dataset: Option<PathBuf>,
@@ -433,11 +434,35 @@ pub fn save_png(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
 }
 
 /// Plans and prints.
-pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     if args.scale == 0 || args.scale > 32 {
         bail!("--scale must be between 1 and 32, not {}", args.scale);
     }
-    let loaded = load_model(&args.model, args.retrieve_from.as_deref(), args.steps)?;
+    let has_input = args.dataset.is_some() || args.image.is_some();
+    // Kept alive until the plan is printed: the embedded files live in a temporary directory.
+    let mut embedded = None;
+    let model_dir = match (&args.model, has_input) {
+        (Some(model), true) => model.clone(),
+        (Some(_), false) => {
+            bail!("give an observation: --dataset DIR [--episode K] or --image FILE.png --depth FILE.png")
+        }
+        (None, true) => bail!("--model is needed with --dataset or --image"),
+        (None, false) => {
+            let unpacked = crate::embedded::Unpacked::new()?;
+            eprintln!("no model or observation given: planning with {}", crate::embedded::DESCRIPTION);
+            args.image = Some(unpacked.image());
+            args.depth = Some(unpacked.depth());
+            let dir = unpacked.model();
+            embedded = Some(unpacked);
+            dir
+        }
+    };
+    let model_name = if embedded.is_some() {
+        PathBuf::from("(embedded default model)")
+    } else {
+        model_dir.clone()
+    };
+    let loaded = load_model(&model_dir, args.retrieve_from.as_deref(), args.steps)?;
     let planner = &loaded.planner;
     let input = match (&args.dataset, &args.image, &args.depth) {
         (Some(dir), _, _) => dataset_input(planner.model(), dir, args.episode)?,
@@ -466,7 +491,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let text = match args.format {
         Format::Json => {
             let report = Report {
-                model: args.model.clone(),
+                model: model_name,
                 method: model.config.method.to_string(),
                 inference_steps: model.config.inference_steps,
                 input: input.source,

@@ -1,0 +1,81 @@
+//! The default model and observation compiled into the binary, so that `read-cli infer`
+//! with no arguments plans a motion anywhere. They are the files under `fixtures/`, made
+//! by `cargo xtask fixtures`: a `small` READ model trained on read-sim's reach_target task
+//! and a test image of that task it did not train on.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+/// What the embedded model is, for messages.
+pub const DESCRIPTION: &str =
+    "the embedded default model (READ, small preset, read-sim reach_target, 100 demonstrations)";
+
+/// `(file name, contents)` of the model directory.
+const MODEL: [(&str, &[u8]); 7] = [
+    ("config.json", include_bytes!("../../../fixtures/default-model/config.json")),
+    (
+        "database.safetensors",
+        include_bytes!("../../../fixtures/default-model/database.safetensors"),
+    ),
+    ("reverse.json", include_bytes!("../../../fixtures/default-model/reverse.json")),
+    ("reverse.safetensors", include_bytes!("../../../fixtures/default-model/reverse.safetensors")),
+    ("vae.json", include_bytes!("../../../fixtures/default-model/vae.json")),
+    ("vae.safetensors", include_bytes!("../../../fixtures/default-model/vae.safetensors")),
+    ("training_data.json", include_bytes!("../../../fixtures/default-model/training_data.json")),
+];
+const RGB: &[u8] = include_bytes!("../../../fixtures/default-observation/rgb.png");
+const DEPTH: &[u8] = include_bytes!("../../../fixtures/default-observation/depth.png");
+
+/// The embedded files written out to a fresh temporary directory, removed on drop.
+pub struct Unpacked {
+    root: PathBuf,
+}
+
+impl Unpacked {
+    /// Writes the model directory and the two images under the system's temporary directory.
+    pub fn new() -> anyhow::Result<Unpacked> {
+        let root = std::env::temp_dir().join(format!(
+            "read-cli-default-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos())
+        ));
+        let unpacked = Unpacked { root };
+        let model = unpacked.model();
+        std::fs::create_dir_all(&model)
+            .with_context(|| format!("cannot create {}", model.display()))?;
+        for (name, bytes) in MODEL {
+            write(&model.join(name), bytes)?;
+        }
+        write(&unpacked.image(), RGB)?;
+        write(&unpacked.depth(), DEPTH)?;
+        Ok(unpacked)
+    }
+
+    /// The model directory.
+    pub fn model(&self) -> PathBuf {
+        self.root.join("model")
+    }
+
+    /// The RGB image (8-bit PNG).
+    pub fn image(&self) -> PathBuf {
+        self.root.join("rgb.png")
+    }
+
+    /// The depth image (16-bit PNG, millimetres).
+    pub fn depth(&self) -> PathBuf {
+        self.root.join("depth.png")
+    }
+}
+
+impl Drop for Unpacked {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
+fn write(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    std::fs::write(path, bytes).with_context(|| format!("cannot write {}", path.display()))
+}
