@@ -151,7 +151,7 @@ fn worker(
                     s.states[i] = State::Running;
                     break Some(i);
                 }
-                if !s.states.iter().any(|&st| st == State::Pending) {
+                if !s.states.contains(&State::Pending) {
                     break None;
                 }
                 let Ok(guard) = wake.wait(s) else { return };
