@@ -40,12 +40,15 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub train_seed: u64,
     /// First test seed (kept far from the training seeds).
-    #[arg(long, default_value_t = 1_000_000_000)]
+    #[arg(long, default_value_t = TEST_SEED)]
     pub test_seed: u64,
     /// Replace datasets already in the output directory.
     #[arg(long)]
     pub replace: bool,
 }
+
+/// First seed of the test splits, far from the training seeds.
+pub(crate) const TEST_SEED: u64 = 1_000_000_000;
 
 /// Most seeds processed in parallel before their episodes are written in order.
 const BLOCK: u64 = 64;
@@ -124,8 +127,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Builds (replacing) one task's split of `count` episodes into `out/<code>/<split>`
+/// from seeds `first_seed..`.
+pub(crate) fn replace_split(
+    task: Task,
+    split: Split,
+    count: usize,
+    first_seed: u64,
+    out: &std::path::Path,
+    resolution: u32,
+) -> anyhow::Result<SplitReport> {
+    let args = Args {
+        tasks: task.code().into(),
+        train: 0,
+        test: 0,
+        resolution,
+        out: out.to_path_buf(),
+        train_seed: 0,
+        test_seed: TEST_SEED,
+        replace: true,
+    };
+    build_split(task, split, count, first_seed, &args)
+}
+
 /// Builds one task's split into `args.out/<code>/<split>` from seeds `first_seed..`.
-pub(crate) fn build_split(
+fn build_split(
     task: Task,
     split: Split,
     count: usize,

@@ -64,19 +64,9 @@ const MAX_BYTES: u64 = 6 << 20;
 pub fn run(args: Args) -> anyhow::Result<()> {
     let data = args.work.join("data");
     for (split, count, first_seed) in
-        [(Split::Train, TRAIN_EPISODES, 0), (Split::Test, 1, super::ablate::TEST_SEED)]
+        [(Split::Train, TRAIN_EPISODES, 0), (Split::Test, 1, crate::datasets::TEST_SEED)]
     {
-        let dataset_args = crate::datasets::Args {
-            tasks: TASK.code().into(),
-            train: 0,
-            test: 0,
-            resolution: RESOLUTION,
-            out: data.clone(),
-            train_seed: 0,
-            test_seed: super::ablate::TEST_SEED,
-            replace: true,
-        };
-        crate::datasets::build_split(TASK, split, count, first_seed, &dataset_args)?;
+        crate::datasets::replace_split(TASK, split, count, first_seed, &data, RESOLUTION)?;
     }
     let read_cli = super::ablate::build_read_cli(false)?;
     let staged = args.work.join("default-model");

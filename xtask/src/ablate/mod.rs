@@ -26,6 +26,7 @@ use read_dataset::{Dataset, Split};
 use read_planner::Method;
 use read_sim::Task;
 
+use crate::datasets::TEST_SEED;
 use experiments::{EvalSpec, Sweep, Table, Training, requirements};
 use report::{EvalReport, Provenance, Results};
 use runner::Job;
@@ -120,9 +121,6 @@ struct Settings {
     work: PathBuf,
     out: PathBuf,
 }
-
-/// First seed of the test split (the same as `cargo xtask datasets`'s default).
-pub(crate) const TEST_SEED: u64 = 1_000_000_000;
 
 fn list<T: std::str::FromStr<Err = E>, E: Into<anyhow::Error>>(
     text: &str,
@@ -306,17 +304,14 @@ fn datasets(s: &Settings) -> anyhow::Result<()> {
             if dataset_matches(&dir, count, first_seed, s.resolution) {
                 continue;
             }
-            let args = crate::datasets::Args {
-                tasks: task.code().into(),
-                train: 0,
-                test: 0,
-                resolution: s.resolution,
-                out: s.work.join("data"),
-                train_seed: 0,
-                test_seed: TEST_SEED,
-                replace: true,
-            };
-            let report = crate::datasets::build_split(task, split, count, first_seed, &args)?;
+            let report = crate::datasets::replace_split(
+                task,
+                split,
+                count,
+                first_seed,
+                &s.work.join("data"),
+                s.resolution,
+            )?;
             println!(
                 "{task} {split}: {} episodes, expert success {:.1}%, {:.1}s",
                 report.episodes,
@@ -340,7 +335,6 @@ fn dataset_matches(dir: &Path, count: usize, first_seed: u64, resolution: u32) -
 /// Trainings first (longest first), then evaluations (most reverse-network calls first),
 /// then overlays; each depends on its model.
 fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec<Job> {
-    let env = vec![("RAYON_NUM_THREADS".to_string(), "1".to_string())];
     let mut trainings = needs.trainings.clone();
     trainings.sort_by_key(|t| std::cmp::Reverse(t.method.uses_vae()));
     let mut jobs = Vec::new();
@@ -372,19 +366,8 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             args.extend(training.variant.train_flags());
             args.push("--quiet".into());
             model_job.insert((task, training.slug()), jobs.len());
-            jobs.push(Job {
-                name: format!("train {} {}", task.code(), training.slug()),
-                program: read_cli.to_path_buf(),
-                args,
-                env: env.clone(),
-                log: s
-                    .work
-                    .join("logs")
-                    .join(task.code())
-                    .join(format!("train-{}.log", training.slug())),
-                output: out,
-                deps: Vec::new(),
-            });
+            let log = format!("train-{}", training.slug());
+            jobs.push(read_cli_job(s, read_cli, task, log, args, out, Vec::new()));
         }
     }
     let mut evals = needs.evals.clone();
@@ -403,19 +386,9 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             ];
             args.extend(spec.eval_flags());
             args.push("--quiet".into());
-            jobs.push(Job {
-                name: format!("eval {} {}", task.code(), spec.slug()),
-                program: read_cli.to_path_buf(),
-                args,
-                env: env.clone(),
-                log: s
-                    .work
-                    .join("logs")
-                    .join(task.code())
-                    .join(format!("eval-{}.log", spec.slug())),
-                output: out,
-                deps: vec![model_job[&(task, spec.training.slug())]],
-            });
+            let deps = vec![model_job[&(task, spec.training.slug())]];
+            let log = format!("eval-{}", spec.slug());
+            jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
         }
     }
     for &method in &s.methods {
@@ -424,33 +397,44 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             let Some(&dep) = model_job.get(&(task, training.slug())) else { continue };
             for episode in 0..s.overlays.min(s.test) {
                 let out = overlay_path(&s.work, task, method, episode);
-                jobs.push(Job {
-                    name: format!("overlay {} {} {episode}", task.code(), method.name()),
-                    program: read_cli.to_path_buf(),
-                    args: vec![
-                        "infer".into(),
-                        "--model".into(),
-                        s.model_dir(task, training).display().to_string(),
-                        "--dataset".into(),
-                        s.data_dir(task, Split::Test).display().to_string(),
-                        "--episode".into(),
-                        episode.to_string(),
-                        "--overlay".into(),
-                        out.display().to_string(),
-                    ],
-                    env: env.clone(),
-                    log: s
-                        .work
-                        .join("logs")
-                        .join(task.code())
-                        .join(format!("overlay-{}-{episode}.log", method.name())),
-                    output: out,
-                    deps: vec![dep],
-                });
+                let args = vec![
+                    "infer".into(),
+                    "--model".into(),
+                    s.model_dir(task, training).display().to_string(),
+                    "--dataset".into(),
+                    s.data_dir(task, Split::Test).display().to_string(),
+                    "--episode".into(),
+                    episode.to_string(),
+                    "--overlay".into(),
+                    out.display().to_string(),
+                ];
+                let log = format!("overlay-{}-{episode}", method.name());
+                jobs.push(read_cli_job(s, read_cli, task, log, args, out, vec![dep]));
             }
         }
     }
     jobs
+}
+
+/// A `read-cli` job of `task`, logging to `logs/<task>/<log>.log` under the work directory.
+fn read_cli_job(
+    s: &Settings,
+    read_cli: &Path,
+    task: Task,
+    log: String,
+    args: Vec<String>,
+    output: PathBuf,
+    deps: Vec<usize>,
+) -> Job {
+    Job {
+        name: format!("{} {}", task.code(), log),
+        program: read_cli.to_path_buf(),
+        args,
+        env: vec![("RAYON_NUM_THREADS".to_string(), "1".to_string())],
+        log: s.work.join("logs").join(task.code()).join(format!("{log}.log")),
+        output,
+        deps,
+    }
 }
 
 fn overlay_path(work: &Path, task: Task, method: Method, episode: usize) -> PathBuf {
