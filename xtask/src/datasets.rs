@@ -30,6 +30,9 @@ pub struct Args {
     /// Test episodes per task.
     #[arg(long, default_value_t = 100)]
     pub test: usize,
+    /// Validation episodes per task (for model selection; 0: none).
+    #[arg(long, default_value_t = 100)]
+    pub validation: usize,
     /// Square image resolution (64, 128 or 256).
     #[arg(long, default_value_t = 128)]
     pub resolution: u32,
@@ -42,6 +45,9 @@ pub struct Args {
     /// First test seed (kept far from the training seeds).
     #[arg(long, default_value_t = TEST_SEED)]
     pub test_seed: u64,
+    /// First validation seed (kept far from the training and test seeds).
+    #[arg(long, default_value_t = VALIDATION_SEED)]
+    pub validation_seed: u64,
     /// Replace datasets already in the output directory.
     #[arg(long)]
     pub replace: bool,
@@ -49,6 +55,8 @@ pub struct Args {
 
 /// First seed of the test splits, far from the training seeds.
 pub(crate) const TEST_SEED: u64 = 1_000_000_000;
+/// First seed of the validation splits, far from the training and the test seeds.
+pub(crate) const VALIDATION_SEED: u64 = 2_000_000_000;
 
 /// Most seeds processed in parallel before their episodes are written in order.
 const BLOCK: u64 = 64;
@@ -76,20 +84,29 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if ![64, 128, 256].contains(&args.resolution) {
         bail!("--resolution must be 64, 128 or 256, not {}", args.resolution);
     }
-    let train_end = args.train_seed.saturating_add(args.train as u64 * 4);
-    if args.test_seed < train_end
-        && args.train_seed < args.test_seed.saturating_add(args.test as u64 * 4)
-    {
-        bail!(
-            "train seeds from {} and test seeds from {} may overlap",
-            args.train_seed,
-            args.test_seed
-        );
+    // Seeds whose expert fails are skipped, so a split of n episodes may use more than n
+    // seeds: 4n is far beyond the worst measured expert failure rate.
+    let splits = [
+        (Split::Train, args.train, args.train_seed),
+        (Split::Validation, args.validation, args.validation_seed),
+        (Split::Test, args.test, args.test_seed),
+    ];
+    for (i, &(a, count_a, seed_a)) in splits.iter().enumerate() {
+        for &(b, count_b, seed_b) in &splits[i + 1..] {
+            let (end_a, end_b) = (
+                seed_a.saturating_add(count_a as u64 * 4),
+                seed_b.saturating_add(count_b as u64 * 4),
+            );
+            if count_a > 0 && count_b > 0 && seed_b < end_a && seed_a < end_b {
+                bail!("{a} seeds from {seed_a} and {b} seeds from {seed_b} may overlap");
+            }
+        }
     }
     println!(
-        "building {} task(s) x (train {}, test {}) at {r}x{r} into {}",
+        "building {} task(s) x (train {}, validation {}, test {}) at {r}x{r} into {}",
         tasks.len(),
         args.train,
+        args.validation,
         args.test,
         args.out.display(),
         r = args.resolution
@@ -98,9 +115,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut total_episodes = 0;
     for task in tasks {
         let mut line = format!("{task} ({})", task.name());
-        for (split, count, first_seed) in
-            [(Split::Train, args.train, args.train_seed), (Split::Test, args.test, args.test_seed)]
-        {
+        for (split, count, first_seed) in splits {
             if count == 0 {
                 continue;
             }
@@ -141,10 +156,12 @@ pub(crate) fn replace_split(
         tasks: task.code().into(),
         train: 0,
         test: 0,
+        validation: 0,
         resolution,
         out: out.to_path_buf(),
         train_seed: 0,
         test_seed: TEST_SEED,
+        validation_seed: VALIDATION_SEED,
         replace: true,
     };
     build_split(task, split, count, first_seed, &args)

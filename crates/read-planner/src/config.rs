@@ -190,6 +190,96 @@ impl StepLr {
     }
 }
 
+/// Linear warm-up from zero over `warmup_steps`, then a half-cosine decay from the base
+/// rate to `final_fraction` of it at the last step of the phase: the usual schedule of
+/// diffusion training (not the paper's, which uses [`StepLr`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WarmupCosine {
+    /// Steps of linear warm-up at the start of each phase.
+    pub warmup_steps: u64,
+    /// The rate at the end of the phase, as a fraction of the base rate.
+    pub final_fraction: f64,
+}
+
+impl WarmupCosine {
+    /// The learning rate at `step` (0-based) of a phase of `total` steps.
+    pub fn rate(&self, base: f64, step: u64, total: u64) -> f64 {
+        let warmup = self.warmup_steps.min(total);
+        if step < warmup {
+            return base * (step + 1) as f64 / warmup as f64;
+        }
+        let span = total.saturating_sub(warmup).saturating_sub(1);
+        let progress = if span == 0 { 1.0 } else { (step - warmup).min(span) as f64 / span as f64 };
+        let cosine = 0.5 * (1.0 + (std::f64::consts::PI * progress).cos());
+        base * (self.final_fraction + (1.0 - self.final_fraction) * cosine)
+    }
+}
+
+/// How the learning rate changes within a training phase (the VAE's and the denoiser's
+/// phases each run the schedule from their own first step).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum LrSchedule {
+    /// The authors' step decay (the default).
+    Step(StepLr),
+    /// Linear warm-up, then cosine decay.
+    WarmupCosine(WarmupCosine),
+}
+
+impl LrSchedule {
+    /// The paper's `StepLR(5000, 0.99)`.
+    pub fn paper() -> Self {
+        LrSchedule::Step(StepLr { step_size: 5_000, gamma: 0.99 })
+    }
+
+    /// The learning rate at `step` (0-based) of a phase of `total` steps, for base rate `base`.
+    pub fn rate(&self, base: f64, step: u64, total: u64) -> f64 {
+        match self {
+            LrSchedule::Step(s) => s.rate(base, step),
+            LrSchedule::WarmupCosine(c) => c.rate(base, step, total),
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        match *self {
+            LrSchedule::Step(s) => {
+                if s.step_size == 0 {
+                    return Err(invalid("train.schedule.step_size", "must be at least 1"));
+                }
+                if !(s.gamma.is_finite() && s.gamma > 0.0 && s.gamma <= 1.0) {
+                    return Err(invalid(
+                        "train.schedule.gamma",
+                        format!("must be in (0, 1], got {}", s.gamma),
+                    ));
+                }
+            }
+            LrSchedule::WarmupCosine(c) => {
+                if !(c.final_fraction.is_finite() && (0.0..=1.0).contains(&c.final_fraction)) {
+                    return Err(invalid(
+                        "train.schedule.final_fraction",
+                        format!("must be in [0, 1], got {}", c.final_fraction),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Which weights a finished run hands out as its model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Selection {
+    /// The weights after the last step.
+    #[default]
+    Last,
+    /// The weights at the validation with the lowest mean motion distance from the plans
+    /// (at the model's N) to the expert motions of the validation split; needs a
+    /// validation set and `validate_every > 0`.
+    BestValidation,
+}
+
 /// Training hyper-parameters (ALGORITHMS.md sections 2 and 5).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -202,12 +292,24 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Adam's base learning rate.
     pub learning_rate: f64,
-    /// Learning-rate decay.
-    pub schedule: StepLr,
+    /// Learning-rate schedule within each phase.
+    pub schedule: LrSchedule,
     /// Seed of the initial weights and of every step's randomness.
     pub seed: u64,
     /// Steps between checkpoints (0: only at the end of each phase).
     pub checkpoint_every: u64,
+    /// Decay of an exponential moving average of the denoiser's weights, which then
+    /// become the model's weights (planning, retrieval, validation). `None`: no average,
+    /// the paper's setting. The decay warms up as `min(decay, (1 + n) / (10 + n))` after
+    /// `n` updates, so early averages do not remember the initialisation.
+    #[serde(default)]
+    pub ema_decay: Option<f64>,
+    /// Denoiser steps between validations (0: never). Needs a validation set.
+    #[serde(default)]
+    pub validate_every: u64,
+    /// Which weights become the model.
+    #[serde(default)]
+    pub selection: Selection,
 }
 
 impl TrainConfig {
@@ -224,9 +326,12 @@ impl TrainConfig {
             steps,
             batch_size,
             learning_rate: 1e-4,
-            schedule: StepLr { step_size: 5_000, gamma: 0.99 },
+            schedule: LrSchedule::paper(),
             seed: 0,
             checkpoint_every,
+            ema_decay: None,
+            validate_every: 0,
+            selection: Selection::Last,
         }
     }
 
@@ -241,16 +346,16 @@ impl TrainConfig {
                 format!("must be finite and positive, got {}", self.learning_rate),
             ));
         }
-        if self.schedule.step_size == 0 {
-            return Err(invalid("train.schedule.step_size", "must be at least 1"));
-        }
-        if !(self.schedule.gamma.is_finite()
-            && self.schedule.gamma > 0.0
-            && self.schedule.gamma <= 1.0)
+        self.schedule.validate()?;
+        if let Some(d) = self.ema_decay
+            && !(d.is_finite() && (0.0..1.0).contains(&d))
         {
+            return Err(invalid("train.ema_decay", format!("must be in [0, 1), got {d}")));
+        }
+        if self.selection == Selection::BestValidation && self.validate_every == 0 {
             return Err(invalid(
-                "train.schedule.gamma",
-                format!("must be in (0, 1], got {}", self.schedule.gamma),
+                "train.selection",
+                "best-validation selection needs validate_every > 0 (and a validation set)",
             ));
         }
         Ok(())
@@ -353,7 +458,11 @@ mod tests {
             10
         );
         let t = TrainConfig::preset(Preset::Paper);
-        assert_eq!((t.learning_rate, t.schedule.step_size, t.schedule.gamma), (1e-4, 5000, 0.99));
+        assert_eq!(
+            (t.learning_rate, t.schedule),
+            (1e-4, LrSchedule::Step(StepLr { step_size: 5000, gamma: 0.99 }))
+        );
+        assert_eq!((t.ema_decay, t.selection), (None, Selection::Last));
         assert_eq!((t.steps, t.batch_size), (50_000, 64));
     }
 
@@ -369,8 +478,14 @@ mod tests {
         t.batch_size = 0;
         assert!(t.validate().unwrap_err().to_string().contains("train.batch_size"));
         let mut t = TrainConfig::preset(Preset::Tiny);
-        t.schedule.gamma = 1.5;
+        t.schedule = LrSchedule::Step(StepLr { step_size: 10, gamma: 1.5 });
         assert!(t.validate().unwrap_err().to_string().contains("gamma"));
+        let mut t = TrainConfig::preset(Preset::Tiny);
+        t.ema_decay = Some(1.0);
+        assert!(t.validate().unwrap_err().to_string().contains("ema_decay"));
+        let mut t = TrainConfig::preset(Preset::Tiny);
+        t.selection = Selection::BestValidation;
+        assert!(t.validate().unwrap_err().to_string().contains("validate_every"));
         let e = NetworkConfigs::fitted(Preset::Tiny, [18, 16], 8).unwrap_err().to_string();
         assert!(e.contains("image_size[0]"), "{e}");
     }
@@ -382,6 +497,44 @@ mod tests {
         assert_eq!(s.rate(1.0, 4999), 1.0);
         assert_eq!(s.rate(1.0, 5000), 0.5);
         assert_eq!(s.rate(2.0, 10_001), 0.5);
+    }
+
+    #[test]
+    fn warmup_cosine_rises_linearly_then_falls_to_its_floor() {
+        let c = WarmupCosine { warmup_steps: 4, final_fraction: 0.1 };
+        assert_eq!(c.rate(1.0, 0, 104), 0.25);
+        assert_eq!(c.rate(1.0, 3, 104), 1.0);
+        assert_eq!(c.rate(1.0, 4, 104), 1.0);
+        // Half-way through the decay the cosine is at its mean.
+        assert!((c.rate(1.0, 4 + 99 / 2, 104) - 0.5545).abs() < 0.01);
+        assert!((c.rate(1.0, 103, 104) - 0.1).abs() < 1e-12);
+        assert!((c.rate(2.0, 10_000, 104) - 0.2).abs() < 1e-12, "clamped past the end");
+        // Monotone after the warm-up.
+        let rates: Vec<f64> = (4..104).map(|s| c.rate(1.0, s, 104)).collect();
+        assert!(rates.windows(2).all(|w| w[1] <= w[0]));
+    }
+
+    #[test]
+    fn old_training_configs_still_parse() {
+        // A config.json written before schedules, EMA and validation existed.
+        let json = r#"{"vae_steps":600,"steps":1200,"batch_size":8,"learning_rate":0.001,
+            "schedule":{"step_size":5000,"gamma":0.99},"seed":0,"checkpoint_every":500}"#;
+        let t: TrainConfig = serde_json::from_str(json).unwrap();
+        assert_eq!(t.schedule, LrSchedule::paper());
+        assert_eq!((t.ema_decay, t.validate_every, t.selection), (None, 0, Selection::Last));
+        let cosine = TrainConfig {
+            schedule: LrSchedule::WarmupCosine(WarmupCosine {
+                warmup_steps: 100,
+                final_fraction: 0.05,
+            }),
+            ema_decay: Some(0.999),
+            validate_every: 200,
+            selection: Selection::BestValidation,
+            ..t
+        };
+        let back: TrainConfig =
+            serde_json::from_str(&serde_json::to_string(&cosine).unwrap()).unwrap();
+        assert_eq!(back, cosine);
     }
 
     #[test]

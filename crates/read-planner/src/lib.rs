@@ -75,12 +75,15 @@ mod forward;
 mod model;
 mod model_dir;
 mod planner;
+mod recipe;
 pub mod synthetic;
 mod train;
+pub mod validation;
 
 pub use adam::Adam;
 pub use config::{
-    Method, NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, StepLr, TrainConfig,
+    LrSchedule, Method, NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, Selection,
+    StepLr, TrainConfig, WarmupCosine,
 };
 pub use data::{IMAGE_CHANNELS, TrainingSet, channels_last, episode_image};
 pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};
@@ -90,4 +93,6 @@ pub use forward::{latent_forward, marginal, marginal_coefficients, read_forward}
 pub use model::{Model, Weights};
 pub use model_dir::{CONFIG_FILE, DATABASE_FILE, MODEL_FORMAT_VERSION, ModelDir, ModelManifest};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
+pub use recipe::Recipe;
+pub use validation::{ValidationHistory, ValidationRecord};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};

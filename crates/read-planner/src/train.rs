@@ -16,16 +16,21 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use read_nets::{POSE_DIM, PoseKey, standard_normal};
-use read_retrieval::MotionIndex;
+use read_motion::distance::FEATURES_PER_POSE;
+use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
-use crate::config::{NetworkConfigs, PlannerConfig, TrainConfig};
+use crate::config::{NetworkConfigs, PlannerConfig, Selection, TrainConfig};
 use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
 use crate::model::{Model, Weights};
+use crate::validation::{
+    ChosenWeights, SELECTION_CRITERION, ValidationHistory, ValidationRecord, mean_and_median,
+    plan_distances,
+};
 
 /// Version of the training-checkpoint layout.
 pub const CHECKPOINT_VERSION: u32 = 1;
@@ -78,6 +83,24 @@ struct CheckpointMeta {
     train: TrainConfig,
     networks: NetworkConfigs,
     fingerprint: String,
+    /// Updates folded into the weight average so far.
+    #[serde(default)]
+    ema_updates: u64,
+    /// The validations so far.
+    #[serde(default)]
+    history: ValidationHistory,
+}
+
+/// Named denoiser tensors (variable names without a prefix), sorted by name.
+type NamedTensors = Vec<(String, Tensor)>;
+
+/// The held-out split a run validates on, with what its loss needs precomputed.
+struct ValidationState<'a> {
+    set: &'a TrainingSet,
+    /// K nearest *training* motions of each validation motion, `[N_val * K]`.
+    neighbours: Vec<u32>,
+    /// `Enc^M` of every validation motion (methods with a VAE, denoiser phase).
+    latents: Option<Tensor>,
 }
 
 /// A training run in progress.
@@ -93,6 +116,11 @@ pub struct Trainer<'a> {
     step: u64,
     losses: Vec<f32>,
     device: Device,
+    ema: Option<NamedTensors>,
+    ema_updates: u64,
+    validation: Option<ValidationState<'a>>,
+    history: ValidationHistory,
+    best: Option<NamedTensors>,
 }
 
 impl std::fmt::Debug for Trainer<'_> {
@@ -151,6 +179,11 @@ impl<'a> Trainer<'a> {
             step: 0,
             losses: Vec::new(),
             device,
+            ema: None,
+            ema_updates: 0,
+            validation: None,
+            history: ValidationHistory::default(),
+            best: None,
         };
         trainer.enter_phase(phase)?;
         Ok(trainer)
@@ -205,6 +238,16 @@ impl<'a> Trainer<'a> {
         if meta.adam_phase == phase {
             trainer.adam.load_state(meta.adam_steps, &tensors, checkpoint)?;
         }
+        if let Some(ema) = &mut trainer.ema {
+            restore_named(ema, &tensors, "ema", checkpoint)?;
+            trainer.ema_updates = meta.ema_updates;
+        }
+        if meta.history.best().is_some() {
+            let mut best = trainer.denoiser_tensors()?;
+            restore_named(&mut best, &tensors, "best", checkpoint)?;
+            trainer.best = Some(best);
+        }
+        trainer.history = meta.history;
         Ok(trainer)
     }
 
@@ -227,6 +270,61 @@ impl<'a> Trainer<'a> {
         &self.losses
     }
 
+    /// Validates on `validation` every `validate_every` denoiser steps (and at the end of
+    /// the run): see [`crate::validation`]. The set must have the training set's image size
+    /// and horizon; a resumed run must be given the split it validated on before.
+    pub fn with_validation(mut self, validation: &'a TrainingSet) -> Result<Self> {
+        if validation.image_size() != self.set.image_size()
+            || validation.horizon() != self.set.horizon()
+        {
+            return Err(PlannerError::InvalidData(format!(
+                "the validation set's {}x{} images and {} poses differ from the training set's \
+                 {}x{} and {}",
+                validation.image_size()[0],
+                validation.image_size()[1],
+                validation.horizon(),
+                self.set.image_size()[0],
+                self.set.image_size()[1],
+                self.set.horizon()
+            )));
+        }
+        let fingerprint = validation.fingerprint();
+        if !self.history.records.is_empty() && self.history.fingerprint != fingerprint {
+            return Err(PlannerError::InvalidData(format!(
+                "the run validated on data with fingerprint {}, this validation set's is {}",
+                self.history.fingerprint, fingerprint
+            )));
+        }
+        let training = self.set.motion_features()?;
+        let dim = self.set.horizon() * FEATURES_PER_POSE;
+        let index = ExactIndex::from_vectors(&training, dim, Metric::L2)?;
+        let queries = validation.motion_features()?;
+        let k = self.k.min(self.set.len());
+        let neighbours = index
+            .search_batch(&queries, k)?
+            .into_iter()
+            .flat_map(|found| found.into_iter().map(|n| n.index as u32))
+            .collect();
+        self.history.episodes = validation.len();
+        self.history.fingerprint = fingerprint;
+        self.history.criterion = SELECTION_CRITERION.into();
+        // In the denoiser phase already (READ-O from the start, or a resumed run), the
+        // validation latents are needed now; otherwise entering that phase computes them.
+        let latents = if self.adam_phase == Phase::Denoiser && self.model.config.method.uses_vae()
+        {
+            Some(encode_set(&self.model.weights, validation, &self.device)?)
+        } else {
+            None
+        };
+        self.validation = Some(ValidationState { set: validation, neighbours, latents });
+        Ok(self)
+    }
+
+    /// The validations so far (and, after [`Trainer::finish`], the choice).
+    pub fn validation_history(&self) -> &ValidationHistory {
+        &self.history
+    }
+
     /// The phase that step `step` belongs to.
     pub fn phase_of(&self, step: u64) -> Phase {
         if step < self.vae_steps() { Phase::Vae } else { Phase::Denoiser }
@@ -244,24 +342,154 @@ impl<'a> Trainer<'a> {
         }
         self.adam = Adam::new(self.model.weights.varmap(phase)?)?;
         self.adam_phase = phase;
+        if phase == Phase::Denoiser && self.model.train.ema_decay.is_some() && self.ema.is_none() {
+            let copies = self
+                .denoiser_tensors()?
+                .into_iter()
+                .map(|(k, t)| Ok((k, t.detach().copy()?)))
+                .collect::<Result<Vec<_>>>()?;
+            self.ema = Some(copies);
+        }
+        if phase == Phase::Denoiser
+            && self.model.config.method.uses_vae()
+            && let Some(v) = &mut self.validation
+        {
+            v.latents = Some(encode_set(&self.model.weights, v.set, &self.device)?);
+        }
         Ok(())
+    }
+
+    /// The denoiser's variables as named tensors (sharing storage with the variables).
+    fn denoiser_tensors(&self) -> Result<NamedTensors> {
+        let varmap = self.model.weights.varmap(Phase::Denoiser)?;
+        let data = varmap
+            .data()
+            .lock()
+            .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+        let mut out: NamedTensors =
+            data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect();
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        Ok(out)
+    }
+
+    /// Folds the current denoiser weights into the average.
+    fn update_ema(&mut self) -> Result<()> {
+        let Some(decay) = self.model.train.ema_decay else { return Ok(()) };
+        let current = self.denoiser_tensors()?;
+        let Some(ema) = &mut self.ema else { return Ok(()) };
+        let n = self.ema_updates as f64;
+        let d = decay.min((1.0 + n) / (10.0 + n));
+        for ((_, avg), (_, now)) in ema.iter_mut().zip(&current) {
+            // Detached: the average must not join the autograd graph of the variables, or
+            // every update would keep the previous ones alive.
+            *avg = ((&*avg * d)? + (now.detach() * (1.0 - d))?)?.detach();
+        }
+        self.ema_updates += 1;
+        Ok(())
+    }
+
+    /// The denoiser weights the model plans with now: the average if the run keeps one.
+    fn planning_tensors(&self) -> Result<NamedTensors> {
+        match &self.ema {
+            Some(ema) => Ok(ema.clone()),
+            None => self.denoiser_tensors(),
+        }
+    }
+
+    /// An independent copy of the model with `denoiser` as its denoiser weights.
+    fn snapshot(&self, denoiser: &[(String, Tensor)]) -> Result<Model> {
+        let m = &self.model;
+        let mut weights = Weights::initial(m.config.method, &m.networks, &self.device, 0)?;
+        let mut tensors: HashMap<String, Tensor> = m.weights.named_tensors()?.into_iter().collect();
+        for (k, t) in denoiser {
+            tensors.insert(format!("net.{k}"), t.clone());
+        }
+        weights.load_from(&tensors, Path::new("<training snapshot>"))?;
+        Ok(Model {
+            config: m.config.clone(),
+            train: m.train,
+            networks: m.networks.clone(),
+            fingerprint: m.fingerprint.clone(),
+            weights,
+        })
+    }
+
+    /// The model as the last step left it (the weight average if the run keeps one): the
+    /// "last" model beside a best-validation choice.
+    pub fn last_model(&self) -> Result<Model> {
+        self.snapshot(&self.planning_tensors()?)
+    }
+
+    /// Measures the planning weights on the validation split and records the result.
+    fn validate_now(&mut self) -> Result<()> {
+        let Some(v) = &self.validation else {
+            return Err(PlannerError::InvalidData(
+                "validate_every is set but the run has no validation set".into(),
+            ));
+        };
+        let denoiser_step = self.step - self.vae_steps();
+        if self.history.records.last().is_some_and(|r| r.step == denoiser_step) {
+            return Ok(());
+        }
+        let planning = self.planning_tensors()?;
+        let model = self.snapshot(&planning)?;
+        let loss = self.validation_loss(&model, v)?;
+        let (plans, retrievals) = plan_distances(model, self.set, v.set)?;
+        let (plan_distance, plan_distance_median) = mean_and_median(&plans);
+        let (retrieval_distance, retrieval_distance_median) = mean_and_median(&retrievals);
+        let record = ValidationRecord {
+            step: denoiser_step,
+            loss,
+            plan_distance,
+            plan_distance_median,
+            retrieval_distance,
+            retrieval_distance_median,
+        };
+        tracing::info!(?record, "validation");
+        let improved = self.history.best().is_none_or(|b| record.plan_distance < b.plan_distance);
+        self.history.records.push(record);
+        if improved && self.model.train.selection == Selection::BestValidation {
+            let copies = planning
+                .into_iter()
+                .map(|(k, t)| Ok((k, t.detach().copy()?)))
+                .collect::<Result<Vec<_>>>()?;
+            self.best = Some(copies);
+        }
+        Ok(())
+    }
+
+    /// The denoiser loss of `model` over the whole validation split, each batch from a
+    /// fixed stream, so successive validations see the same times and noise.
+    fn validation_loss(&self, model: &Model, v: &ValidationState<'_>) -> Result<f32> {
+        let k = v.neighbours.len() / v.set.len().max(1);
+        let indices: Vec<usize> = (0..v.set.len()).collect();
+        let (mut total, mut count) = (0.0f64, 0usize);
+        for (b, chunk) in indices.chunks(self.model.train.batch_size).enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
+            rng.set_stream((u64::MAX / 2).wrapping_add(b as u64));
+            let partners: Vec<usize> = chunk
+                .iter()
+                .map(|&i| v.neighbours[i * k + rng.random_range(0..k)] as usize)
+                .collect();
+            let t: Vec<f32> =
+                chunk.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
+            let pairs = Pairs {
+                images: v.set,
+                clean: v.set,
+                clean_latents: v.latents.as_ref(),
+                retrieved: self.set,
+                retrieved_latents: self.latents.as_ref(),
+            };
+            let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, &t, &mut rng)?;
+            total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
+            count += chunk.len();
+        }
+        Ok((total / count.max(1) as f64) as f32)
     }
 
     /// `Enc^M` of every training motion, `[N, d]`.
     fn encode_all(&self) -> Result<Tensor> {
-        let vae = self
-            .model
-            .weights
-            .vae()
-            .ok_or_else(|| PlannerError::InvalidData("the method has no VAE".into()))?;
-        let indices: Vec<usize> = (0..self.set.len()).collect();
-        let chunks = indices
-            .chunks(LATENT_CHUNK)
-            .map(|c| {
-                Ok(vae.encode(&self.set.motions_tensor(c, &self.device)?)?.detach().contiguous()?)
-            })
-            .collect::<Result<Vec<_>>>()?;
-        Ok(Tensor::cat(&chunks, 0)?)
+        encode_set(&self.model.weights, self.set, &self.device)
     }
 
     /// Runs steps until `until` (or the end of the run), writing a checkpoint to
@@ -286,6 +514,14 @@ impl<'a> Trainer<'a> {
             if phase != self.adam_phase {
                 self.enter_phase(phase)?;
             }
+            if phase == Phase::Denoiser && self.model.train.validate_every > 0 {
+                // Checked here, not at construction: a run may be built, then given its set.
+                if self.validation.is_none() {
+                    return Err(PlannerError::InvalidData(
+                        "validate_every is set but the run has no validation set".into(),
+                    ));
+                }
+            }
             let loss = match phase {
                 Phase::Vae => self.vae_step()?,
                 Phase::Denoiser => self.denoiser_step()?,
@@ -295,6 +531,16 @@ impl<'a> Trainer<'a> {
             }
             self.losses.push(loss);
             self.step += 1;
+            if phase == Phase::Denoiser {
+                self.update_ema()?;
+                let every = self.model.train.validate_every;
+                let denoiser_step = self.step - self.vae_steps();
+                if every > 0
+                    && (denoiser_step.is_multiple_of(every) || self.step == self.total_steps())
+                {
+                    self.validate_now()?;
+                }
+            }
             bar.set_prefix(phase.name());
             bar.set_message(format!("{loss:.5}"));
             bar.inc(1);
@@ -331,11 +577,11 @@ impl<'a> Trainer<'a> {
     }
 
     fn learning_rate(&self) -> f64 {
-        let phase_step = match self.phase_of(self.step) {
-            Phase::Vae => self.step,
-            Phase::Denoiser => self.step - self.vae_steps(),
+        let (phase_step, phase_total) = match self.phase_of(self.step) {
+            Phase::Vae => (self.step, self.vae_steps()),
+            Phase::Denoiser => (self.step - self.vae_steps(), self.model.train.steps),
         };
-        self.model.train.schedule.rate(self.model.train.learning_rate, phase_step)
+        self.model.train.schedule.rate(self.model.train.learning_rate, phase_step, phase_total)
     }
 
     fn vae_step(&mut self) -> Result<f32> {
@@ -395,29 +641,56 @@ impl<'a> Trainer<'a> {
             .map(|&i| self.neighbours[i * self.k + rng.random_range(0..self.k)] as usize)
             .collect();
         let t: Vec<f32> = indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
+        let pairs = Pairs {
+            images: self.set,
+            clean: self.set,
+            clean_latents: latents,
+            retrieved: self.set,
+            retrieved_latents: latents,
+        };
+        self.loss_on(&self.model.weights, &pairs, &indices, &partners, &t, rng)
+    }
+
+    /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
+    /// motion `partners[i]` of `pairs.retrieved`, at times `t`; the noise comes from `rng`.
+    fn loss_on(
+        &self,
+        weights: &Weights,
+        pairs: &Pairs<'_>,
+        indices: &[usize],
+        partners: &[usize],
+        t: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Tensor> {
         let b = indices.len();
         let dev = &self.device;
-        let t_tensor = Tensor::new(t.as_slice(), dev)?;
-        let images = self.set.images_tensor(&indices, dev)?;
-        let loss = match &self.model.weights {
+        let t_tensor = Tensor::new(t, dev)?;
+        let images = pairs.images.images_tensor(indices, dev)?;
+        let latent_pair = || -> Result<(Tensor, Tensor)> {
+            Ok((
+                select_rows(pairs.clean_latents, indices, dev)?,
+                select_rows(pairs.retrieved_latents, partners, dev)?,
+            ))
+        };
+        let loss = match weights {
             Weights::Read { vae, reverse } => {
-                let (z0, zr) = latent_pair(latents, &indices, &partners, dev)?;
+                let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, &t, &noise)?.detach();
-                let clean = self.set.motions_tensor(&indices, dev)?;
+                let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
+                let clean = pairs.clean.motions_tensor(indices, dev)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
             Weights::ReadO { reverse } => {
-                let clean = self.set.motions_tensor(&indices, dev)?;
-                let retrieved = self.set.motions_tensor(&partners, dev)?;
+                let clean = pairs.clean.motions_tensor(indices, dev)?;
+                let retrieved = pairs.retrieved.motions_tensor(partners, dev)?;
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
-                let noisy = marginal(&self.sde, &clean, &retrieved, &t, &noise)?;
+                let noisy = marginal(&self.sde, &clean, &retrieved, t, &noise)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
             Weights::ReadL { latent, .. } => {
-                let (z0, zr) = latent_pair(latents, &indices, &partners, dev)?;
+                let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let noisy = marginal(&self.sde, &z0, &zr, &t, &noise)?;
+                let noisy = marginal(&self.sde, &z0, &zr, t, &noise)?;
                 let predicted = latent.network.forward(&images, &noisy, &t_tensor)?;
                 (predicted - &z0)?.sqr()?.mean_all()?
             }
@@ -439,37 +712,123 @@ impl<'a> Trainer<'a> {
             train: self.model.train,
             networks: self.model.networks.clone(),
             fingerprint: self.model.fingerprint.clone(),
+            ema_updates: self.ema_updates,
+            history: self.history.clone(),
         };
         let mut tensors = self.model.weights.named_tensors()?;
         tensors.extend(adam_state);
+        for (prefix, named) in [("ema", &self.ema), ("best", &self.best)] {
+            if let Some(named) = named {
+                tensors.extend(named.iter().map(|(k, t)| (format!("{prefix}.{k}"), t.clone())));
+            }
+        }
         tensors.push(("history.loss".into(), Tensor::new(self.losses.as_slice(), &self.device)?));
         let json = serde_json::to_string(&meta)
             .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
         write_safetensors(path, &tensors, Some(HashMap::from([(META_KEY.to_string(), json)])))
     }
 
-    /// The trained model; fails unless every step has run.
+    /// The trained model; fails unless every step has run. Its denoiser weights are the
+    /// ones [`TrainConfig::selection`] picks: the best validation's, or the last step's
+    /// (the weight average when the run keeps one). The choice is recorded in
+    /// [`Trainer::validation_history`] (read it from the returned pair).
     pub fn finish(self) -> Result<Model> {
+        Ok(self.finish_with_history()?.0)
+    }
+
+    /// [`Trainer::finish`], also returning the validations and the recorded choice.
+    pub fn finish_with_history(mut self) -> Result<(Model, ValidationHistory)> {
         if self.step < self.total_steps() {
             return Err(PlannerError::Unfinished { step: self.step, total: self.total_steps() });
         }
-        Ok(self.model)
+        let last_step = self.model.train.steps;
+        let averaged = if self.ema.is_some() { " (weight average)" } else { "" };
+        let (chosen, tensors) = match (&self.best, self.history.best()) {
+            (Some(best), Some(record)) if self.model.train.selection == Selection::BestValidation => (
+                ChosenWeights {
+                    selection: Selection::BestValidation,
+                    step: record.step,
+                    reason: format!(
+                        "step {} of {last_step}{averaged} had the lowest mean validation plan \
+                         distance, {:.4} (last: {:.4})",
+                        record.step,
+                        record.plan_distance,
+                        self.history.records.last().map_or(f64::NAN, |r| r.plan_distance)
+                    ),
+                },
+                best.clone(),
+            ),
+            _ => (
+                ChosenWeights {
+                    selection: Selection::Last,
+                    step: last_step,
+                    reason: format!("the last step's weights{averaged}"),
+                },
+                self.planning_tensors()?,
+            ),
+        };
+        let by_name: HashMap<&str, &Tensor> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
+        {
+            let varmap = self.model.weights.varmap(Phase::Denoiser)?;
+            let data = varmap
+                .data()
+                .lock()
+                .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+            for (name, var) in data.iter() {
+                let value = by_name.get(name.as_str()).ok_or_else(|| {
+                    PlannerError::InvalidData(format!("no chosen weights for `{name}`"))
+                })?;
+                // A copy: the chosen tensors may share storage with the variable itself.
+                var.set(&value.detach().copy()?)?;
+            }
+        }
+        self.history.chosen = Some(chosen);
+        Ok((self.model, self.history))
     }
 }
 
-fn latent_pair(
-    latents: Option<&Tensor>,
-    indices: &[usize],
-    partners: &[usize],
-    device: &Device,
-) -> Result<(Tensor, Tensor)> {
+/// Where the two sides of a training pair come from: the clean episode (image, motion,
+/// latent) and the retrieved motion it is paired with.
+struct Pairs<'s> {
+    images: &'s TrainingSet,
+    clean: &'s TrainingSet,
+    clean_latents: Option<&'s Tensor>,
+    retrieved: &'s TrainingSet,
+    retrieved_latents: Option<&'s Tensor>,
+}
+
+fn select_rows(latents: Option<&Tensor>, ids: &[usize], device: &Device) -> Result<Tensor> {
     let latents =
         latents.ok_or_else(|| PlannerError::InvalidData("latents not computed".into()))?;
-    let select = |ids: &[usize]| -> Result<Tensor> {
-        let ids: Vec<u32> = ids.iter().map(|&i| i as u32).collect();
-        Ok(latents.index_select(&Tensor::new(ids.as_slice(), device)?, 0)?)
-    };
-    Ok((select(indices)?, select(partners)?))
+    let ids: Vec<u32> = ids.iter().map(|&i| i as u32).collect();
+    Ok(latents.index_select(&Tensor::new(ids.as_slice(), device)?, 0)?)
+}
+
+/// `Enc^M` of every motion of `set`, `[N, d]`, in fixed-size chunks.
+fn encode_set(weights: &Weights, set: &TrainingSet, device: &Device) -> Result<Tensor> {
+    let vae =
+        weights.vae().ok_or_else(|| PlannerError::InvalidData("the method has no VAE".into()))?;
+    let indices: Vec<usize> = (0..set.len()).collect();
+    let chunks = indices
+        .chunks(LATENT_CHUNK)
+        .map(|c| Ok(vae.encode(&set.motions_tensor(c, device)?)?.detach().contiguous()?))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Tensor::cat(&chunks, 0)?)
+}
+
+/// Overwrites each named tensor with the checkpoint's `<prefix>.<name>`.
+fn restore_named(
+    named: &mut NamedTensors,
+    tensors: &HashMap<String, Tensor>,
+    prefix: &str,
+    path: &Path,
+) -> Result<()> {
+    for (name, value) in named.iter_mut() {
+        let key = format!("{prefix}.{name}");
+        let stored = crate::model::stored_tensor(tensors, key, value.dims(), path, "missing tensor")?;
+        *value = stored.copy()?;
+    }
+    Ok(())
 }
 
 /// READ's training loss: the sum over the pose keys (uv, z, rot, grip) of each key's MSE.

@@ -23,23 +23,29 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::MultiProgress;
 use read_dataset::{Dataset, Split};
-use read_planner::Method;
+use read_planner::{Method, Recipe, ValidationHistory};
 use read_sim::Task;
 
-use crate::datasets::TEST_SEED;
+use crate::datasets::{TEST_SEED, VALIDATION_SEED};
 use experiments::{EvalSpec, Sweep, Table, Training, requirements};
 use report::{EvalReport, Provenance, Results};
 use runner::Job;
 pub(crate) use runner::write_atomic;
 
 /// Options of `cargo xtask ablate`.
+///
+/// Three profiles, each a training recipe (read_planner::Recipe) and a data size; flags given
+/// explicitly override them. Without a profile flag the default (standard) profile runs.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// The 30-minute profile: RT, PB, RW; 200 train / 50 test episodes; a short schedule
-    /// (600 VAE + 1200 reverse-network steps at batch 8, learning rate 1e-3); Table 3 sweeps
-    /// N only. Flags given explicitly override it.
-    #[arg(long)]
+    /// The 30-minute profile: RT, PB, RW; 200 train / 50 validation / 50 test episodes; the
+    /// quick recipe; Table 3 sweeps N only.
+    #[arg(long, conflicts_with = "full")]
     quick: bool,
+    /// The long profile for more compute: all tasks, 1000 train / 100 validation / 100 test
+    /// episodes, the full recipe (about 40 minutes per model on one core).
+    #[arg(long)]
+    full: bool,
     /// Comma-separated task codes [default: RT,PB,RW with --quick, else all six].
     #[arg(long)]
     tasks: Option<String>,
@@ -59,26 +65,33 @@ pub struct Args {
     /// Test episodes per task [default: 50 with --quick, else 100].
     #[arg(long)]
     test: Option<usize>,
+    /// Validation episodes per task, for model selection [default: 50 with --quick, else 100].
+    #[arg(long)]
+    validation: Option<usize>,
     /// Image resolution of the datasets (the small preset takes 64).
     #[arg(long, default_value_t = 64)]
     resolution: u32,
     /// Network preset (tiny, small, paper).
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Reverse-network training steps [default: quick 1200, else 5000 (the small preset's)].
+    /// Reverse-network training steps [default: the profile's recipe's].
     #[arg(long)]
     steps: Option<u64>,
-    /// Motion-VAE pretraining steps [default: quick 600, else 2000 (the small preset's)].
+    /// Motion-VAE pretraining steps [default: the recipe's].
     #[arg(long)]
     vae_steps: Option<u64>,
-    /// Episodes per training step [default: quick 8, else 16 (the small preset's)].
+    /// Episodes per training step [default: the recipe's].
     #[arg(long)]
     batch_size: Option<usize>,
-    /// Adam's base learning rate [default: quick 1e-3, else 1e-4 (the paper's)]. A short
-    /// schedule barely moves the weights at 1e-4: with 600 steps, READ's success on RW rose
+    /// Adam's base learning rate [default: the recipe's, 1e-3]. A short schedule barely
+    /// moves the weights at the paper's 1e-4: with 600 steps, READ's success on RW rose
     /// from 3/50 to 37/50 at 1e-3.
     #[arg(long)]
     learning_rate: Option<f64>,
+    /// Extra `read-cli train` flags for every training (e.g. "--ema 0.99 --lr-schedule
+    /// step"), for recipe experiments; recorded in the tables' provenance.
+    #[arg(long, allow_hyphen_values = true)]
+    train_flags: Option<String>,
     /// Seed of every training run.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -108,13 +121,16 @@ struct Settings {
     tables: BTreeSet<Table>,
     sweeps: BTreeSet<Sweep>,
     train: usize,
+    validation: usize,
     test: usize,
     resolution: u32,
     preset: String,
+    recipe: Recipe,
     steps: u64,
     vae_steps: u64,
     batch_size: usize,
     learning_rate: f64,
+    extra_train_flags: Vec<String>,
     seed: u64,
     jobs: usize,
     overlays: usize,
@@ -141,7 +157,14 @@ fn list<T: std::str::FromStr<Err = E>, E: Into<anyhow::Error>>(
 impl Settings {
     fn resolve(args: &Args) -> anyhow::Result<Settings> {
         let quick = args.quick;
-        let profile = if quick { "quick" } else { "full" };
+        let (profile, recipe) = if quick {
+            ("quick", Recipe::Quick)
+        } else if args.full {
+            ("full", Recipe::Full)
+        } else {
+            ("standard", Recipe::Standard)
+        };
+        let schedule = recipe.train_config();
         let tasks = list::<Task, _>(
             args.tasks.as_deref().unwrap_or(if quick { "RT,PB,RW" } else { "RT,PB,PC,PR,RW,OD" }),
             "tasks",
@@ -174,13 +197,20 @@ impl Settings {
             tables,
             sweeps,
             train: args.train.unwrap_or(if quick { 200 } else { 1000 }),
+            validation: args.validation.unwrap_or(if quick { 50 } else { 100 }),
             test: args.test.unwrap_or(if quick { 50 } else { 100 }),
             resolution: args.resolution,
             preset: args.preset.clone(),
-            steps: args.steps.unwrap_or(if quick { 1200 } else { 5000 }),
-            vae_steps: args.vae_steps.unwrap_or(if quick { 600 } else { 2000 }),
-            batch_size: args.batch_size.unwrap_or(if quick { 8 } else { 16 }),
-            learning_rate: args.learning_rate.unwrap_or(if quick { 1e-3 } else { 1e-4 }),
+            recipe,
+            steps: args.steps.unwrap_or(schedule.steps),
+            vae_steps: args.vae_steps.unwrap_or(schedule.vae_steps),
+            batch_size: args.batch_size.unwrap_or(schedule.batch_size),
+            learning_rate: args.learning_rate.unwrap_or(schedule.learning_rate),
+            extra_train_flags: args
+                .train_flags
+                .as_deref()
+                .map(|f| f.split_whitespace().map(String::from).collect())
+                .unwrap_or_default(),
             seed: args.seed,
             jobs,
             overlays: args.overlays,
@@ -192,6 +222,9 @@ impl Settings {
         }
         if settings.test == 0 {
             bail!("--test must be at least 1");
+        }
+        if settings.validation == 0 {
+            bail!("--validation must be at least 1: models are chosen on the validation split");
         }
         Ok(settings)
     }
@@ -297,9 +330,11 @@ pub(crate) fn build_read_cli(dry_run: bool) -> anyhow::Result<PathBuf> {
 /// Builds each task's train and test datasets unless a matching one is there.
 fn datasets(s: &Settings) -> anyhow::Result<()> {
     for &task in &s.tasks {
-        for (split, count, first_seed) in
-            [(Split::Train, s.train, 0), (Split::Test, s.test, TEST_SEED)]
-        {
+        for (split, count, first_seed) in [
+            (Split::Train, s.train, 0),
+            (Split::Validation, s.validation, VALIDATION_SEED),
+            (Split::Test, s.test, TEST_SEED),
+        ] {
             let dir = s.data_dir(task, split);
             if dataset_matches(&dir, count, first_seed, s.resolution) {
                 continue;
@@ -350,6 +385,10 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 s.data_dir(task, Split::Train).display().to_string(),
                 "--preset".into(),
                 s.preset.clone(),
+                "--recipe".into(),
+                s.recipe.name().into(),
+                "--validation".into(),
+                s.data_dir(task, Split::Validation).display().to_string(),
                 "--out".into(),
                 out.display().to_string(),
                 "--steps".into(),
@@ -364,6 +403,7 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 s.seed.to_string(),
             ];
             args.extend(training.variant.train_flags());
+            args.extend(s.extra_train_flags.iter().cloned());
             args.push("--quiet".into());
             model_job.insert((task, training.slug()), jobs.len());
             let log = format!("train-{}", training.slug());
@@ -454,16 +494,29 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
             format!("tasks: {}; methods: {}", codes.join(", "), methods.join(", ")),
             format!(
                 "data: read-sim expert demonstrations at {r}x{r}, {} training episodes per task \
-                 (seeds from 0) and {} test episodes (seeds from {TEST_SEED}; seeds whose expert \
-                 fails are skipped)",
+                 (seeds from 0), {} validation episodes (seeds from {VALIDATION_SEED}) and {} test \
+                 episodes (seeds from {TEST_SEED}; seeds whose expert fails are skipped)",
                 s.train,
+                s.validation,
                 s.test,
                 r = s.resolution
             ),
             format!(
-                "training: preset {}, {} motion-VAE steps (READ, READ-L) then {} reverse-network \
-                 steps at batch {}, learning rate {}, training seed {}; inference noise seed 0",
-                s.preset, s.vae_steps, s.steps, s.batch_size, s.learning_rate, s.seed
+                "training: preset {}, recipe {} ({} motion-VAE steps for READ and READ-L, then {} \
+                 reverse-network steps at batch {}, learning rate {}{}), weights chosen on the \
+                 validation split; training seed {}; inference noise seed 0",
+                s.preset,
+                s.recipe,
+                s.vae_steps,
+                s.steps,
+                s.batch_size,
+                s.learning_rate,
+                if s.extra_train_flags.is_empty() {
+                    String::new()
+                } else {
+                    format!(", extra flags `{}`", s.extra_train_flags.join(" "))
+                },
+                s.seed
             ),
             format!(
                 "run: {minutes:.1} min wall time on {cpus} CPU(s) with {} worker process(es) of \
@@ -474,6 +527,46 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
     }
 }
 
+/// READ's validation curves (mean plan distance against step, one series per task) as a
+/// PNG and a CSV, from the `validation.json` of each task's default READ model.
+fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
+    let training = Training { method: Method::Read, variant: experiments::Variant::Default };
+    let mut curves = Vec::new();
+    let mut csv = String::from("task,step,loss,plan_distance,retrieval_distance,chosen\n");
+    for &task in &s.tasks {
+        let path = s.model_dir(task, training).join("validation.json");
+        let Ok(bytes) = std::fs::read(&path) else { continue };
+        let history: ValidationHistory = serde_json::from_slice(&bytes)
+            .with_context(|| format!("{} is not a validation history", path.display()))?;
+        let chosen = history.chosen.as_ref().map(|c| c.step);
+        for r in &history.records {
+            csv += &format!(
+                "{},{},{},{},{},{}\n",
+                task.code(),
+                r.step,
+                r.loss,
+                r.plan_distance,
+                r.retrieval_distance,
+                chosen == Some(r.step)
+            );
+        }
+        curves.push((
+            task.code().to_string(),
+            history.records.iter().map(|r| (r.step, r.plan_distance)).collect(),
+        ));
+    }
+    if curves.is_empty() {
+        return Ok(());
+    }
+    let img = plot::metric_against_step(
+        "READ: VALIDATION PLAN DISTANCE",
+        "MEAN MOTION DISTANCE TO THE EXPERT (VALIDATION SPLIT)",
+        &curves,
+    );
+    plot::save(&img, &s.out.join("validation.png"))?;
+    runner::write_atomic(&s.out.join("validation.csv"), csv.as_bytes())
+}
+
 /// The tables, CSVs, the plot and the overlays, each written atomically.
 fn write_results(s: &Settings, results: &Results, provenance: &Provenance) -> anyhow::Result<()> {
     let (md, csvs) = report::render(results, &s.tables, &s.methods, &s.sweeps, provenance);
@@ -481,6 +574,7 @@ fn write_results(s: &Settings, results: &Results, provenance: &Provenance) -> an
     for (name, csv) in csvs {
         runner::write_atomic(&s.out.join(name), csv.as_bytes())?;
     }
+    write_validation_curves(s)?;
     let series = report::success_against_n(results);
     if series.iter().any(|(_, points)| points.len() >= 2) {
         let img = plot::success_against_n("READ: SUCCESS AGAINST N", &series);

@@ -192,6 +192,58 @@ pub fn success_against_n(title: &str, series: &[(String, Vec<(usize, f64)>)]) ->
     img
 }
 
+/// Draws a validation metric (e.g. the mean plan distance, lower is better) against the
+/// training step for each `(name, points)` series, on linear axes from 0 to the largest
+/// step and from 0 to the largest value (rounded up).
+pub fn metric_against_step(
+    title: &str,
+    metric: &str,
+    series: &[(String, Vec<(u64, f64)>)],
+) -> RgbImage {
+    let mut img = RgbImage::from_pixel(WIDTH, HEIGHT, WHITE);
+    let points = || series.iter().flat_map(|(_, p)| p.iter().copied());
+    let max_step = points().map(|(s, _)| s).max().unwrap_or(1).max(1);
+    let top = points().map(|(_, v)| v).fold(0.0, f64::max);
+    // Round the axis up to a multiple of a power of ten's half.
+    let unit = 10f64.powf(top.max(1e-9).log10().floor()) / 2.0;
+    let y_max = ((top / unit).ceil() * unit).max(unit);
+    let x_of = |step: u64| LEFT + ((step as f64 / max_step as f64) * f64::from(RIGHT - LEFT)) as i32;
+    let y_of = |v: f64| BOTTOM - ((v.clamp(0.0, y_max) / y_max) * f64::from(BOTTOM - TOP)) as i32;
+    text(&mut img, LEFT, 15, title, 2, BLACK);
+    for tick in 0..=5 {
+        let v = y_max * f64::from(tick) / 5.0;
+        let y = y_of(v);
+        line(&mut img, (LEFT, y), (RIGHT, y), 1, GRID);
+        let label = format!("{v:.2}");
+        text(&mut img, LEFT - 10 - text_width(&label, 1), y - 3, &label, 1, BLACK);
+    }
+    line(&mut img, (LEFT, TOP), (LEFT, BOTTOM), 2, BLACK);
+    line(&mut img, (LEFT, BOTTOM), (RIGHT, BOTTOM), 2, BLACK);
+    text(&mut img, 8, TOP - 22, metric, 1, BLACK);
+    for tick in 0..=4u64 {
+        let step = max_step * tick / 4;
+        let label = step.to_string();
+        line(&mut img, (x_of(step), BOTTOM), (x_of(step), BOTTOM + 6), 2, BLACK);
+        text(&mut img, x_of(step) - text_width(&label, 2) / 2, BOTTOM + 12, &label, 2, BLACK);
+    }
+    let axis = "REVERSE-NETWORK TRAINING STEP";
+    text(&mut img, (LEFT + RIGHT - text_width(axis, 1)) / 2, BOTTOM + 40, axis, 1, BLACK);
+    for (k, (name, points)) in series.iter().enumerate() {
+        let colour = PALETTE[k % PALETTE.len()];
+        let pixels: Vec<(i32, i32)> = points.iter().map(|&(s, v)| (x_of(s), y_of(v))).collect();
+        for pair in pixels.windows(2) {
+            line(&mut img, pair[0], pair[1], 2, colour);
+        }
+        for &p in &pixels {
+            square(&mut img, p, 3, colour);
+        }
+        let y = TOP + 10 + k as i32 * 24;
+        line(&mut img, (RIGHT + 25, y + 7), (RIGHT + 55, y + 7), 2, colour);
+        text(&mut img, RIGHT + 65, y, name, 2, colour);
+    }
+    img
+}
+
 /// Writes the plot to `path` atomically.
 pub fn save(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
@@ -238,6 +290,20 @@ mod tests {
             .filter(|(x, y, p)| **p == PALETTE[0] && (*y as i32) > BOTTOM && (*x as i32) < RIGHT)
             .count();
         assert_eq!(stray, 0);
+    }
+
+    #[test]
+    fn validation_curves_are_drawn_where_their_values_are() {
+        let series = vec![("RT".to_string(), vec![(0, 1.0), (100, 0.5), (200, 0.25)])];
+        let img = metric_against_step("VALIDATION", "PLAN DISTANCE", &series);
+        // y axis 0..1: the point (100, 0.5) sits half-way along and half-way up.
+        let (x, y) = (LEFT + (RIGHT - LEFT) / 2, BOTTOM - (BOTTOM - TOP) / 2);
+        assert_eq!(*img.get_pixel(x as u32, y as u32), PALETTE[0]);
+        // Nothing is drawn in the empty upper left corner of the axes.
+        assert_eq!(*img.get_pixel((LEFT + 20) as u32, (TOP + 5) as u32), WHITE);
+        for label in ["VALIDATION", "PLAN DISTANCE", "REVERSE-NETWORK TRAINING STEP", "0.20"] {
+            assert!(label.chars().all(|c| c == ' ' || glyph(c).is_some()), "{label}");
+        }
     }
 
     fn x_of_first(i: i32) -> i32 {

@@ -14,13 +14,19 @@ use read_dataset::{Dataset, DepthRange, Split};
 use read_motion::Camera;
 use read_nets::Preset;
 use read_planner::{
-    Method, ModelDir, PlannerConfig, Progress, RetrievalDatabase, ReverseSolver, TrainConfig,
-    Trainer, TrainingSet,
+    LrSchedule, Method, ModelDir, PlannerConfig, Progress, Recipe, RetrievalDatabase,
+    ReverseSolver, Selection, StepLr, TrainConfig, Trainer, TrainingSet, ValidationHistory, WarmupCosine,
 };
 use serde::{Deserialize, Serialize};
 
 /// Name of this command's file in a model directory.
 pub const TRAINING_DATA_FILE: &str = "training_data.json";
+/// The validation curve and the choice of weights, in a model directory trained with
+/// `--validation`.
+pub const VALIDATION_FILE: &str = "validation.json";
+/// The last step's model, inside a model directory whose weights were chosen by validation
+/// from an earlier step (a complete model directory of its own).
+pub const LAST_MODEL_DIR: &str = "last";
 
 /// What a model directory records about the data it was trained on, beyond read-planner's
 /// fingerprint: what `infer` needs to build an observation from a raw image and depth map.
@@ -119,6 +125,25 @@ impl From<SolverArg> for ReverseSolver {
     }
 }
 
+/// The learning-rate schedules, as clap values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScheduleArg {
+    /// The authors' StepLR(5000, 0.99).
+    Step,
+    /// Linear warm-up over --warmup-steps, then cosine decay to --final-lr-fraction.
+    Cosine,
+}
+
+/// Which weights become the model, as clap values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SelectArg {
+    /// The last step's weights.
+    Last,
+    /// The weights of the validation with the lowest mean plan distance to the validation
+    /// experts (needs --validation).
+    Best,
+}
+
 /// Train a planner: motion-VAE pretraining, then the reverse network (Alg. 2).
 ///
 /// Every hyper-parameter not given takes the preset's (or the paper's) value; the model's
@@ -133,9 +158,15 @@ pub struct Args {
     /// The training dataset directory (holding manifest.json).
     #[arg(long)]
     data: PathBuf,
-    /// Network sizes and training schedule.
+    /// Network sizes (and, without --recipe, the preset's training schedule).
     #[arg(long, value_enum, default_value = "small")]
     preset: PresetArg,
+    /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: quick
+    /// (600 VAE + 1200 reverse steps at batch 8), standard (1000 + 2400 at batch 16) or
+    /// full (2000 + 5000 at batch 16), each at learning rate 1e-3 with warm-up and cosine
+    /// decay and a weight average (read_planner::Recipe); flags given explicitly override it.
+    #[arg(long)]
+    recipe: Option<Recipe>,
     /// The model directory to write.
     #[arg(long)]
     out: PathBuf,
@@ -170,6 +201,31 @@ pub struct Args {
     /// Adam's base learning rate [default: 1e-4].
     #[arg(long)]
     learning_rate: Option<f64>,
+    /// Learning-rate schedule within each phase [default: step].
+    #[arg(long, value_enum)]
+    lr_schedule: Option<ScheduleArg>,
+    /// Warm-up steps of the cosine schedule [default: 5 % of each phase's steps].
+    #[arg(long)]
+    warmup_steps: Option<u64>,
+    /// The cosine schedule's final rate as a fraction of the base rate [default: 0.05].
+    #[arg(long)]
+    final_lr_fraction: Option<f64>,
+    /// Keep an exponential moving average of the reverse network's weights with this decay
+    /// (e.g. 0.999) and plan with it [default: no average, the paper's setting].
+    #[arg(long)]
+    ema: Option<f64>,
+    /// A held-out dataset (same task and camera, seeds disjoint from --data and from the
+    /// test split) to validate on during training, without the simulator.
+    #[arg(long)]
+    validation: Option<PathBuf>,
+    /// Reverse-network steps between validations [default: a tenth of --steps, with
+    /// --validation].
+    #[arg(long)]
+    validate_every: Option<u64>,
+    /// Which weights become the model [default: best with --validation, else last]; with
+    /// best, the last step's model is kept too, in OUT/last.
+    #[arg(long, value_enum)]
+    select: Option<SelectArg>,
     /// Seed of the initial weights and of every step's randomness.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -213,7 +269,19 @@ impl Args {
         if let Some(theta0) = self.theta0 {
             planner.sde.theta0 = theta0;
         }
-        let mut train = TrainConfig { seed: self.seed, ..TrainConfig::preset(preset) };
+        let base = match self.recipe {
+            Some(recipe) => {
+                let mut t = recipe.train_config();
+                if self.validation.is_none() {
+                    // A recipe validates only when it is given a validation set.
+                    t.validate_every = 0;
+                    t.selection = Selection::Last;
+                }
+                t
+            }
+            None => TrainConfig::preset(preset),
+        };
+        let mut train = TrainConfig { seed: self.seed, ..base };
         if let Some(steps) = self.steps {
             train.steps = steps;
         }
@@ -228,6 +296,33 @@ impl Args {
         }
         if let Some(every) = self.checkpoint_every {
             train.checkpoint_every = every;
+        }
+        let cosine = self.lr_schedule == Some(ScheduleArg::Cosine)
+            || (self.lr_schedule.is_none()
+                && (self.warmup_steps.is_some() || self.final_lr_fraction.is_some()));
+        if cosine {
+            train.schedule = LrSchedule::WarmupCosine(WarmupCosine {
+                warmup_steps: self.warmup_steps.unwrap_or(train.steps / 20),
+                final_fraction: self.final_lr_fraction.unwrap_or(0.05),
+            });
+        } else if self.lr_schedule == Some(ScheduleArg::Step) {
+            train.schedule = LrSchedule::Step(StepLr { step_size: 5_000, gamma: 0.99 });
+        }
+        if let Some(decay) = self.ema {
+            train.ema_decay = Some(decay);
+        }
+        if self.validation.is_some() {
+            train.validate_every = self
+                .validate_every
+                .unwrap_or(if train.validate_every > 0 { train.validate_every } else { (train.steps / 10).max(1) });
+            train.selection = Selection::BestValidation;
+        } else if let Some(every) = self.validate_every {
+            train.validate_every = every;
+        }
+        match self.select {
+            Some(SelectArg::Last) => train.selection = Selection::Last,
+            Some(SelectArg::Best) => train.selection = Selection::BestValidation,
+            None => {}
         }
         (planner, train)
     }
@@ -252,6 +347,7 @@ fn save_model(
     model: &read_planner::Model,
     database: &RetrievalDatabase,
     data: &TrainingData,
+    validation: Option<(&ValidationHistory, Option<(&read_planner::Model, &RetrievalDatabase)>)>,
 ) -> anyhow::Result<()> {
     let staging = sibling(out, &format!("staging-{}", std::process::id()));
     if staging.exists() {
@@ -263,6 +359,20 @@ fn save_model(
     let json = serde_json::to_vec_pretty(data).context("cannot serialise the training data")?;
     let path = staging.join(TRAINING_DATA_FILE);
     std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
+    if let Some((history, last)) = validation {
+        let json = serde_json::to_vec_pretty(history).context("cannot serialise the validations")?;
+        let path = staging.join(VALIDATION_FILE);
+        std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
+        if let Some((last, last_database)) = last {
+            let dir = staging.join(LAST_MODEL_DIR);
+            ModelDir::save(&dir, last, last_database)
+                .with_context(|| format!("cannot write the last model to {}", dir.display()))?;
+            let json = serde_json::to_vec_pretty(data).context("cannot serialise the training data")?;
+            let path = dir.join(TRAINING_DATA_FILE);
+            std::fs::write(&path, json)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+    }
     let old = sibling(out, &format!("old-{}", std::process::id()));
     if out.exists() {
         std::fs::rename(out, &old)
@@ -290,6 +400,38 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let set = TrainingSet::from_dataset(&dataset)
         .with_context(|| format!("cannot use {} for training", args.data.display()))?;
     let manifest = dataset.manifest();
+    if schedule.validate_every > 0 && args.validation.is_none() {
+        bail!("--validate-every and --select best need --validation DIR");
+    }
+    let validation = match &args.validation {
+        None => None,
+        Some(dir) => {
+            let held_out = Dataset::open(dir)
+                .with_context(|| format!("cannot open validation dataset {}", dir.display()))?;
+            if held_out.manifest().task != manifest.task {
+                bail!(
+                    "--validation {} is task `{}`, --data is `{}`",
+                    dir.display(),
+                    held_out.manifest().task,
+                    manifest.task
+                );
+            }
+            let train_seeds: std::collections::HashSet<u64> =
+                manifest.episodes.iter().map(|e| e.seed).collect();
+            if let Some(e) = held_out.manifest().episodes.iter().find(|e| train_seeds.contains(&e.seed))
+            {
+                bail!(
+                    "--validation {} shares seed {} with --data: a validation split must be held out",
+                    dir.display(),
+                    e.seed
+                );
+            }
+            Some(
+                TrainingSet::from_dataset(&held_out)
+                    .with_context(|| format!("cannot use {} for validation", dir.display()))?,
+            )
+        }
+    };
     eprintln!(
         "training {} ({} preset) on {} episodes of {} ({} split, {}x{}, {} poses)",
         config.method,
@@ -322,12 +464,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         Trainer::new(&set, &config, &schedule).context("cannot set up training")?
     };
+    if let Some(held_out) = &validation {
+        trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
+    }
     let progress = if args.quiet { Progress::Hidden } else { Progress::Bar };
     let (started, first_step) = (std::time::Instant::now(), trainer.step());
     trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
     let last_loss = trainer.losses().last().copied();
     let (seconds, steps) = (started.elapsed().as_secs_f64(), trainer.step() - first_step);
-    let model = trainer.finish().context("training did not finish")?;
+    let last = if validation.is_some() && schedule.selection == Selection::BestValidation {
+        Some(trainer.last_model().context("cannot copy the last model")?)
+    } else {
+        None
+    };
+    let (model, history) = trainer.finish_with_history().context("training did not finish")?;
+    if let Some(chosen) = &history.chosen
+        && validation.is_some()
+    {
+        eprintln!("chosen weights: {}", chosen.reason);
+    }
+    // The last model is kept beside the chosen one only when they differ.
+    let last = last.filter(|_| {
+        history.chosen.as_ref().is_some_and(|c| c.selection == Selection::BestValidation)
+            && history.chosen.as_ref().map(|c| c.step) != Some(schedule.steps)
+    });
 
     let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
         .context("cannot build the retrieval database")?;
@@ -339,7 +499,21 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         depth_range: dataset.depth_range(),
         camera: *dataset.camera(),
     };
-    save_model(&args.out, &model, &database, &data)?;
+    let last = match last {
+        Some(last) => {
+            let db = RetrievalDatabase::build(&last.weights, &set, &config.retrieval)
+                .context("cannot build the last model's retrieval database")?;
+            Some((last, db))
+        }
+        None => None,
+    };
+    save_model(
+        &args.out,
+        &model,
+        &database,
+        &data,
+        validation.as_ref().map(|_| (&history, last.as_ref().map(|(m, d)| (m, d)))),
+    )?;
     // The run is complete and saved: its checkpoint can no longer be resumed from.
     if checkpoint.exists() {
         std::fs::remove_file(&checkpoint)

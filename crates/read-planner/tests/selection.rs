@@ -1,0 +1,153 @@
+//! The recipe tools of training on the tiny preset: the weight average, validation on a
+//! held-out set, the choice of the best validation's weights, and their exact resume.
+
+use read_nets::Preset;
+use read_planner::{
+    LrSchedule, Method, PlannerConfig, Progress, Selection, TrainConfig, Trainer, TrainingSet,
+    WarmupCosine, synthetic,
+};
+
+fn sets() -> (TrainingSet, TrainingSet) {
+    // Different generator seeds: the validation scenes are not the training scenes.
+    (
+        synthetic::reaching_set(12, [16, 16], 8, 7).unwrap(),
+        synthetic::reaching_set(5, [16, 16], 8, 99).unwrap(),
+    )
+}
+
+fn schedule() -> TrainConfig {
+    TrainConfig {
+        vae_steps: 4,
+        steps: 8,
+        batch_size: 3,
+        learning_rate: 3e-3,
+        checkpoint_every: 3,
+        seed: 11,
+        schedule: LrSchedule::WarmupCosine(WarmupCosine { warmup_steps: 2, final_fraction: 0.1 }),
+        ema_decay: Some(0.9),
+        validate_every: 2,
+        selection: Selection::BestValidation,
+    }
+}
+
+fn bits(model: &read_planner::Model) -> Vec<(String, Vec<u32>)> {
+    model
+        .weights
+        .named_tensors()
+        .unwrap()
+        .into_iter()
+        .map(|(n, t)| {
+            let v = t.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+            (n, v.iter().map(|x| x.to_bits()).collect())
+        })
+        .collect()
+}
+
+#[test]
+fn validation_records_every_k_steps_and_the_model_is_the_best_ones_weights() {
+    let (set, val) = sets();
+    for method in [Method::Read, Method::ReadO] {
+        let config =
+            PlannerConfig { inference_steps: 2, ..PlannerConfig::new(method, Preset::Tiny) };
+        let mut t = Trainer::new(&set, &config, &schedule()).unwrap().with_validation(&val).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        let history = t.validation_history().clone();
+        let steps: Vec<u64> = history.records.iter().map(|r| r.step).collect();
+        assert_eq!(steps, [2, 4, 6, 8], "{method}");
+        assert_eq!(history.episodes, 5);
+        for r in &history.records {
+            assert!(r.loss.is_finite() && r.loss > 0.0, "{method}: {r:?}");
+            assert!(r.plan_distance > 0.0 && r.retrieval_distance > 0.0, "{method}: {r:?}");
+        }
+        let best = *history.best().unwrap();
+        let last = t.last_model().unwrap();
+        let (model, history) = t.finish_with_history().unwrap();
+        let chosen = history.chosen.clone().unwrap();
+        assert_eq!((chosen.selection, chosen.step), (Selection::BestValidation, best.step));
+        // The chosen model, validated again, measures what its record says.
+        let (plans, _) = read_planner::validation::plan_distances(model, &set, &val).unwrap();
+        let mean = plans.iter().sum::<f64>() / plans.len() as f64;
+        assert!((mean - best.plan_distance).abs() < 1e-6, "{method}: {mean} vs {best:?}");
+        let (plans, _) = read_planner::validation::plan_distances(last, &set, &val).unwrap();
+        let mean = plans.iter().sum::<f64>() / plans.len() as f64;
+        let recorded = history.records.last().unwrap().plan_distance;
+        assert!((mean - recorded).abs() < 1e-6, "{method}: last {mean} vs {recorded}");
+    }
+}
+
+#[test]
+fn the_weight_average_differs_from_the_last_weights_and_tracks_them() {
+    let (set, _) = sets();
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let plain = TrainConfig {
+        ema_decay: None,
+        validate_every: 0,
+        selection: Selection::Last,
+        ..schedule()
+    };
+    let averaged = TrainConfig { ema_decay: Some(0.9), ..plain };
+    let run = |c: &TrainConfig| {
+        let mut t = Trainer::new(&set, &config, c).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        let losses = t.losses().to_vec();
+        (losses, t.finish().unwrap())
+    };
+    let (plain_losses, plain_model) = run(&plain);
+    let (avg_losses, avg_model) = run(&averaged);
+    // The average does not change the optimisation, only which weights are handed out.
+    assert_eq!(plain_losses, avg_losses);
+    let (a, b) = (bits(&plain_model), bits(&avg_model));
+    assert_ne!(a, b, "the averaged weights must differ from the last step's");
+    // ...but stay close to them: an average of recent iterates, not of the initialisation.
+    for ((name, x), (_, y)) in a.iter().zip(&b) {
+        let (x, y): (Vec<f32>, Vec<f32>) = (
+            x.iter().map(|&u| f32::from_bits(u)).collect(),
+            y.iter().map(|&u| f32::from_bits(u)).collect(),
+        );
+        let diff = x.iter().zip(&y).map(|(p, q)| (p - q).abs()).fold(0.0, f32::max);
+        assert!(diff < 0.1, "{name}: average {diff} away from the last weights");
+    }
+}
+
+#[test]
+fn a_resumed_run_with_validation_and_an_average_ends_bit_identical() {
+    let (set, val) = sets();
+    let config = PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+    let schedule = schedule();
+    let (whole, whole_history) = {
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        t.finish_with_history().unwrap()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let checkpoint = dir.path().join("run.safetensors");
+    {
+        // Stops at step 10: VAE 4 + denoiser 6, after the third validation; the last
+        // checkpoint is at step 9.
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
+        t.run(10, Some(&checkpoint), Progress::Hidden).unwrap();
+    }
+    let mut t = Trainer::resume(&set, &config, &schedule, &checkpoint)
+        .unwrap()
+        .with_validation(&val)
+        .unwrap();
+    assert_eq!(t.step(), 9);
+    t.run(u64::MAX, Some(&checkpoint), Progress::Hidden).unwrap();
+    let (resumed, resumed_history) = t.finish_with_history().unwrap();
+    assert_eq!(bits(&whole), bits(&resumed));
+    assert_eq!(whole_history, resumed_history);
+    // A different validation set is refused on resume.
+    let other = synthetic::reaching_set(5, [16, 16], 8, 100).unwrap();
+    let t = Trainer::resume(&set, &config, &schedule, &checkpoint).unwrap();
+    let e = t.with_validation(&other).unwrap_err();
+    assert!(e.to_string().contains("fingerprint"), "{e}");
+}
+
+#[test]
+fn validating_without_a_validation_set_is_an_error_not_a_silent_skip() {
+    let (set, _) = sets();
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let mut t = Trainer::new(&set, &config, &schedule()).unwrap();
+    let e = t.run(u64::MAX, None, Progress::Hidden).unwrap_err();
+    assert!(e.to_string().contains("validation"), "{e}");
+}
