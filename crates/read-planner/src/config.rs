@@ -310,6 +310,12 @@ pub struct TrainConfig {
     /// Which weights become the model.
     #[serde(default)]
     pub selection: Selection,
+    /// Fraction of training samples drawn as the first inference call sees them: at t = 1
+    /// with the retrieved motion itself as input, instead of Alg. 2's noisy interpolation
+    /// (at t = 1 Alg. 2's input still holds 37 % of the clean latent plus noise, while
+    /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
+    #[serde(default)]
+    pub clean_start_fraction: f64,
 }
 
 impl TrainConfig {
@@ -332,6 +338,7 @@ impl TrainConfig {
             ema_decay: None,
             validate_every: 0,
             selection: Selection::Last,
+            clean_start_fraction: 0.0,
         }
     }
 
@@ -351,6 +358,14 @@ impl TrainConfig {
             && !(d.is_finite() && (0.0..1.0).contains(&d))
         {
             return Err(invalid("train.ema_decay", format!("must be in [0, 1), got {d}")));
+        }
+        if !(self.clean_start_fraction.is_finite()
+            && (0.0..=1.0).contains(&self.clean_start_fraction))
+        {
+            return Err(invalid(
+                "train.clean_start_fraction",
+                format!("must be in [0, 1], got {}", self.clean_start_fraction),
+            ));
         }
         if self.selection == Selection::BestValidation && self.validate_every == 0 {
             return Err(invalid(

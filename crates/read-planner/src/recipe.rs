@@ -67,6 +67,7 @@ impl Recipe {
             ema_decay: Some(ema),
             validate_every: steps / 10,
             selection: Selection::BestValidation,
+            clean_start_fraction: 0.0,
         }
     }
 

@@ -270,6 +270,69 @@ impl<'a> Trainer<'a> {
         &self.losses
     }
 
+    /// Starts the run at the denoiser phase with `source`'s motion VAE instead of
+    /// pretraining one: the VAE this run would train, already trained by another method's
+    /// run (READ and READ-L pretrain the same VAE from the same data, seed and schedule,
+    /// so READ-L can reuse READ's). The result is bit-identical to training it again;
+    /// anything that would make the VAEs differ (data, seed, VAE steps, batch size,
+    /// learning rate, schedule, network shape) is refused. The adopted steps' losses are
+    /// recorded as NaN (they were not measured by this run).
+    pub fn adopt_vae(&mut self, source: &Model) -> Result<()> {
+        let refuse = |what: &str| {
+            Err(PlannerError::InvalidData(format!(
+                "cannot adopt the other model's motion VAE: {what} differs, so it is not the VAE \
+                 this run would train"
+            )))
+        };
+        if self.step != 0 {
+            return refuse("the step (this run has started)");
+        }
+        if self.model.weights.vae().is_none() || source.weights.vae().is_none() {
+            return refuse("the method (both need a motion VAE)");
+        }
+        let (mine, other) = (&self.model.train, &source.train);
+        if source.fingerprint != self.model.fingerprint {
+            return refuse("the training data (fingerprint)");
+        }
+        if source.networks.vae != self.model.networks.vae {
+            return refuse("the VAE's network config");
+        }
+        if (other.seed, other.vae_steps, other.batch_size) != (mine.seed, mine.vae_steps, mine.batch_size)
+            || other.learning_rate != mine.learning_rate
+            || other.schedule != mine.schedule
+        {
+            return refuse("the VAE schedule (seed, steps, batch size, learning rate or schedule)");
+        }
+        let tensors: HashMap<String, Tensor> = source
+            .weights
+            .named_tensors()?
+            .into_iter()
+            .filter(|(k, _)| k.starts_with("vae."))
+            .collect();
+        let varmap = self.model.weights.varmap(Phase::Vae)?;
+        {
+            let data = varmap
+                .data()
+                .lock()
+                .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+            for (name, var) in data.iter() {
+                let key = format!("vae.{name}");
+                let value = crate::model::stored_tensor(
+                    &tensors,
+                    key,
+                    var.dims(),
+                    Path::new("<adopted VAE>"),
+                    "missing tensor",
+                )?;
+                var.set(&value.detach().copy()?)?;
+            }
+        }
+        let steps = self.vae_steps();
+        self.losses = vec![f32::NAN; usize::try_from(steps).unwrap_or(usize::MAX)];
+        self.step = steps;
+        self.enter_phase(Phase::Denoiser)
+    }
+
     /// Validates on `validation` every `validate_every` denoiser steps (and at the end of
     /// the run): see [`crate::validation`]. The set must have the training set's image size
     /// and horizon; a resumed run must be given the split it validated on before.
@@ -471,8 +534,9 @@ impl<'a> Trainer<'a> {
                 .iter()
                 .map(|&i| v.neighbours[i * k + rng.random_range(0..k)] as usize)
                 .collect();
-            let t: Vec<f32> =
+            let mut t: Vec<f32> =
                 chunk.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
+            let starts = self.clean_starts(&mut t, &mut rng);
             let pairs = Pairs {
                 images: v.set,
                 clean: v.set,
@@ -480,7 +544,8 @@ impl<'a> Trainer<'a> {
                 retrieved: self.set,
                 retrieved_latents: self.latents.as_ref(),
             };
-            let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, &t, &mut rng)?;
+            let loss =
+                self.loss_on(&model.weights, &pairs, chunk, &partners, &t, &starts, &mut rng)?;
             total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
             count += chunk.len();
         }
@@ -640,7 +705,9 @@ impl<'a> Trainer<'a> {
             .iter()
             .map(|&i| self.neighbours[i * self.k + rng.random_range(0..self.k)] as usize)
             .collect();
-        let t: Vec<f32> = indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
+        let mut t: Vec<f32> =
+            indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
+        let starts = self.clean_starts(&mut t, rng);
         let pairs = Pairs {
             images: self.set,
             clean: self.set,
@@ -648,11 +715,32 @@ impl<'a> Trainer<'a> {
             retrieved: self.set,
             retrieved_latents: latents,
         };
-        self.loss_on(&self.model.weights, &pairs, &indices, &partners, &t, rng)
+        self.loss_on(&self.model.weights, &pairs, &indices, &partners, &t, &starts, rng)
+    }
+
+    /// Marks each sample a clean start with probability `clean_start_fraction` (and sets its
+    /// time to 1). Draws nothing when the fraction is 0, so the paper's runs keep their
+    /// random streams.
+    fn clean_starts(&self, t: &mut [f32], rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let fraction = self.model.train.clean_start_fraction;
+        if fraction <= 0.0 {
+            return vec![0.0; t.len()];
+        }
+        t.iter_mut()
+            .map(|ti| {
+                let clean = rng.random_bool(fraction);
+                if clean {
+                    *ti = 1.0;
+                }
+                f32::from(u8::from(clean))
+            })
+            .collect()
     }
 
     /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
     /// motion `partners[i]` of `pairs.retrieved`, at times `t`; the noise comes from `rng`.
+    /// Rows whose `starts` entry is 1 get the retrieved motion itself as input (clean starts).
+    #[allow(clippy::too_many_arguments)]
     fn loss_on(
         &self,
         weights: &Weights,
@@ -660,8 +748,21 @@ impl<'a> Trainer<'a> {
         indices: &[usize],
         partners: &[usize],
         t: &[f32],
+        starts: &[f32],
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
+        let any_start = starts.iter().any(|&s| s > 0.0);
+        // noisy * (1 - m) + retrieved * m, row by row.
+        let with_starts = |noisy: Tensor, retrieved: &Tensor| -> Result<Tensor> {
+            if !any_start {
+                return Ok(noisy);
+            }
+            let mut shape = vec![starts.len()];
+            shape.extend(std::iter::repeat_n(1, noisy.rank() - 1));
+            let m = Tensor::new(starts, &self.device)?.reshape(shape)?;
+            let keep = m.affine(-1.0, 1.0)?;
+            Ok((noisy.broadcast_mul(&keep)? + retrieved.broadcast_mul(&m)?)?)
+        };
         let b = indices.len();
         let dev = &self.device;
         let t_tensor = Tensor::new(t, dev)?;
@@ -677,6 +778,11 @@ impl<'a> Trainer<'a> {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
+                let noisy = if any_start {
+                    with_starts(noisy, &pairs.retrieved.motions_tensor(partners, dev)?)?
+                } else {
+                    noisy
+                };
                 let clean = pairs.clean.motions_tensor(indices, dev)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
@@ -684,13 +790,13 @@ impl<'a> Trainer<'a> {
                 let clean = pairs.clean.motions_tensor(indices, dev)?;
                 let retrieved = pairs.retrieved.motions_tensor(partners, dev)?;
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
-                let noisy = marginal(&self.sde, &clean, &retrieved, t, &noise)?;
+                let noisy = with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let noisy = marginal(&self.sde, &z0, &zr, t, &noise)?;
+                let noisy = with_starts(marginal(&self.sde, &z0, &zr, t, &noise)?, &zr)?;
                 let predicted = latent.network.forward(&images, &noisy, &t_tensor)?;
                 (predicted - &z0)?.sqr()?.mean_all()?
             }

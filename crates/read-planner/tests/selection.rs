@@ -27,6 +27,7 @@ fn schedule() -> TrainConfig {
         ema_decay: Some(0.9),
         validate_every: 2,
         selection: Selection::BestValidation,
+        clean_start_fraction: 0.0,
     }
 }
 
@@ -150,4 +151,56 @@ fn validating_without_a_validation_set_is_an_error_not_a_silent_skip() {
     let mut t = Trainer::new(&set, &config, &schedule()).unwrap();
     let e = t.run(u64::MAX, None, Progress::Hidden).unwrap_err();
     assert!(e.to_string().contains("validation"), "{e}");
+}
+
+#[test]
+fn read_l_with_reads_vae_is_bit_identical_to_read_l_trained_alone() {
+    let (set, _) = sets();
+    let schedule =
+        TrainConfig { validate_every: 0, selection: Selection::Last, ..schedule() };
+    let run = |method: Method| {
+        let mut t = Trainer::new(&set, &PlannerConfig::new(method, Preset::Tiny), &schedule).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        t.finish().unwrap()
+    };
+    let read = run(Method::Read);
+    let alone = run(Method::ReadL);
+    let mut t =
+        Trainer::new(&set, &PlannerConfig::new(Method::ReadL, Preset::Tiny), &schedule).unwrap();
+    t.adopt_vae(&read).unwrap();
+    assert_eq!(t.step(), schedule.vae_steps);
+    t.run(u64::MAX, None, Progress::Hidden).unwrap();
+    let adopted = t.finish().unwrap();
+    assert_eq!(bits(&alone), bits(&adopted));
+    // A VAE trained with another seed is not the one this run would train.
+    let other = TrainConfig { seed: 12, ..schedule };
+    let mut t = Trainer::new(&set, &PlannerConfig::new(Method::ReadL, Preset::Tiny), &other).unwrap();
+    let e = t.adopt_vae(&read).unwrap_err();
+    assert!(e.to_string().contains("VAE schedule"), "{e}");
+    // READ-O has no VAE to adopt into.
+    let mut t = Trainer::new(&set, &PlannerConfig::new(Method::ReadO, Preset::Tiny), &schedule).unwrap();
+    assert!(t.adopt_vae(&read).is_err());
+}
+
+#[test]
+fn clean_starts_feed_the_retrieved_motion_itself_at_t_one() {
+    // With every sample a clean start, the network sees (image, MR, t = 1) whatever the
+    // forward process: its loss cannot depend on the noise scale lambda. With none, it does.
+    let (set, _) = sets();
+    for method in [Method::Read, Method::ReadO, Method::ReadL] {
+        let loss = |lambda: f64, fraction: f64| {
+            let mut config = PlannerConfig::new(method, Preset::Tiny);
+            config.sde.lambda = lambda;
+            let schedule = TrainConfig {
+                validate_every: 0,
+                selection: Selection::Last,
+                clean_start_fraction: fraction,
+                ..schedule()
+            };
+            let t = Trainer::new(&set, &config, &schedule).unwrap();
+            t.evaluation_loss(2).unwrap()
+        };
+        assert_eq!(loss(0.5, 1.0), loss(1.5, 1.0), "{method}: clean starts saw the noise");
+        assert_ne!(loss(0.5, 0.0), loss(1.5, 0.0), "{method}: the paper's objective must");
+    }
 }

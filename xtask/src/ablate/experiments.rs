@@ -61,10 +61,14 @@ pub enum Sweep {
     Lambda,
     /// theta_max (retrains).
     ThetaMax,
+    /// Clean starts: a fraction of training samples at t = 1 with the retrieved motion as
+    /// input, as the first inference call sees it (retrains; a departure from Alg. 2).
+    CleanStart,
 }
 
 impl Sweep {
-    pub const ALL: [Sweep; 4] = [Sweep::N, Sweep::K, Sweep::Lambda, Sweep::ThetaMax];
+    pub const ALL: [Sweep; 5] =
+        [Sweep::N, Sweep::K, Sweep::Lambda, Sweep::ThetaMax, Sweep::CleanStart];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -72,6 +76,7 @@ impl Sweep {
             Sweep::K => "k",
             Sweep::Lambda => "lambda",
             Sweep::ThetaMax => "theta-max",
+            Sweep::CleanStart => "clean-start",
         }
     }
 }
@@ -82,7 +87,7 @@ impl FromStr for Sweep {
         Sweep::ALL
             .into_iter()
             .find(|w| w.name() == s.trim())
-            .with_context(|| format!("unknown sweep `{s}` (n, k, lambda, theta-max)"))
+            .with_context(|| format!("unknown sweep `{s}` (n, k, lambda, theta-max, clean-start)"))
     }
 }
 
@@ -92,6 +97,9 @@ pub const SWEEP_N: [usize; 3] = [1, 10, 100];
 pub const SWEEP_K: [usize; 2] = [1, 10];
 pub const SWEEP_LAMBDA: [f64; 2] = [0.1, 1.0];
 pub const SWEEP_THETA_MAX: [f64; 2] = [0.1, 20.0];
+/// The clean-start fraction tried, and the N it is evaluated at besides the default.
+pub const SWEEP_CLEAN_START: f64 = 0.25;
+pub const CLEAN_START_N: [usize; 1] = [1];
 /// The ranks of Table 2a.
 pub const TRUTH_RANKS: [usize; 3] = [1, 3, 10];
 
@@ -102,6 +110,7 @@ pub enum Variant {
     K(usize),
     Lambda(f64),
     ThetaMax(f64),
+    CleanStart(f64),
 }
 
 impl Variant {
@@ -112,6 +121,7 @@ impl Variant {
             Variant::K(k) => format!("k{k}"),
             Variant::Lambda(l) => format!("lambda{l}"),
             Variant::ThetaMax(t) => format!("theta-max{t}"),
+            Variant::CleanStart(f) => format!("clean-start{f}"),
         }
     }
 
@@ -122,16 +132,18 @@ impl Variant {
             Variant::K(k) => vec!["--neighbours".into(), k.to_string()],
             Variant::Lambda(l) => vec!["--lambda".into(), l.to_string()],
             Variant::ThetaMax(t) => vec!["--theta-max".into(), t.to_string()],
+            Variant::CleanStart(f) => vec!["--clean-start-fraction".into(), f.to_string()],
         }
     }
 
-    /// (K, lambda, theta_max) of this variant, for the tables.
-    pub fn hyper_parameters(self) -> (usize, f64, f64) {
+    /// (K, lambda, theta_max, clean-start fraction) of this variant, for the tables.
+    pub fn hyper_parameters(self) -> (usize, f64, f64, f64) {
         match self {
-            Variant::Default => (3, 0.5, 2.0),
-            Variant::K(k) => (k, 0.5, 2.0),
-            Variant::Lambda(l) => (3, l, 2.0),
-            Variant::ThetaMax(t) => (3, 0.5, t),
+            Variant::Default => (3, 0.5, 2.0, 0.0),
+            Variant::K(k) => (k, 0.5, 2.0, 0.0),
+            Variant::Lambda(l) => (3, l, 2.0, 0.0),
+            Variant::ThetaMax(t) => (3, 0.5, t, 0.0),
+            Variant::CleanStart(f) => (3, 0.5, 2.0, f),
         }
     }
 }
@@ -317,6 +329,11 @@ pub fn sweep_specs(sweeps: &BTreeSet<Sweep>) -> Vec<EvalSpec> {
             Sweep::K => rows.extend(SWEEP_K.map(|k| read(Variant::K(k)))),
             Sweep::Lambda => rows.extend(SWEEP_LAMBDA.map(|l| read(Variant::Lambda(l)))),
             Sweep::ThetaMax => rows.extend(SWEEP_THETA_MAX.map(|t| read(Variant::ThetaMax(t)))),
+            Sweep::CleanStart => {
+                let clean = read(Variant::CleanStart(SWEEP_CLEAN_START));
+                rows.push(clean);
+                rows.extend(CLEAN_START_N.map(|n| clean.with_steps(n)));
+            }
         }
     }
     let mut unique: Vec<EvalSpec> = Vec::new();
@@ -359,12 +376,17 @@ mod tests {
         let sweeps: BTreeSet<Sweep> = Sweep::ALL.into_iter().collect();
         let tables: BTreeSet<Table> = [Table::T3].into_iter().collect();
         let r = requirements(&tables, &[Method::Read], &sweeps).unwrap();
-        assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2);
-        assert_eq!(r.evals.len(), 1 + 2 + 6);
+        // Default, K, lambda, theta_max, clean starts.
+        assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2 + 1);
+        // Default, N = 1 and 100, six retrained rows, clean starts at N = 10 and 1.
+        assert_eq!(r.evals.len(), 1 + 2 + 6 + 2);
+        let clean = r.trainings.iter().find(|t| t.variant == Variant::CleanStart(0.25)).unwrap();
+        assert_eq!(clean.slug(), "read-clean-start0.25");
+        assert_eq!(clean.variant.train_flags(), ["--clean-start-fraction", "0.25"]);
         let k1 = r.trainings.iter().find(|t| t.variant == Variant::K(1)).unwrap();
         assert_eq!(k1.slug(), "read-k1");
         assert_eq!(Variant::ThetaMax(20.0).train_flags(), ["--theta-max", "20"]);
-        assert_eq!(Variant::Lambda(0.1).hyper_parameters(), (3, 0.1, 2.0));
+        assert_eq!(Variant::Lambda(0.1).hyper_parameters(), (3, 0.1, 2.0, 0.0));
     }
 
     #[test]

@@ -10,6 +10,7 @@
 //! under `--work`; a model or evaluation whose command line is unchanged is reused, so an
 //! interrupted run continues where it stopped and a second table reuses the first's models.
 
+mod estimate;
 mod experiments;
 mod plot;
 mod report;
@@ -55,8 +56,9 @@ pub struct Args {
     /// Comma-separated tables (1, 2a, 2b, 2c, 3).
     #[arg(long, default_value = "1,2a,2b,2c,3")]
     tables: String,
-    /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max; k, lambda and theta-max
-    /// retrain READ twice each) [default: n with --quick, else all].
+    /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start; k, lambda and
+    /// theta-max retrain READ twice each, clean-start once) [default: n and clean-start with
+    /// --quick, else all].
     #[arg(long)]
     sweeps: Option<String>,
     /// Training episodes per task [default: 200 with --quick, else 1000].
@@ -175,7 +177,11 @@ impl Settings {
         let tables: BTreeSet<Table> =
             list::<Table, _>(&args.tables, "tables")?.into_iter().collect();
         let sweeps = list::<Sweep, _>(
-            args.sweeps.as_deref().unwrap_or(if quick { "n" } else { "n,k,lambda,theta-max" }),
+            args.sweeps.as_deref().unwrap_or(if quick {
+                "n,clean-start"
+            } else {
+                "n,k,lambda,theta-max,clean-start"
+            }),
             "sweeps",
         )?
         .into_iter()
@@ -260,6 +266,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         jobs.len(),
         settings.jobs,
         settings.work.display()
+    );
+    println!(
+        "estimated time: {:.0} min for training and evaluation on an idle machine (the per-step \
+         costs in xtask/src/ablate/estimate.rs)",
+        estimate::minutes(&settings, &needs)
     );
     if args.dry_run {
         for job in &jobs {
@@ -405,9 +416,20 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             args.extend(training.variant.train_flags());
             args.extend(s.extra_train_flags.iter().cloned());
             args.push("--quiet".into());
+            // READ-L pretrains exactly READ's motion VAE (same data, seed and schedule):
+            // reuse it rather than train it twice (bit-identical, a test checks it).
+            let read = Training { method: Method::Read, variant: experiments::Variant::Default };
+            let mut deps = Vec::new();
+            if training.method == Method::ReadL
+                && let Some(&read_job) = model_job.get(&(task, read.slug()))
+            {
+                args.push("--vae-from".into());
+                args.push(s.model_dir(task, read).display().to_string());
+                deps.push(read_job);
+            }
             model_job.insert((task, training.slug()), jobs.len());
             let log = format!("train-{}", training.slug());
-            jobs.push(read_cli_job(s, read_cli, task, log, args, out, Vec::new()));
+            jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
         }
     }
     let mut evals = needs.evals.clone();

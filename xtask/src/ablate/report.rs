@@ -257,12 +257,14 @@ fn grids(
                     "READ with different hyper-parameters",
                     &format!(
                         "One hyper-parameter changed at a time from the defaults (first row); \
-                         N is inference only, K, lambda and theta_max retrain. {ci}"
+                         N is inference only, K, lambda, theta_max and the clean-start fraction \
+                         (training samples at t = 1 with the retrieved motion as input, a \
+                         departure from Alg. 2) retrain. {ci}"
                     ),
-                    &["setting", "N", "K", "lambda", "theta_max"],
+                    &["setting", "N", "K", "lambda", "theta_max", "clean starts"],
                 );
                 for (i, spec) in sweep_specs(sweeps).into_iter().enumerate() {
-                    let (k, lambda, theta) = spec.training.variant.hyper_parameters();
+                    let (k, lambda, theta, clean) = spec.training.variant.hyper_parameters();
                     let setting = char::from(b'A' + (i as u8 % 26)).to_string();
                     let labels = vec![
                         setting,
@@ -270,6 +272,7 @@ fn grids(
                         k.to_string(),
                         lambda.to_string(),
                         theta.to_string(),
+                        clean.to_string(),
                     ];
                     g.row(results, labels, spec);
                 }

@@ -226,6 +226,16 @@ pub struct Args {
     /// best, the last step's model is kept too, in OUT/last.
     #[arg(long, value_enum)]
     select: Option<SelectArg>,
+    /// Fraction of training samples drawn at t = 1 with the retrieved motion itself as
+    /// input, as Alg. 1's first call sees it (a departure from Alg. 2) [default: 0, the
+    /// paper's].
+    #[arg(long)]
+    clean_start_fraction: Option<f64>,
+    /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
+    /// data with the same seed and VAE schedule) instead of pretraining it again: the
+    /// result is bit-identical, in less time. Anything else is refused.
+    #[arg(long, value_name = "MODEL")]
+    vae_from: Option<PathBuf>,
     /// Seed of the initial weights and of every step's randomness.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -310,6 +320,9 @@ impl Args {
         }
         if let Some(decay) = self.ema {
             train.ema_decay = Some(decay);
+        }
+        if let Some(fraction) = self.clean_start_fraction {
+            train.clean_start_fraction = fraction;
         }
         if self.validation.is_some() {
             train.validate_every = self
@@ -464,6 +477,14 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     } else {
         Trainer::new(&set, &config, &schedule).context("cannot set up training")?
     };
+    if let Some(dir) = &args.vae_from
+        && !args.resume
+    {
+        let (source, _) = ModelDir::load(dir)
+            .with_context(|| format!("cannot load --vae-from {}", dir.display()))?;
+        trainer.adopt_vae(&source).with_context(|| format!("--vae-from {}", dir.display()))?;
+        eprintln!("motion VAE adopted from {}", dir.display());
+    }
     if let Some(held_out) = &validation {
         trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
     }

@@ -1,0 +1,55 @@
+//! How long a run will take, printed before it starts.
+//!
+//! The per-sample costs are one-thread figures measured on the 2-core development machine
+//! (docs/performance.md: `read-cli train` on the `small` preset at batch 8 ran 6.9
+//! reverse-network and 10.4 VAE steps/s per process with two trainings sharing the cores;
+//! a 64x64 image encodes in about 2 ms and one reverse call on a batch of plans costs
+//! about 2 ms per plan; executing a plan in read-sim about 60 ms). They scale with the
+//! image area for other resolutions. The estimate is a guide, not a promise: a loaded
+//! machine is slower.
+
+use read_planner::{Method, PlannerConfig, ReverseSolver};
+
+use super::Settings;
+use super::experiments::{Requirements, Start};
+
+/// Seconds per training sample of one reverse-network step (one thread, 64x64).
+const REVERSE_SAMPLE_S: f64 = 1.0 / (6.9 * 8.0);
+/// Seconds per training sample of one VAE step.
+const VAE_SAMPLE_S: f64 = 1.0 / (10.4 * 8.0);
+/// Seconds to encode one 64x64 image.
+const ENCODE_S: f64 = 0.002;
+/// Seconds of one reverse-network call per plan, in a batch.
+const CALL_S: f64 = 0.002;
+/// Seconds to execute one plan in the simulator.
+const EXECUTE_S: f64 = 0.06;
+/// Validations per training (the recipes validate ten times).
+const VALIDATIONS: f64 = 10.0;
+
+/// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`
+/// workers, in minutes (datasets, which take seconds, are left out).
+pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
+    let area = f64::from(s.resolution * s.resolution) / (64.0 * 64.0);
+    let seeds = 1.0;
+    let mut seconds = 0.0;
+    let read_trained = needs.trainings.iter().any(|t| t.method == Method::Read);
+    for t in &needs.trainings {
+        let n = PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama) as f64;
+        let batch = s.batch_size as f64;
+        let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area;
+        // READ-L reuses READ's VAE when READ is trained too.
+        let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
+        if own_vae {
+            cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
+        }
+        cost += VALIDATIONS
+            * (s.train as f64 * ENCODE_S * area + s.validation as f64 * n * CALL_S * area);
+        seconds += cost * seeds;
+    }
+    for e in &needs.evals {
+        // Image retrieval re-ranks a shortlist; a truth neighbour is a motion-space lookup.
+        let retrieval = if matches!(e.start, Start::Image) { 0.01 } else { 0.0 };
+        seconds += seeds * s.test as f64 * (e.steps as f64 * CALL_S * area + EXECUTE_S + retrieval);
+    }
+    seconds * s.tasks.len() as f64 / s.jobs.max(1) as f64 / 60.0
+}
