@@ -22,6 +22,13 @@
 //!   (READ-L), with a hand-written [`Adam`] whose moments go into atomic checkpoints, and
 //!   per-step randomness derived from `(seed, step)`, so a resumed run ends with exactly the
 //!   weights of an uninterrupted one.
+//! - Training tools beyond the paper, each an option that defaults to the paper's
+//!   setting: warm-up + cosine learning-rate schedules ([`LrSchedule`]), an exponential
+//!   moving average of the denoiser's weights ([`TrainConfig::ema_decay`]), validation on a
+//!   held-out split with the choice of the best validation's weights ([`validation`],
+//!   [`Selection`]), clean starts ([`TrainConfig::clean_start_fraction`]: training samples
+//!   drawn as Alg. 1's first call sees them), READ-L reusing READ's motion VAE
+//!   ([`Trainer::adopt_vae`]), and the named schedules the benchmark trains with ([`Recipe`]).
 //! - [`RetrievalDatabase`]: trajectory-aligned features and global embeddings of every
 //!   demonstration; image retrieval (exact or HNSW shortlist, then re-rank), and the
 //!   motion-space "Cheat" and i-th-NN retrievals of the paper's ablations.
@@ -94,5 +101,5 @@ pub use model::{Model, Weights};
 pub use model_dir::{CONFIG_FILE, DATABASE_FILE, MODEL_FORMAT_VERSION, ModelDir, ModelManifest};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
 pub use recipe::Recipe;
-pub use validation::{ValidationHistory, ValidationRecord};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};
+pub use validation::{ValidationHistory, ValidationRecord};

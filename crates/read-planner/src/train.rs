@@ -15,8 +15,8 @@ use candle_core::{Device, Tensor};
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use read_nets::{POSE_DIM, PoseKey, standard_normal};
 use read_motion::distance::FEATURES_PER_POSE;
+use read_nets::{POSE_DIM, PoseKey, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -297,7 +297,8 @@ impl<'a> Trainer<'a> {
         if source.networks.vae != self.model.networks.vae {
             return refuse("the VAE's network config");
         }
-        if (other.seed, other.vae_steps, other.batch_size) != (mine.seed, mine.vae_steps, mine.batch_size)
+        if (other.seed, other.vae_steps, other.batch_size)
+            != (mine.seed, mine.vae_steps, mine.batch_size)
             || other.learning_rate != mine.learning_rate
             || other.schedule != mine.schedule
         {
@@ -373,8 +374,7 @@ impl<'a> Trainer<'a> {
         self.history.criterion = SELECTION_CRITERION.into();
         // In the denoiser phase already (READ-O from the start, or a resumed run), the
         // validation latents are needed now; otherwise entering that phase computes them.
-        let latents = if self.adam_phase == Phase::Denoiser && self.model.config.method.uses_vae()
-        {
+        let latents = if self.adam_phase == Phase::Denoiser && self.model.config.method.uses_vae() {
             Some(encode_set(&self.model.weights, validation, &self.device)?)
         } else {
             None
@@ -790,7 +790,8 @@ impl<'a> Trainer<'a> {
                 let clean = pairs.clean.motions_tensor(indices, dev)?;
                 let retrieved = pairs.retrieved.motions_tensor(partners, dev)?;
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
-                let noisy = with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
+                let noisy =
+                    with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
             Weights::ReadL { latent, .. } => {
@@ -850,20 +851,24 @@ impl<'a> Trainer<'a> {
         let last_step = self.model.train.steps;
         let averaged = if self.ema.is_some() { " (weight average)" } else { "" };
         let (chosen, tensors) = match (&self.best, self.history.best()) {
-            (Some(best), Some(record)) if self.model.train.selection == Selection::BestValidation => (
-                ChosenWeights {
-                    selection: Selection::BestValidation,
-                    step: record.step,
-                    reason: format!(
-                        "step {} of {last_step}{averaged} had the lowest mean validation plan \
+            (Some(best), Some(record))
+                if self.model.train.selection == Selection::BestValidation =>
+            {
+                (
+                    ChosenWeights {
+                        selection: Selection::BestValidation,
+                        step: record.step,
+                        reason: format!(
+                            "step {} of {last_step}{averaged} had the lowest mean validation plan \
                          distance, {:.4} (last: {:.4})",
-                        record.step,
-                        record.plan_distance,
-                        self.history.records.last().map_or(f64::NAN, |r| r.plan_distance)
-                    ),
-                },
-                best.clone(),
-            ),
+                            record.step,
+                            record.plan_distance,
+                            self.history.records.last().map_or(f64::NAN, |r| r.plan_distance)
+                        ),
+                    },
+                    best.clone(),
+                )
+            }
             _ => (
                 ChosenWeights {
                     selection: Selection::Last,
@@ -873,7 +878,8 @@ impl<'a> Trainer<'a> {
                 self.planning_tensors()?,
             ),
         };
-        let by_name: HashMap<&str, &Tensor> = tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
+        let by_name: HashMap<&str, &Tensor> =
+            tensors.iter().map(|(k, t)| (k.as_str(), t)).collect();
         {
             let varmap = self.model.weights.varmap(Phase::Denoiser)?;
             let data = varmap
@@ -931,7 +937,8 @@ fn restore_named(
 ) -> Result<()> {
     for (name, value) in named.iter_mut() {
         let key = format!("{prefix}.{name}");
-        let stored = crate::model::stored_tensor(tensors, key, value.dims(), path, "missing tensor")?;
+        let stored =
+            crate::model::stored_tensor(tensors, key, value.dims(), path, "missing tensor")?;
         *value = stored.copy()?;
     }
     Ok(())

@@ -50,7 +50,8 @@ fn validation_records_every_k_steps_and_the_model_is_the_best_ones_weights() {
     for method in [Method::Read, Method::ReadO] {
         let config =
             PlannerConfig { inference_steps: 2, ..PlannerConfig::new(method, Preset::Tiny) };
-        let mut t = Trainer::new(&set, &config, &schedule()).unwrap().with_validation(&val).unwrap();
+        let mut t =
+            Trainer::new(&set, &config, &schedule()).unwrap().with_validation(&val).unwrap();
         t.run(u64::MAX, None, Progress::Hidden).unwrap();
         let history = t.validation_history().clone();
         let steps: Vec<u64> = history.records.iter().map(|r| r.step).collect();
@@ -113,7 +114,8 @@ fn the_weight_average_differs_from_the_last_weights_and_tracks_them() {
 #[test]
 fn a_resumed_run_with_validation_and_an_average_ends_bit_identical() {
     let (set, val) = sets();
-    let config = PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+    let config =
+        PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
     let schedule = schedule();
     let (whole, whole_history) = {
         let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
@@ -156,10 +158,10 @@ fn validating_without_a_validation_set_is_an_error_not_a_silent_skip() {
 #[test]
 fn read_l_with_reads_vae_is_bit_identical_to_read_l_trained_alone() {
     let (set, _) = sets();
-    let schedule =
-        TrainConfig { validate_every: 0, selection: Selection::Last, ..schedule() };
+    let schedule = TrainConfig { validate_every: 0, selection: Selection::Last, ..schedule() };
     let run = |method: Method| {
-        let mut t = Trainer::new(&set, &PlannerConfig::new(method, Preset::Tiny), &schedule).unwrap();
+        let mut t =
+            Trainer::new(&set, &PlannerConfig::new(method, Preset::Tiny), &schedule).unwrap();
         t.run(u64::MAX, None, Progress::Hidden).unwrap();
         t.finish().unwrap()
     };
@@ -174,11 +176,13 @@ fn read_l_with_reads_vae_is_bit_identical_to_read_l_trained_alone() {
     assert_eq!(bits(&alone), bits(&adopted));
     // A VAE trained with another seed is not the one this run would train.
     let other = TrainConfig { seed: 12, ..schedule };
-    let mut t = Trainer::new(&set, &PlannerConfig::new(Method::ReadL, Preset::Tiny), &other).unwrap();
+    let mut t =
+        Trainer::new(&set, &PlannerConfig::new(Method::ReadL, Preset::Tiny), &other).unwrap();
     let e = t.adopt_vae(&read).unwrap_err();
     assert!(e.to_string().contains("VAE schedule"), "{e}");
     // READ-O has no VAE to adopt into.
-    let mut t = Trainer::new(&set, &PlannerConfig::new(Method::ReadO, Preset::Tiny), &schedule).unwrap();
+    let mut t =
+        Trainer::new(&set, &PlannerConfig::new(Method::ReadO, Preset::Tiny), &schedule).unwrap();
     assert!(t.adopt_vae(&read).is_err());
 }
 

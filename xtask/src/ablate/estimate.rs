@@ -34,7 +34,8 @@ pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
     let mut seconds = 0.0;
     let read_trained = needs.trainings.iter().any(|t| t.method == Method::Read);
     for t in &needs.trainings {
-        let n = PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama) as f64;
+        let n =
+            PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama) as f64;
         let batch = s.batch_size as f64;
         let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area;
         // READ-L reuses READ's VAE when READ is trained too.

@@ -207,7 +207,8 @@ pub fn metric_against_step(
     // Round the axis up to a multiple of a power of ten's half.
     let unit = 10f64.powf(top.max(1e-9).log10().floor()) / 2.0;
     let y_max = ((top / unit).ceil() * unit).max(unit);
-    let x_of = |step: u64| LEFT + ((step as f64 / max_step as f64) * f64::from(RIGHT - LEFT)) as i32;
+    let x_of =
+        |step: u64| LEFT + ((step as f64 / max_step as f64) * f64::from(RIGHT - LEFT)) as i32;
     let y_of = |v: f64| BOTTOM - ((v.clamp(0.0, y_max) / y_max) * f64::from(BOTTOM - TOP)) as i32;
     text(&mut img, LEFT, 15, title, 2, BLACK);
     for tick in 0..=5 {
