@@ -12,7 +12,7 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{LrSchedule, Selection, TrainConfig, WarmupCosine};
+use crate::config::{LrSchedule, Selection, TrainConfig};
 use crate::error::{PlannerError, invalid};
 
 /// A named training schedule for the `small` preset on a 2-core CPU.
@@ -43,28 +43,30 @@ impl Recipe {
 
     /// The training configuration of this recipe (seed 0; set the seed per run).
     ///
-    /// All three use learning rate 1e-3 with a linear warm-up over 5 % of each phase and a
-    /// cosine decay to 5 % of the rate, and plan with an exponential moving average of the
-    /// reverse network's weights; they validate ten times per run when given a validation
-    /// set.
+    /// All three keep the paper's optimiser and schedule (Adam, `StepLR(5000, 0.99)`, which
+    /// is constant over the quick and standard budgets) at learning rate 1e-3 instead of the
+    /// paper's 1e-4, without a weight average, and validate ten times per run when given a
+    /// validation set (the best validation's weights become the model). Measured on the
+    /// validation splits (docs/results/README.md, "Choosing the recipe"): 1e-4 leaves the
+    /// networks near their initialisation at these budgets; a warm-up + cosine schedule and
+    /// a weight average (0.995) did not change READ's validation success within noise, and
+    /// the cosine schedule left READ-O's validation loss 2.6 times higher, so neither is a
+    /// default.
     pub fn train_config(self) -> TrainConfig {
-        let (vae_steps, steps, batch_size, ema) = match self {
-            Recipe::Quick => (600, 1_200, 8, 0.995),
-            Recipe::Standard => (1_000, 2_400, 16, 0.998),
-            Recipe::Full => (2_000, 5_000, 16, 0.999),
+        let (vae_steps, steps, batch_size) = match self {
+            Recipe::Quick => (600, 1_200, 8),
+            Recipe::Standard => (1_000, 2_400, 16),
+            Recipe::Full => (2_000, 5_000, 16),
         };
         TrainConfig {
             vae_steps,
             steps,
             batch_size,
             learning_rate: 1e-3,
-            schedule: LrSchedule::WarmupCosine(WarmupCosine {
-                warmup_steps: steps / 20,
-                final_fraction: 0.05,
-            }),
+            schedule: LrSchedule::paper(),
             seed: 0,
             checkpoint_every: 500,
-            ema_decay: Some(ema),
+            ema_decay: None,
             validate_every: steps / 10,
             selection: Selection::BestValidation,
             clean_start_fraction: 0.0,
@@ -75,14 +77,12 @@ impl Recipe {
     pub fn describe(self) -> String {
         let t = self.train_config();
         format!(
-            "{}: {} VAE + {} reverse-network steps at batch {}, learning rate {} with 5 % \
-             warm-up and cosine decay, weight average {}",
+            "{}: {} VAE + {} reverse-network steps at batch {}, learning rate {}",
             self.name(),
             t.vae_steps,
             t.steps,
             t.batch_size,
             t.learning_rate,
-            t.ema_decay.unwrap_or(0.0)
         )
     }
 }

@@ -220,7 +220,7 @@ pub fn metric_against_step(
     }
     line(&mut img, (LEFT, TOP), (LEFT, BOTTOM), 2, BLACK);
     line(&mut img, (LEFT, BOTTOM), (RIGHT, BOTTOM), 2, BLACK);
-    text(&mut img, 8, TOP - 22, metric, 1, BLACK);
+    text(&mut img, 8, TOP - 12, metric, 1, BLACK);
     for tick in 0..=4u64 {
         let step = max_step * tick / 4;
         let label = step.to_string();

@@ -163,8 +163,8 @@ pub struct Args {
     preset: PresetArg,
     /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: quick
     /// (600 VAE + 1200 reverse steps at batch 8), standard (1000 + 2400 at batch 16) or
-    /// full (2000 + 5000 at batch 16), each at learning rate 1e-3 with warm-up and cosine
-    /// decay and a weight average (read_planner::Recipe); flags given explicitly override it.
+    /// full (2000 + 5000 at batch 16), each at learning rate 1e-3, validating ten times
+    /// with --validation (read_planner::Recipe); flags given explicitly override it.
     #[arg(long)]
     recipe: Option<Recipe>,
     /// The model directory to write.
