@@ -391,6 +391,100 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
 }
 
 #[test]
+fn eval_of_a_reference_planner_answers_from_the_training_set() {
+    let f = fixture();
+    let (train, test) = (Dataset::open(&f.train).unwrap(), Dataset::open(&f.test).unwrap());
+    // The nearest training image to each test image by L2 over the network input.
+    let pixel_nearest: Vec<usize> = (0..test.len())
+        .map(|t| {
+            let query = read_planner::episode_image(&test.episode(t).unwrap());
+            let distance = |i: usize| -> f64 {
+                let image = read_planner::episode_image(&train.episode(i).unwrap());
+                image.iter().zip(&query).map(|(a, b)| f64::from(a - b).powi(2)).sum()
+            };
+            (0..train.len()).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap()
+        })
+        .collect();
+    let eval = |kind: &str, source: [&std::ffi::OsStr; 2], name: &str| {
+        let report_path = f.root.join(name);
+        let mut args: Vec<&std::ffi::OsStr> = vec!["eval".as_ref(), "--reference".as_ref()];
+        args.extend([kind.as_ref(), source[0], source[1], "--data".as_ref(), f.test.as_os_str()]);
+        args.extend(["--json".as_ref(), report_path.as_os_str(), "--quiet".as_ref()]);
+        let out = ok(&args);
+        assert!(out.contains(&format!("reference-{kind}")), "{out}");
+        json(&std::fs::read_to_string(&report_path).unwrap())
+    };
+    for kind in ["mean", "random", "pixel"] {
+        // The model's training set (training_data.json) and the same set given directly.
+        let from_model = eval(kind, ["--model".as_ref(), f.model.as_os_str()], "ref-model.json");
+        let direct = eval(kind, ["--database".as_ref(), f.train.as_os_str()], "ref-direct.json");
+        for report in [&from_model, &direct] {
+            assert_eq!(report["method"], format!("reference-{kind}"));
+            assert_eq!(report["retrieval"], kind);
+            assert_eq!(report["inference_steps"], 0);
+            assert!(report["solver"].is_null());
+            assert_eq!(report["database"].as_str().unwrap(), f.train.to_str().unwrap());
+            let results = report["results"].as_array().unwrap();
+            assert_eq!(results.len(), test.len());
+            for (t, r) in results.iter().enumerate() {
+                // Nothing is refined: the plan is the chosen motion.
+                assert_eq!(r["plan_distance"], r["retrieved_distance"]);
+                if kind == "pixel" {
+                    assert_eq!(r["retrieved_index"].as_u64().unwrap() as usize, pixel_nearest[t]);
+                }
+            }
+        }
+        assert_eq!(from_model["results"], direct["results"].clone(), "{kind}");
+        assert_eq!(from_model["model"].as_str().unwrap(), f.model.to_str().unwrap());
+        assert!(direct["model"].is_null());
+        assert_eq!(
+            direct["reference_seed"],
+            if kind == "random" { 0.into() } else { serde_json::Value::Null }
+        );
+    }
+    fails(
+        &[
+            "eval".as_ref(),
+            "--database".as_ref(),
+            f.train.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+        ],
+        2,
+        "--reference",
+    );
+    fails(
+        &[
+            "eval".as_ref(),
+            "--reference".as_ref(),
+            "pixel".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--steps".as_ref(),
+            "3".as_ref(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+        ],
+        2,
+        "cannot be used with",
+    );
+    let missing = f.root.join("no-such-data");
+    fails(
+        &[
+            "eval".as_ref(),
+            "--reference".as_ref(),
+            "mean".as_ref(),
+            "--database".as_ref(),
+            missing.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+        ],
+        1,
+        "cannot open the training dataset",
+    );
+}
+
+#[test]
 fn eval_refuses_a_dataset_whose_scenes_do_not_match_their_seeds() {
     let f = fixture();
     // The training episodes relabelled with other seeds: same task, wrong scenes.

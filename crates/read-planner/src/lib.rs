@@ -29,6 +29,9 @@
 //!   cold-diffusion loop) in task space for READ-O, Euler-Maruyama in latent space for
 //!   READ-L. Image features are computed once per plan and reused by retrieval and all N
 //!   steps; N = 0 is retrieval alone.
+//! - [`ReferencePlanner`]: the rows a learned method must beat, with no network at all: the
+//!   mean training motion, a random training demonstration, and the demonstration of the
+//!   nearest training image by pixel distance ([`ReferenceKind`]).
 //! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
 //!   checked on load (missing files, versions, shapes).
 //!
@@ -75,6 +78,7 @@ mod forward;
 mod model;
 mod model_dir;
 mod planner;
+mod reference;
 pub mod synthetic;
 mod train;
 
@@ -90,4 +94,5 @@ pub use forward::{latent_forward, marginal, marginal_coefficients, read_forward}
 pub use model::{Model, Weights};
 pub use model_dir::{CONFIG_FILE, DATABASE_FILE, MODEL_FORMAT_VERSION, ModelDir, ModelManifest};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
+pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};

@@ -68,7 +68,7 @@ impl Observation {
 
     /// A seed derived from the image bytes, so a plan depends on the observation alone and
     /// not on the order plans were asked for.
-    fn noise_seed(&self, base: u64) -> u64 {
+    pub(crate) fn noise_seed(&self, base: u64) -> u64 {
         let mut hasher = crc32fast::Hasher::new();
         for x in &self.image {
             hasher.update(&x.to_le_bytes());

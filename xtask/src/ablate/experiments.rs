@@ -9,7 +9,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use anyhow::{Context, bail};
-use read_planner::{Method, PlannerConfig, ReverseSolver};
+use read_planner::{Method, PlannerConfig, ReferenceKind, ReverseSolver};
 
 /// One of the paper's tables (or sub-tables).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
@@ -18,7 +18,7 @@ pub enum Table {
     T1,
     /// Refinement from the i-th nearest motion to the truth, i = 1, 3, 10.
     T2a,
-    /// Retrieval alone (N = 0), and the "Cheat" upper bound.
+    /// Retrieval alone (N = 0), the "Cheat" upper bound and the reference planners.
     T2b,
     /// READ-O with Euler-Maruyama against the cold-diffusion loop.
     T2c,
@@ -241,6 +241,14 @@ impl EvalSpec {
 pub struct Requirements {
     pub trainings: Vec<Training>,
     pub evals: Vec<EvalSpec>,
+    /// Reference planners evaluated over the task's training set (no model).
+    pub references: Vec<ReferenceKind>,
+}
+
+/// The file-name-safe name of a reference planner's evaluation, unique beside the
+/// [`EvalSpec`] slugs (which start with a method name).
+pub fn reference_slug(kind: ReferenceKind) -> String {
+    kind.method_name()
 }
 
 impl Requirements {
@@ -282,6 +290,7 @@ pub fn requirements(
                 // "Cheat": motion-space nearest to the truth, unrefined. The database motions
                 // are the same for every method, so one model's evaluation serves.
                 r.need(cheat_spec(methods));
+                r.references = ReferenceKind::ALL.to_vec();
             }
             Table::T2c => {
                 if methods.contains(&Method::ReadO) {
@@ -348,10 +357,18 @@ mod tests {
         assert_eq!(r.evals.iter().filter(|&&e| e == em).count(), 1);
         // 3 (T1) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c: CD) + 2 (T3: N = 1, 100).
         assert_eq!(r.evals.len(), 19);
+        // Table 2b's three reference rows need no model.
+        assert_eq!(r.references, ReferenceKind::ALL);
+        assert!(slugs_of(&r).iter().all(|s| !s.starts_with("reference")));
+        assert_eq!(reference_slug(ReferenceKind::Pixel), "reference-pixel");
         // Only the three default models: the N sweep needs no training.
         assert_eq!(r.trainings.len(), 3);
         let slugs: BTreeSet<String> = r.evals.iter().map(|e| e.slug()).collect();
         assert_eq!(slugs.len(), r.evals.len(), "slugs must be unique: {slugs:?}");
+    }
+
+    fn slugs_of(r: &Requirements) -> Vec<String> {
+        r.evals.iter().map(|e| e.slug()).collect()
     }
 
     #[test]

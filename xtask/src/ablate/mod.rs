@@ -23,11 +23,11 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::MultiProgress;
 use read_dataset::{Dataset, Split};
-use read_planner::Method;
+use read_planner::{Method, ReferenceKind};
 use read_sim::Task;
 
 use crate::datasets::TEST_SEED;
-use experiments::{EvalSpec, Sweep, Table, Training, requirements};
+use experiments::{EvalSpec, Sweep, Table, Training, reference_slug, requirements};
 use report::{EvalReport, Provenance, Results};
 use runner::Job;
 pub(crate) use runner::write_atomic;
@@ -207,6 +207,10 @@ impl Settings {
     fn eval_path(&self, task: Task, spec: EvalSpec) -> PathBuf {
         self.work.join("evals").join(task.code()).join(format!("{}.json", spec.slug()))
     }
+
+    fn reference_eval_path(&self, task: Task, kind: ReferenceKind) -> PathBuf {
+        self.work.join("evals").join(task.code()).join(format!("{}.json", reference_slug(kind)))
+    }
 }
 
 /// Runs the command.
@@ -248,6 +252,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for &spec in &needs.evals {
             let report = EvalReport::load(&settings.eval_path(task, spec))?;
             results.reports.insert((task, spec.slug()), report);
+        }
+        for &kind in &needs.references {
+            let report = EvalReport::load(&settings.reference_eval_path(task, kind))?;
+            results.reports.insert((task, reference_slug(kind)), report);
         }
     }
     let provenance = provenance(&settings, commit, minutes, &summary);
@@ -389,6 +397,26 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             let deps = vec![model_job[&(task, spec.training.slug())]];
             let log = format!("eval-{}", spec.slug());
             jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
+        }
+    }
+    // The reference planners answer from the training split itself: no model, no dependency.
+    for &kind in &needs.references {
+        for &task in &s.tasks {
+            let out = s.reference_eval_path(task, kind);
+            let args: Vec<String> = vec![
+                "eval".into(),
+                "--reference".into(),
+                kind.name().into(),
+                "--database".into(),
+                s.data_dir(task, Split::Train).display().to_string(),
+                "--data".into(),
+                s.data_dir(task, Split::Test).display().to_string(),
+                "--json".into(),
+                out.display().to_string(),
+                "--quiet".into(),
+            ];
+            let log = format!("eval-{}", reference_slug(kind));
+            jobs.push(read_cli_job(s, read_cli, task, log, args, out, Vec::new()));
         }
     }
     for &method in &s.methods {

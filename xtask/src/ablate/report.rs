@@ -6,12 +6,13 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Context;
-use read_planner::{Method, ReverseSolver};
+use read_planner::{Method, ReferenceKind, ReverseSolver};
 use read_sim::{SuccessRate, Task};
 use serde::Deserialize;
 
 use super::experiments::{
-    EvalSpec, Start, Sweep, TRUTH_RANKS, Table, Training, Variant, cheat_spec, sweep_specs,
+    EvalSpec, Start, Sweep, TRUTH_RANKS, Table, Training, Variant, cheat_spec, reference_slug,
+    sweep_specs,
 };
 
 /// The part of `read-cli eval --json` the tables use.
@@ -91,7 +92,15 @@ impl Grid {
     }
 
     fn row(&mut self, results: &Results, labels: Vec<String>, spec: EvalSpec) {
-        let cells = results.tasks.iter().map(|&t| results.get(t, spec).map(EvalReport::rate));
+        self.row_of_slug(results, labels, &spec.slug());
+    }
+
+    /// A row of the evaluations named `slug` (an [`EvalSpec`]'s or a reference planner's).
+    fn row_of_slug(&mut self, results: &Results, labels: Vec<String>, slug: &str) {
+        let cells = results
+            .tasks
+            .iter()
+            .map(|&t| results.reports.get(&(t, slug.to_string())).map(EvalReport::rate));
         self.rows.push((labels, cells.collect()));
     }
 
@@ -172,6 +181,15 @@ fn method_label(m: Method) -> String {
     .into()
 }
 
+fn reference_label(kind: ReferenceKind) -> String {
+    match kind {
+        ReferenceKind::Mean => "Mean motion",
+        ReferenceKind::Random => "Random demo",
+        ReferenceKind::Pixel => "Pixel NN",
+    }
+    .into()
+}
+
 /// The grids of the selected tables.
 fn grids(
     results: &Results,
@@ -226,7 +244,10 @@ fn grids(
                     &format!(
                         "The retrieved motion executed without refinement, with each method's \
                          trained image encoder; Cheat is the database motion nearest to the \
-                         expert motion. {ci}"
+                         expert motion. The last three rows learn nothing: the mean training \
+                         motion, a random training demonstration (seeded per image), and the \
+                         demonstration of the nearest training image by L2 distance over the \
+                         network input. {ci}"
                     ),
                     &["retrieval"],
                 );
@@ -234,6 +255,9 @@ fn grids(
                     g.row(results, vec![method_label(m)], EvalSpec::standard(m).with_steps(0));
                 }
                 g.row(results, vec!["Cheat".into()], cheat_spec(methods));
+                for kind in ReferenceKind::ALL {
+                    g.row_of_slug(results, vec![reference_label(kind)], &reference_slug(kind));
+                }
                 out.push(g);
             }
             Table::T2c if methods.contains(&Method::ReadO) => {
@@ -432,6 +456,28 @@ mod tests {
         assert!(csv.starts_with("# command: cargo xtask ablate --quick\n# commit: abc1234\n"));
         assert!(csv.contains("READ,10,RT,8,10,0.8000,0.4902,0.9433"), "{csv}");
         assert!(csv.contains("READ,10,Avg2,10,20,0.5000,"), "{csv}");
+    }
+
+    #[test]
+    fn table_two_b_has_the_reference_rows_beside_the_cheat() {
+        let mut results = Results { tasks: vec![Task::RT, Task::PB], ..Results::default() };
+        let pixel = reference_slug(ReferenceKind::Pixel);
+        results.reports.insert((Task::RT, pixel.clone()), report(3, 10));
+        results.reports.insert((Task::PB, pixel), report(6, 10));
+        results.reports.insert((Task::RT, reference_slug(ReferenceKind::Mean)), report(1, 10));
+        let tables = BTreeSet::from([Table::T2b]);
+        let (md, csvs) = render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
+        // 3/10 = 30.0 (10.8-60.3), 6/10 = 60.0 (31.3-83.2), pooled 9/20 = 45.0 (25.8-65.8).
+        assert!(
+            md.contains("| Pixel NN | 30.0 (10.8-60.3) | 60.0 (31.3-83.2) | **45.0 (25.8-65.8)** |"),
+            "{md}"
+        );
+        // The mean has no PB result: no average.
+        assert!(md.contains("| Mean motion | 10.0 (1.8-40.4) | - | - |"), "{md}");
+        assert!(md.contains("| Random demo | - | - | - |"), "{md}");
+        let cheat = md.find("| Cheat |").unwrap();
+        assert!(cheat < md.find("| Mean motion |").unwrap());
+        assert!(csvs[0].1.contains("Pixel NN,Avg2,9,20,0.4500,"), "{}", csvs[0].1);
     }
 
     #[test]

@@ -8,16 +8,18 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use read_dataset::{Dataset, EpisodeView};
+use read_dataset::{Dataset, DepthRange, EpisodeView};
 use read_motion::{Camera, Motion};
-use read_planner::{Observation, RetrievalMode};
+use read_planner::{
+    Observation, Plan, Planner, ReferenceKind, ReferencePlanner, RetrievalMode, TrainingSet,
+};
 use read_sim::{
     ExecuteConfig, RenderConfig, Scene, SuccessRate, Task, Verdict, execute, render_scene,
 };
 use serde::Serialize;
 
-use super::infer::{check_size, load_model};
-use super::train::SolverArg;
+use super::infer::{LoadedModel, check_size, load_model};
+use super::train::{SolverArg, TrainingData};
 
 /// How each test episode's scene, re-created from its seed, is checked against the dataset.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, Serialize)]
@@ -29,7 +31,29 @@ pub enum SceneCheck {
     Camera,
 }
 
-/// Evaluate a model on a test dataset of a read-sim task.
+/// The reference planners, as clap values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum ReferenceArg {
+    /// The mean training motion, for every episode.
+    Mean,
+    /// A random training demonstration (seeded by `--reference-seed` and the image).
+    Random,
+    /// The demonstration of the nearest training image by L2 distance over the network input.
+    Pixel,
+}
+
+impl From<ReferenceArg> for ReferenceKind {
+    fn from(r: ReferenceArg) -> ReferenceKind {
+        match r {
+            ReferenceArg::Mean => ReferenceKind::Mean,
+            ReferenceArg::Random => ReferenceKind::Random,
+            ReferenceArg::Pixel => ReferenceKind::Pixel,
+        }
+    }
+}
+
+/// Evaluate a model, or a reference planner that learns nothing, on a test dataset of a
+/// read-sim task.
 ///
 /// Each episode's scene is re-created from the seed in the dataset's manifest (the task is
 /// the manifest's), checked against the stored observation, planned from the stored
@@ -39,8 +63,19 @@ pub enum SceneCheck {
 #[derive(clap::Args)]
 pub struct Args {
     /// The model directory (written by `read-cli train`).
-    #[arg(long)]
-    model: PathBuf,
+    #[arg(long, required_unless_present = "database")]
+    model: Option<PathBuf>,
+    /// Evaluate a reference planner that learns nothing instead of the model; its
+    /// demonstrations are the model's training set (the `dir` of its `training_data.json`)
+    /// or `--database`.
+    #[arg(long, value_enum, conflicts_with_all = ["steps", "retrieve_from", "truth_neighbour", "solver"])]
+    reference: Option<ReferenceArg>,
+    /// The training dataset `--reference` answers from, without any model.
+    #[arg(long, requires = "reference", conflicts_with = "model")]
+    database: Option<PathBuf>,
+    /// Seed of `--reference random`.
+    #[arg(long, default_value_t = 0)]
+    reference_seed: u64,
     /// The test dataset directory (a read-sim task, e.g. from `cargo xtask datasets`).
     #[arg(long)]
     data: PathBuf,
@@ -135,12 +170,20 @@ impl Summary {
 /// The report `--json` writes.
 #[derive(Debug, Serialize)]
 struct Report {
-    model: PathBuf,
+    /// The model (absent for a reference planner given `--database`).
+    model: Option<PathBuf>,
+    /// `read`, `read-o`, `read-l`, or `reference-<kind>` for a reference planner.
     method: String,
     inference_steps: usize,
-    solver: read_planner::ReverseSolver,
-    /// `image`, or `truth-neighbour-R` for the R-th motion-space neighbour of the truth.
+    /// READ-O's reverse solver, or the fixed one of READ and READ-L; none for a reference.
+    solver: Option<read_planner::ReverseSolver>,
+    /// `image`, or `truth-neighbour-R` for the R-th motion-space neighbour of the truth;
+    /// for a reference planner its kind (`mean`, `random`, `pixel`).
     retrieval: String,
+    /// A reference planner's demonstrations (the training dataset).
+    database: Option<PathBuf>,
+    /// The seed of `--reference random`.
+    reference_seed: Option<u64>,
     data: PathBuf,
     task: String,
     retrieve_from: Option<PathBuf>,
@@ -225,6 +268,65 @@ fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
         .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
 }
 
+/// What is evaluated.
+enum Evaluated {
+    Model(LoadedModel),
+    Reference { planner: ReferencePlanner, database: PathBuf, depth_range: DepthRange },
+}
+
+impl Evaluated {
+    /// The model, or a reference planner over `--database` or the model's training set.
+    fn load(args: &Args) -> anyhow::Result<Evaluated> {
+        let Some(kind) = args.reference.map(ReferenceKind::from) else {
+            let model = args.model.as_deref().context("give --model (or --reference)")?;
+            let mut loaded = load_model(model, args.retrieve_from.as_deref(), args.steps)?;
+            if let Some(solver) = args.solver {
+                loaded.planner.set_solver(solver.into());
+            }
+            return Ok(Evaluated::Model(loaded));
+        };
+        let database = match (&args.database, &args.model) {
+            (Some(dir), _) => dir.clone(),
+            (None, Some(model)) => {
+                TrainingData::load(model)?
+                    .with_context(|| {
+                        format!(
+                            "--reference: the model {} has no training_data.json naming its \
+                             training set; give --database DIR",
+                            model.display()
+                        )
+                    })?
+                    .dir
+            }
+            (None, None) => bail!("--reference needs --model or --database"),
+        };
+        let dataset = Dataset::open(&database).with_context(|| {
+            format!("--reference: cannot open the training dataset {}", database.display())
+        })?;
+        let set = TrainingSet::from_dataset(&dataset)
+            .with_context(|| format!("--reference: {}", database.display()))?;
+        let planner = ReferencePlanner::new(kind, &set, args.reference_seed)
+            .with_context(|| format!("--reference {kind} over {}", database.display()))?;
+        Ok(Evaluated::Reference { planner, database, depth_range: dataset.depth_range() })
+    }
+
+    fn plan(
+        &self,
+        observation: &Observation,
+        mode: RetrievalMode,
+        truth: &[Motion],
+    ) -> anyhow::Result<Plan> {
+        match self {
+            Evaluated::Model(loaded) => loaded
+                .planner
+                .plan_with(std::slice::from_ref(observation), mode, truth)?
+                .pop()
+                .context("the planner returned no plan"),
+            Evaluated::Reference { planner, .. } => Ok(planner.plan(observation)?),
+        }
+    }
+}
+
 /// Runs the evaluation.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let dataset = Dataset::open(&args.data)
@@ -243,23 +345,43 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         );
     }
     let resolution = u32::try_from(size.width).context("image width")?;
-    let mut loaded = load_model(&args.model, args.retrieve_from.as_deref(), args.steps)?;
-    if let Some(solver) = args.solver {
-        loaded.planner.set_solver(solver.into());
-    }
+    let evaluated = Evaluated::load(&args)?;
     let mode = match args.truth_neighbour {
         None => RetrievalMode::Image,
         Some(0) => bail!("--truth-neighbour counts from 1 (the nearest motion)"),
         Some(rank) => RetrievalMode::NearestToTruth { rank },
     };
-    let planner = &loaded.planner;
-    check_size(planner.model(), [size.height, size.width], &args.data.display().to_string())?;
-    if let Some(trained) = &loaded.training_data
-        && trained.depth_range != dataset.depth_range()
+    let trained_depth = match &evaluated {
+        Evaluated::Model(loaded) => {
+            let model = loaded.planner.model();
+            check_size(model, [size.height, size.width], &args.data.display().to_string())?;
+            loaded.training_data.as_ref().map(|t| t.depth_range)
+        }
+        Evaluated::Reference { planner, database, depth_range } => {
+            if planner.image_size() != [size.height, size.width]
+                || planner.horizon() != dataset.horizon()
+            {
+                bail!(
+                    "{}: {}x{} images and {}-pose motions, the reference's training set {} has \
+                     {}x{} and {}",
+                    args.data.display(),
+                    size.height,
+                    size.width,
+                    dataset.horizon(),
+                    database.display(),
+                    planner.image_size()[0],
+                    planner.image_size()[1],
+                    planner.horizon()
+                );
+            }
+            Some(*depth_range)
+        }
+    };
+    if let Some(trained) = trained_depth
+        && trained != dataset.depth_range()
     {
         eprintln!(
-            "warning: the model was trained with depth range {:?}, {} uses {:?}",
-            trained.depth_range,
+            "warning: the training data has depth range {trained:?}, {} uses {:?}",
             args.data.display(),
             dataset.depth_range()
         );
@@ -290,11 +412,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             RetrievalMode::Image => Vec::new(),
             RetrievalMode::NearestToTruth { .. } => vec![expert.clone()],
         };
-        let plan = planner
-            .plan_with(std::slice::from_ref(&observation), mode, &truth)
-            .with_context(|| format!("planning episode {index} (seed {seed})"))?
-            .pop()
-            .context("the planner returned no plan")?;
+        let plan = evaluated
+            .plan(&observation, mode, &truth)
+            .with_context(|| format!("planning episode {index} (seed {seed})"))?;
         let started = Instant::now();
         let outcome = execute(&scene, &plan.motion, &execute_config)
             .with_context(|| format!("executing episode {index} (seed {seed})"))?;
@@ -335,15 +455,30 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let execute_times: Vec<f64> = results.iter().map(|r| r.execute_ms).collect();
     let plan_distances: Vec<f64> = results.iter().map(|r| r.plan_distance).collect();
     let retrieved_distances: Vec<f64> = results.iter().map(|r| r.retrieved_distance).collect();
+    let (method, inference_steps, solver, retrieval, database) = match &evaluated {
+        Evaluated::Model(loaded) => {
+            let config = &loaded.planner.model().config;
+            let retrieval = match mode {
+                RetrievalMode::Image => "image".into(),
+                RetrievalMode::NearestToTruth { rank } => format!("truth-neighbour-{rank}"),
+            };
+            (config.method.to_string(), config.inference_steps, Some(config.solver), retrieval, None)
+        }
+        Evaluated::Reference { planner, database, .. } => {
+            let kind = planner.kind();
+            (kind.method_name(), 0, None, kind.name().to_string(), Some(database.clone()))
+        }
+    };
+    let reference_seed =
+        matches!(args.reference, Some(ReferenceArg::Random)).then_some(args.reference_seed);
     let report = Report {
         model: args.model.clone(),
-        method: planner.model().config.method.to_string(),
-        inference_steps: planner.model().config.inference_steps,
-        solver: planner.model().config.solver,
-        retrieval: match mode {
-            RetrievalMode::Image => "image".into(),
-            RetrievalMode::NearestToTruth { rank } => format!("truth-neighbour-{rank}"),
-        },
+        method,
+        inference_steps,
+        solver,
+        retrieval,
+        database,
+        reference_seed,
         data: args.data.clone(),
         task: task.name().into(),
         retrieve_from: args.retrieve_from.clone(),
@@ -372,9 +507,13 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// The human-readable report.
 fn summary(r: &Report) -> String {
+    let planner = match (&r.model, &r.database) {
+        (_, Some(database)) => format!("training set {}", database.display()),
+        (Some(model), None) => model.display().to_string(),
+        (None, None) => String::new(),
+    };
     let mut out = format!(
-        "{} ({}, N = {}, retrieval {}) on {} {} episodes of {}\n",
-        r.model.display(),
+        "{planner} ({}, N = {}, retrieval {}) on {} {} episodes of {}\n",
         r.method,
         r.inference_steps,
         r.retrieval,
