@@ -20,7 +20,7 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use read_nets::ops::{FusedOps, set_fused_ops};
+use read_nets::ops::{FusedOps, with_fused_ops};
 use read_nets::{
     MotionVae, MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable,
     standard_normal, uniform,
@@ -200,18 +200,16 @@ pub fn run(args: Args) -> Result<()> {
             ("bias add", FusedOps::BIAS),
             ("upsample at the STE taps", FusedOps::UPSAMPLE_SAMPLE),
         ];
-        set_fused_ops(FusedOps::NONE);
-        rows.push(("candle, primitives only".into(), candle_times(&rcfg, &vcfg, &args)?));
+        let primitives = with_fused_ops(FusedOps::NONE, || candle_times(&rcfg, &vcfg, &args))?;
+        rows.push(("candle, primitives only".into(), primitives));
         for (name, kernel) in kernels {
-            set_fused_ops(FusedOps::ALL.without(kernel));
-            rows.push((
-                format!("candle, all fused but {name}"),
-                candle_times(&rcfg, &vcfg, &args)?,
-            ));
+            let times = with_fused_ops(FusedOps::ALL.without(kernel), || {
+                candle_times(&rcfg, &vcfg, &args)
+            })?;
+            rows.push((format!("candle, all fused but {name}"), times));
         }
     }
-    set_fused_ops(FusedOps::ALL);
-    let all = candle_times(&rcfg, &vcfg, &args)?;
+    let all = with_fused_ops(FusedOps::ALL, || candle_times(&rcfg, &vcfg, &args))?;
     rows.push(("candle, all fused kernels".into(), all));
 
     println!(

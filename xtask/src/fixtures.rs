@@ -47,15 +47,15 @@ const TRAIN_FLAGS: [&str; 14] = [
     "--seed",
     "0",
 ];
-/// The files of a READ model directory (read-planner's and read-cli train's).
-pub const MODEL_FILES: [&str; 7] = [
+/// The files of a READ model directory (read-planner's; the input normalisation is in
+/// `config.json`).
+pub const MODEL_FILES: [&str; 6] = [
     "config.json",
     "database.safetensors",
     "reverse.json",
     "reverse.safetensors",
     "vae.json",
     "vae.safetensors",
-    "training_data.json",
 ];
 /// Most bytes the fixtures may take.
 const MAX_BYTES: u64 = 6 << 20;

@@ -43,6 +43,7 @@ enum Bench {
 }
 
 fn main() -> anyhow::Result<()> {
+    init_logging();
     match Cli::parse().command {
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(Bench::Nets(args)) => bench_nets::run(args),
@@ -51,4 +52,20 @@ fn main() -> anyhow::Result<()> {
         Command::Datasets(args) => datasets::run(args),
         Command::Fixtures(args) => fixtures::run(args),
     }
+}
+
+/// Sends the libraries' `tracing` events to stderr: warnings and errors by default, more
+/// with `RUST_LOG` (`RUST_LOG=info`, `RUST_LOG=read_planner=debug`, ...).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = match std::env::var("RUST_LOG") {
+        Err(_) => EnvFilter::new("warn"),
+        Ok(spec) => EnvFilter::try_new(&spec).unwrap_or_else(|e| {
+            eprintln!("warning: RUST_LOG={spec:?} is not a log filter ({e}); logging warnings");
+            EnvFilter::new("warn")
+        }),
+    };
+    // Only fails when a subscriber is already installed, which then keeps logging.
+    let _ =
+        tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
 }

@@ -12,7 +12,7 @@ pub const DESCRIPTION: &str =
     "the embedded default model (READ, small preset, read-sim reach_target, 100 demonstrations)";
 
 /// `(file name, contents)` of the model directory.
-const MODEL: [(&str, &[u8]); 7] = [
+const MODEL: [(&str, &[u8]); 6] = [
     ("config.json", include_bytes!("../../../fixtures/default-model/config.json")),
     (
         "database.safetensors",
@@ -22,7 +22,6 @@ const MODEL: [(&str, &[u8]); 7] = [
     ("reverse.safetensors", include_bytes!("../../../fixtures/default-model/reverse.safetensors")),
     ("vae.json", include_bytes!("../../../fixtures/default-model/vae.json")),
     ("vae.safetensors", include_bytes!("../../../fixtures/default-model/vae.safetensors")),
-    ("training_data.json", include_bytes!("../../../fixtures/default-model/training_data.json")),
 ];
 const RGB: &[u8] = include_bytes!("../../../fixtures/default-observation/rgb.png");
 const DEPTH: &[u8] = include_bytes!("../../../fixtures/default-observation/depth.png");

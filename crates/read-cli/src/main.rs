@@ -57,6 +57,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
+    init_logging();
     match Cli::parse().command.run() {
         Ok(code) => code,
         Err(error) => {
@@ -64,4 +65,20 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Sends the libraries' `tracing` events to stderr: warnings and errors by default, more
+/// with `RUST_LOG` (`RUST_LOG=info`, `RUST_LOG=read_planner=debug`, ...).
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = match std::env::var("RUST_LOG") {
+        Err(_) => EnvFilter::new("warn"),
+        Ok(spec) => EnvFilter::try_new(&spec).unwrap_or_else(|e| {
+            eprintln!("warning: RUST_LOG={spec:?} is not a log filter ({e}); logging warnings");
+            EnvFilter::new("warn")
+        }),
+    };
+    // Only fails when a subscriber is already installed, which then keeps logging.
+    let _ =
+        tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
 }

@@ -141,10 +141,12 @@ fn train_writes_a_complete_model_directory() {
     for file in ["config.json", "database.safetensors", "vae.safetensors", "reverse.safetensors"] {
         assert!(f.model.join(file).is_file(), "{file} missing");
     }
-    let data = json(&std::fs::read_to_string(f.model.join("training_data.json")).unwrap());
-    assert_eq!(data["task"], "reach_target");
-    assert_eq!(data["episodes"], 4);
+    // The input normalisation is in the manifest; no separate training-data file.
+    assert!(!f.model.join("training_data.json").exists());
     let config = json(&std::fs::read_to_string(f.model.join("config.json")).unwrap());
+    assert_eq!(config["input"]["depth_range"]["near"], 0.3);
+    assert!(config["input"]["camera"]["intrinsics"]["fx"].as_f64().unwrap() > 0.0);
+    assert!(config.get("hnsw_index").is_none(), "4 entries use the exact index");
     assert_eq!(config["planner"]["inference_steps"], 2);
     assert_eq!(config["train"]["steps"], 3);
     // No staging directory or finished-run checkpoint is left behind.
@@ -361,8 +363,6 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
             rank.to_string().as_ref(),
             "--steps".as_ref(),
             "0".as_ref(),
-            "--solver".as_ref(),
-            "cold-diffusion".as_ref(),
             "--json".as_ref(),
             report_path.as_os_str(),
             "--quiet".as_ref(),
@@ -370,7 +370,6 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
         let report = json(&std::fs::read_to_string(&report_path).unwrap());
         assert_eq!(report["retrieval"], format!("truth-neighbour-{rank}"));
         assert_eq!(report["inference_steps"], 0);
-        assert_eq!(report["solver"], "cold-diffusion");
         for (t, r) in report["results"].as_array().unwrap().iter().enumerate() {
             assert_eq!(r["retrieved_index"].as_u64().unwrap() as usize, ranked[t][rank - 1]);
         }
@@ -387,6 +386,20 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
         ],
         1,
         "counts from 1",
+    );
+    // READ's loop is fixed by the method: a solver is refused, not silently ignored.
+    fails(
+        &[
+            "eval".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+            "--solver".as_ref(),
+            "cold-diffusion".as_ref(),
+        ],
+        1,
+        "only read-o does",
     );
 }
 

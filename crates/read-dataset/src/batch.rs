@@ -7,7 +7,7 @@ use rand_chacha::ChaCha8Rng;
 use read_motion::POSE_DIM;
 use serde::{Deserialize, Serialize};
 
-use crate::{Dataset, DatasetError, Result};
+use crate::{Dataset, DatasetError, IMAGE_CHANNELS, Result};
 
 /// The order episodes are visited in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -70,7 +70,7 @@ pub fn epoch_order(count: usize, order: Order, epoch: u64) -> Vec<usize> {
 pub struct Batch {
     /// Dataset indices of the episodes, in batch order.
     pub indices: Vec<usize>,
-    /// `[B, 4, H, W]` network inputs (see [`EpisodeView::network_input`](crate::EpisodeView::network_input)).
+    /// `[B, H, W, 4]` network inputs (see [`EpisodeView::network_input`](crate::EpisodeView::network_input)).
     pub images: Array4<f32>,
     /// `[B, S, 10]` camera-frame motions.
     pub motions: Array3<f32>,
@@ -134,7 +134,7 @@ impl Dataset {
         let b = indices.len();
         let mut batch = Batch {
             indices: indices.to_vec(),
-            images: Array4::zeros((b, 4, image.height, image.width)),
+            images: Array4::zeros((b, image.height, image.width, IMAGE_CHANNELS)),
             motions: Array3::zeros((b, self.horizon(), POSE_DIM)),
             motions_world: Array3::zeros((b, self.horizon(), POSE_DIM)),
         };

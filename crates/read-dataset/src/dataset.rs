@@ -1,6 +1,7 @@
 //! The reader: open a dataset directory, check it, and look at its episodes in place.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use ndarray::{Array3, ArrayView2, ArrayView3, ArrayViewMut3};
 use read_motion::{Camera, Motion, MotionError, WorldMotion};
@@ -12,11 +13,12 @@ use crate::{
 };
 
 /// An open dataset: the manifest, and every shard mapped and its structure checked.
-#[derive(Debug)]
+/// Cloning shares the maps (a training set keeps a clone to read its batches from).
+#[derive(Debug, Clone)]
 pub struct Dataset {
     dir: PathBuf,
     manifest: Manifest,
-    shards: Vec<Shard>,
+    shards: Arc<[Shard]>,
 }
 
 impl Dataset {
@@ -39,7 +41,7 @@ impl Dataset {
                     manifest.horizon,
                 )
             })
-            .collect::<Result<Vec<_>>>()?;
+            .collect::<Result<Arc<[_]>>>()?;
         Ok(Dataset { dir, manifest, shards })
     }
 
@@ -205,53 +207,48 @@ pub struct EpisodeView<'a> {
 }
 
 impl EpisodeView<'_> {
-    /// The `[4, H, W]` network input: RGB in `[0, 1]`, then depth mapped by the
-    /// dataset's near/far to `[0, 1]` and clamped.
+    /// The channels-last `[H, W, 4]` network input: RGB in `[0, 1]`, then depth mapped by
+    /// the dataset's near/far to `[0, 1]` and clamped ([`write_network_image`]).
     pub fn network_input(&self) -> Array3<f32> {
         let (h, w) = self.depth.dim();
-        let mut out = Array3::zeros((4, h, w));
+        let mut out = Array3::zeros((h, w, IMAGE_CHANNELS));
         self.write_network_input(out.view_mut());
         out
     }
 
-    /// Writes the network input into `out`, which must be `[4, H, W]` (a slice of a
+    /// Writes the network input into `out`, which must be `[H, W, 4]` (a slice of a
     /// batch, say). Contiguous `out` takes a fast path.
     ///
     /// # Panics
-    /// When `out` is not `[4, H, W]`: a programming error, not a data error.
+    /// When `out` is not `[H, W, 4]`: a programming error, not a data error.
     pub fn write_network_input(&self, mut out: ArrayViewMut3<'_, f32>) {
         let (h, w) = self.depth.dim();
-        assert_eq!(out.dim(), (4, h, w), "network input must be [4, H, W]");
+        assert_eq!(out.dim(), (h, w, IMAGE_CHANNELS), "network input must be [H, W, 4]");
         let range = self.depth_range;
-        // Divide (not multiply by 1/255) so values equal numpy's and PyTorch's `x / 255`.
-        const FULL_SCALE: f32 = 255.0;
         if let (Some(out), Some(rgb), Some(depth)) =
             (out.as_slice_mut(), self.rgb.as_slice(), self.depth.as_slice())
         {
-            let pixels = h * w;
-            let (r, rest) = out.split_at_mut(pixels);
-            let (g, rest) = rest.split_at_mut(pixels);
-            let (b, d) = rest.split_at_mut(pixels);
-            for (i, px) in rgb.chunks_exact(3).enumerate() {
-                r[i] = f32::from(px[0]) / FULL_SCALE;
-                g[i] = f32::from(px[1]) / FULL_SCALE;
-                b[i] = f32::from(px[2]) / FULL_SCALE;
-            }
-            for (o, &z) in d.iter_mut().zip(depth) {
-                *o = range.normalise(z);
-            }
+            write_network_image(rgb, depth, range, out);
             return;
         }
-        for c in 0..3 {
-            out.index_axis_mut(ndarray::Axis(0), c).zip_mut_with(
-                &self.rgb.index_axis(ndarray::Axis(2), c),
-                |o, &v| {
-                    *o = f32::from(v) / FULL_SCALE;
-                },
-            );
+        for ((y, x, c), o) in out.indexed_iter_mut() {
+            *o = if c < 3 {
+                rgb_input(self.rgb[[y, x, c]])
+            } else {
+                range.normalise(self.depth[[y, x]])
+            };
         }
-        out.index_axis_mut(ndarray::Axis(0), 3)
-            .zip_mut_with(&self.depth, |o, &z| *o = range.normalise(z));
+    }
+
+    /// The network input, `[H, W, 4]` flat (what a planner's observation holds).
+    pub fn network_image(&self) -> Vec<f32> {
+        let (h, w) = self.depth.dim();
+        let mut out = vec![0.0; h * w * IMAGE_CHANNELS];
+        self.write_network_input(
+            ArrayViewMut3::from_shape((h, w, IMAGE_CHANNELS), &mut out)
+                .expect("a buffer of h * w * 4 values"),
+        );
+        out
     }
 
     /// The camera-frame motion, every pose validated.
@@ -274,5 +271,39 @@ impl EpisodeView<'_> {
             seed: self.record.seed,
             description: self.record.description.clone(),
         }
+    }
+}
+
+/// Channels of the network input: RGB, then normalised depth.
+pub const IMAGE_CHANNELS: usize = 4;
+
+/// A colour value in the network input: `v / 255`. Divided (not multiplied by 1/255) so
+/// values equal numpy's and PyTorch's `x / 255`.
+fn rgb_input(v: u8) -> f32 {
+    const FULL_SCALE: f32 = 255.0;
+    f32::from(v) / FULL_SCALE
+}
+
+/// The network input of an image: `rgb` `[H, W, 3]` and `depth` `[H, W]` (metres) flat, into
+/// `out` `[H, W, 4]` flat (channels-last, pixel by pixel): RGB / 255, then depth mapped by
+/// `range` to `[0, 1]` and clamped ([`DepthRange::normalise`]). The one normalisation of
+/// read-rs: training batches, retrieval databases and `read-cli infer` all use it.
+///
+/// # Panics
+/// When the lengths disagree (`rgb` 3, `out` 4 values per depth pixel): a programming
+/// error, not a data error.
+pub fn write_network_image(rgb: &[u8], depth: &[f32], range: DepthRange, out: &mut [f32]) {
+    assert!(
+        rgb.len() == 3 * depth.len() && out.len() == IMAGE_CHANNELS * depth.len(),
+        "network image: {} colour values, {} depths, {} outputs",
+        rgb.len(),
+        depth.len(),
+        out.len()
+    );
+    for ((o, px), &z) in out.chunks_exact_mut(IMAGE_CHANNELS).zip(rgb.chunks_exact(3)).zip(depth) {
+        o[0] = rgb_input(px[0]);
+        o[1] = rgb_input(px[1]);
+        o[2] = rgb_input(px[2]);
+        o[3] = range.normalise(z);
     }
 }

@@ -35,8 +35,10 @@
 //! values). Every error is a [`DatasetError`] naming the file, tensor and episode.
 //!
 //! Training reads [`Batches`]: a seeded shuffle per epoch ([`Order::Shuffled`]) and the
-//! network input of ALGORITHMS.md section 1, `[B, 4, H, W]` with RGB in `[0, 1]` and
-//! depth mapped by `near`/`far` to `[0, 1]` ([`DepthRange::normalise`]).
+//! network input of ALGORITHMS.md section 1, channels-last `[B, H, W, 4]` (the layout the
+//! networks take) with RGB in `[0, 1]` and depth mapped by `near`/`far` to `[0, 1]`
+//! ([`DepthRange::normalise`]). [`write_network_image`] is that normalisation, the one
+//! used for training, for retrieval databases and for images from outside a dataset.
 //!
 //! ## Example
 //!
@@ -87,9 +89,9 @@
 //!
 //! let batches: Vec<_> = dataset.batches(&BatchOptions::training(2, 7), 0)?.collect();
 //! assert_eq!(batches.len(), 1); // the short last batch is dropped in training
-//! assert_eq!(batches[0].images.dim(), (2, 4, 12, 16));
+//! assert_eq!(batches[0].images.dim(), (2, 12, 16, 4));
 //! // Depth 1.2 m in [0.1, 3.0] m is 1.1 / 2.9 of the way; RGB 128 is 128 / 255.
-//! assert!((batches[0].images[[0, 3, 0, 0]] - 1.1 / 2.9).abs() < 1e-6);
+//! assert!((batches[0].images[[0, 0, 0, 3]] - 1.1 / 2.9).abs() < 1e-6);
 //! assert!((batches[0].images[[0, 0, 0, 0]] - 128.0 / 255.0).abs() < 1e-6);
 //! # Ok(())
 //! # }
@@ -108,7 +110,9 @@ pub use batch::{Batch, BatchOptions, Batches, Order, Remainder, epoch_order};
 pub use check::{
     FRAME_TOLERANCE_GRIP, FRAME_TOLERANCE_ROT6D, FRAME_TOLERANCE_UV, FRAME_TOLERANCE_Z,
 };
-pub use dataset::{Dataset, EpisodeView, ValidationReport, validate_dir};
+pub use dataset::{
+    Dataset, EpisodeView, IMAGE_CHANNELS, ValidationReport, validate_dir, write_network_image,
+};
 pub use error::{DatasetError, Result, ValueProblem};
 pub use manifest::{
     DatasetHeader, DepthRange, EpisodeRecord, FORMAT_NAME, FORMAT_VERSION, ImageSize,

@@ -90,8 +90,8 @@ fn the_committed_dataset_reads_with_known_values() {
     assert_eq!(e0.motion[[1, 9]], 0.5);
     // Network input: depth 0.5 m in [0.25, 2.25] m is 0.125; red 13 is 13 / 255.
     let input = e0.network_input();
-    assert_eq!(input[[3, 0, 0]], 0.125);
-    assert_eq!(input[[0, 1, 3]], 13.0 / 255.0);
+    assert_eq!(input[[0, 0, 3]], 0.125);
+    assert_eq!(input[[1, 3, 0]], 13.0 / 255.0);
 }
 
 #[test]

@@ -1,7 +1,9 @@
 //! The Python example of docs/dataset-format.md writes a dataset that this crate reads
-//! and validates. The test needs python3 with numpy and safetensors; without them it
-//! builds a virtual environment and installs both from PyPI. If that fails too, the
-//! test fails: it never passes without running the example.
+//! and validates. The test needs python3 with numpy and safetensors. Without them it
+//! installs both from PyPI into a virtual environment, but only when
+//! `READ_PYTHON_EXAMPLE_INSTALL=1` says that it may use the network (`.ci/run` sets it);
+//! otherwise it prints that the example DID NOT RUN and passes, so that `cargo test` works
+//! offline with only the Rust toolchain. With the variable set, a failed install fails.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -33,17 +35,25 @@ fn run(command: &mut Command) -> Result<(), String> {
     }
 }
 
+/// The variable that allows the test to install numpy and safetensors from PyPI.
+const INSTALL_VARIABLE: &str = "READ_PYTHON_EXAMPLE_INSTALL";
+
 /// A python3 that imports numpy and safetensors: `READ_PYTHON`, or `python3`, or a
-/// virtual environment (kept in Cargo's test scratch directory between runs).
-fn python_with_packages() -> PathBuf {
+/// virtual environment (kept in Cargo's test scratch directory between runs), installed
+/// only when [`INSTALL_VARIABLE`] is `1`; `None` when there is none and installing is not
+/// allowed.
+fn python_with_packages() -> Option<PathBuf> {
     let system = PathBuf::from(std::env::var_os("READ_PYTHON").unwrap_or_else(|| "python3".into()));
     if has_packages(&system) {
-        return system;
+        return Some(system);
     }
     let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-example-venv");
     let python = venv.join(if cfg!(windows) { "Scripts/python.exe" } else { "bin/python" });
     if has_packages(&python) {
-        return python;
+        return Some(python);
+    }
+    if std::env::var(INSTALL_VARIABLE).as_deref() != Ok("1") {
+        return None;
     }
     eprintln!(
         "python_example: {} lacks numpy/safetensors; installing them into {}",
@@ -61,7 +71,7 @@ fn python_with_packages() -> PathBuf {
         );
     }
     assert!(has_packages(&python), "the new virtual environment still lacks the packages");
-    python
+    Some(python)
 }
 
 #[test]
@@ -78,7 +88,16 @@ fn the_documented_example_is_the_file_the_test_runs() {
 
 #[test]
 fn the_python_example_writes_a_valid_dataset() {
-    let python = python_with_packages();
+    let Some(python) = python_with_packages() else {
+        // Said on stdout and stderr so that it shows with and without --nocapture.
+        let message = format!(
+            "THE PYTHON EXAMPLE DID NOT RUN: no python3 with numpy and safetensors (set \
+             READ_PYTHON), and installing them from PyPI needs {INSTALL_VARIABLE}=1"
+        );
+        println!("{message}");
+        eprintln!("{message}");
+        return;
+    };
     let out = tempfile::tempdir().unwrap();
     let dir = out.path().join("my-dataset");
     let script = repo_root().join("docs/examples/write_dataset.py");

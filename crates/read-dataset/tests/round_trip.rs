@@ -151,7 +151,7 @@ fn batches_visit_every_episode_once_with_the_network_input() {
 }
 
 #[test]
-fn network_input_is_channels_first_unit_rgb_and_clamped_depth() {
+fn network_input_is_channels_last_unit_rgb_and_clamped_depth() {
     let dir = tempfile::tempdir().unwrap();
     let mut header = header(3, 2, HORIZON);
     header.depth_range = DepthRange { near: 0.5, far: 2.5 };
@@ -166,18 +166,32 @@ fn network_input_is_channels_first_unit_rgb_and_clamped_depth() {
     write(dir.path(), &header, &[episode], 1);
     let dataset = Dataset::open(dir.path()).unwrap();
     let input = dataset.episode(0).unwrap().network_input();
-    assert_eq!(input.dim(), (4, 2, 3));
-    assert_eq!(input[[0, 1, 2]], 12.0 / 255.0);
-    assert_eq!(input[[0, 0, 1]], 1.0 / 255.0);
-    assert_eq!(input[[1, 1, 0]], 1.0);
-    assert_eq!(input[[2, 0, 0]], 0.0);
-    let depth: Vec<f32> = input.index_axis(Axis(0), 3).iter().copied().collect();
+    assert_eq!(input.dim(), (2, 3, 4));
+    assert_eq!(input[[1, 2, 0]], 12.0 / 255.0);
+    assert_eq!(input[[0, 1, 0]], 1.0 / 255.0);
+    assert_eq!(input[[1, 0, 1]], 1.0);
+    assert_eq!(input[[0, 0, 2]], 0.0);
+    let depth: Vec<f32> = input.index_axis(Axis(2), 3).iter().copied().collect();
     assert_eq!(depth, [0.0, 0.0, 0.25, 0.5, 1.0, 1.0]);
-    // A strided (non-contiguous) destination gives the same numbers as the fast path.
-    let mut wide = ndarray::Array3::<f32>::zeros((4, 2, 6));
+    // Flat, pixel by pixel: the layout the networks take.
     let view = dataset.episode(0).unwrap();
-    view.write_network_input(wide.slice_mut(ndarray::s![.., .., ..;2]));
-    assert_eq!(wide.slice(ndarray::s![.., .., ..;2]), input);
+    let flat = view.network_image();
+    assert_eq!(flat.len(), 2 * 3 * 4);
+    assert_eq!(flat[..4], [0.0, 1.0, 0.0, 0.0]);
+    assert_eq!(flat, input.iter().copied().collect::<Vec<_>>());
+    // A strided (non-contiguous) destination gives the same numbers as the fast path.
+    let mut wide = ndarray::Array3::<f32>::zeros((2, 6, 4));
+    view.write_network_input(wide.slice_mut(ndarray::s![.., ..;2, ..]));
+    assert_eq!(wide.slice(ndarray::s![.., ..;2, ..]), input);
+    // The same normalisation from plain slices (an image from outside a dataset).
+    let mut out = vec![0.0; flat.len()];
+    read_dataset::write_network_image(
+        view.rgb.as_slice().unwrap(),
+        view.depth.as_slice().unwrap(),
+        header.depth_range,
+        &mut out,
+    );
+    assert_eq!(out, flat);
 }
 
 #[test]

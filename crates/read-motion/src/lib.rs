@@ -62,5 +62,11 @@ pub use camera::{Camera, Intrinsics};
 pub use error::{MotionError, PoseField, PoseProblem};
 pub use motion::{Motion, WorldMotion};
 pub use pose::{
-    DEFAULT_HORIZON, GRIP_CLOSED, GRIP_OPEN, GRIP_THRESHOLD, POSE_DIM, Pose, WorldPose,
+    DEFAULT_HORIZON, GRIP_CLOSED, GRIP_OPEN, GRIP_THRESHOLD, POSE_DIM, POSE_GRIP, POSE_ROT6D,
+    POSE_UV, POSE_Z, Pose, WorldPose,
 };
+
+/// The nalgebra this crate's API takes and returns (positions, rotations, the camera
+/// pose), re-exported so a user's types are the same version as this crate's.
+pub use nalgebra;
+pub use nalgebra::{Isometry3, Point3, Rotation3, Vector3};

@@ -9,8 +9,18 @@ use crate::{
     rotation::{matrix_from_rot6d, rot6d_from_matrix},
 };
 
-/// Numbers per pose in a flat motion array: `u, v, z, r6 (6), g`.
+/// Numbers per pose in a flat motion array: `u, v, z, r6 (6), g` (the order of
+/// [`Pose::to_array`]); the parts sit at [`POSE_UV`], [`POSE_Z`], [`POSE_ROT6D`] and
+/// [`POSE_GRIP`].
 pub const POSE_DIM: usize = 10;
+/// The normalised image coordinates `u, v` among a pose's [`POSE_DIM`] numbers.
+pub const POSE_UV: std::ops::Range<usize> = 0..2;
+/// The camera-frame depth `z` among a pose's numbers.
+pub const POSE_Z: std::ops::Range<usize> = 2..3;
+/// The 6D rotation among a pose's numbers.
+pub const POSE_ROT6D: std::ops::Range<usize> = 3..9;
+/// The grip among a pose's numbers.
+pub const POSE_GRIP: std::ops::Range<usize> = 9..10;
 
 /// Poses per motion in READ (times `i / 100`, `i = 0..=100`).
 pub const DEFAULT_HORIZON: usize = 101;

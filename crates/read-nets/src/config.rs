@@ -12,8 +12,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{NetsError, Result, invalid};
 
-/// Number of values in one pose: `u, v, z, r6 (6), g` (the flat layout of `read-motion`).
-pub const POSE_DIM: usize = 10;
+/// Number of values in one pose: `u, v, z, r6 (6), g` (read-motion's flat layout).
+pub use read_motion::POSE_DIM;
 
 /// A named group of values inside a pose; every group gets its own output head.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -33,13 +33,13 @@ impl PoseKey {
     /// All keys in layout order.
     pub const ALL: [PoseKey; 4] = [PoseKey::Uv, PoseKey::Z, PoseKey::Rot, PoseKey::Grip];
 
-    /// The key's columns in the flat pose layout.
+    /// The key's columns in the flat pose layout (read-motion's).
     pub fn range(self) -> std::ops::Range<usize> {
         match self {
-            PoseKey::Uv => 0..2,
-            PoseKey::Z => 2..3,
-            PoseKey::Rot => 3..9,
-            PoseKey::Grip => 9..10,
+            PoseKey::Uv => read_motion::POSE_UV,
+            PoseKey::Z => read_motion::POSE_Z,
+            PoseKey::Rot => read_motion::POSE_ROT6D,
+            PoseKey::Grip => read_motion::POSE_GRIP,
         }
     }
 

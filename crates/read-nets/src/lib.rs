@@ -36,7 +36,7 @@
 //! The hot paths (layer norm, `GroupNorm(1, C)`, GELU, softmax, attention, the 3x3
 //! convolution's im2col and bias addition) are fused CPU kernels with hand-written
 //! backward passes ([`fused`]), dispatched to AVX2 at run time, each tested against its
-//! primitive formula; [`ops::set_fused_ops`] switches them off for comparison. Threads
+//! primitive formula; [`ops::with_fused_ops`] switches them off on one thread for comparison. Threads
 //! follow `RAYON_NUM_THREADS` (candle and the kernels alike). Measurements against
 //! PyTorch, and which thread count is faster here, are in `docs/performance.md`
 //! (`cargo xtask bench nets`).

@@ -4,11 +4,15 @@
 //! [`primitive`] holds the reference formulas built from candle primitives (whose
 //! gradients candle derives); the functions at the top level are what the layers call.
 //! They use the fused CPU kernels of [`crate::fused`] (hand-written backward passes) for
-//! f32 CPU tensors when the kernel is enabled in [`set_fused_ops`], and the primitive
-//! formulas otherwise. The switch is process-wide and exists to measure what each
-//! kernel buys (`cargo xtask bench nets`); all kernels are on by default.
+//! f32 CPU tensors when the kernel is enabled for the calling thread ([`with_fused_ops`]),
+//! and the primitive formulas otherwise. The choice belongs to the thread that builds the
+//! graph (a forward pass), not to the process, so tests that compare kernels can run in
+//! parallel; it exists to measure what each kernel buys (`cargo xtask bench nets`) and to
+//! test the hand-written backward passes. All kernels are on by default.
+//! [`fused_dispatches`] counts the fused kernels a thread has dispatched, so a comparison
+//! can check that its two sides really ran different code.
 
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::cell::Cell;
 
 use candle_core::{D, Result, Tensor};
 
@@ -60,20 +64,46 @@ impl FusedOps {
     }
 }
 
-static FUSED: AtomicU32 = AtomicU32::new(FusedOps::ALL.0);
-
-/// Chooses the fused kernels used from now on, process-wide.
-pub fn set_fused_ops(ops: FusedOps) {
-    FUSED.store(ops.0, Ordering::Relaxed);
+thread_local! {
+    /// The kernels this thread's forward passes may use.
+    static FUSED: Cell<FusedOps> = const { Cell::new(FusedOps::ALL) };
+    /// How many fused kernels this thread has dispatched.
+    static DISPATCHES: Cell<u64> = const { Cell::new(0) };
 }
 
-/// The fused kernels in use.
+/// Runs `f` with only the fused kernels `ops` enabled on the calling thread, then restores
+/// the previous choice (also when `f` panics). Other threads are not affected; the choice
+/// is made when an op enters the graph, so the backward pass of a graph built inside `f`
+/// uses the kernels chosen here.
+pub fn with_fused_ops<R>(ops: FusedOps, f: impl FnOnce() -> R) -> R {
+    struct Restore(FusedOps);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            FUSED.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(FUSED.with(|c| c.replace(ops)));
+    f()
+}
+
+/// The fused kernels enabled on the calling thread.
 pub fn fused_ops() -> FusedOps {
-    FusedOps(FUSED.load(Ordering::Relaxed))
+    FUSED.with(Cell::get)
+}
+
+/// The number of fused kernels the calling thread has dispatched so far (a counter that
+/// only grows): a test compares it before and after a forward pass to learn whether the
+/// pass ran any fused kernel.
+pub fn fused_dispatches() -> u64 {
+    DISPATCHES.with(Cell::get)
 }
 
 fn use_fused(kind: FusedOps, t: &Tensor) -> bool {
-    fused_ops().contains(kind) && fused::supported(t)
+    let fused = fused_ops().contains(kind) && fused::supported(t);
+    if fused {
+        DISPATCHES.with(|c| c.set(c.get() + 1));
+    }
+    fused
 }
 
 /// Reference implementations made of candle primitives only.
@@ -328,8 +358,7 @@ pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use candle_core::{Device, Var};
-    use proptest::prelude::*;
+    use candle_core::Device;
 
     fn random(shape: &[usize], seed: u64) -> Tensor {
         use rand::SeedableRng;
@@ -337,310 +366,24 @@ mod tests {
         crate::rng::standard_normal(shape, &mut rng, &Device::Cpu).unwrap()
     }
 
-    fn values(t: &Tensor) -> Vec<f32> {
-        t.flatten_all().unwrap().to_vec1::<f32>().unwrap()
-    }
-
-    fn assert_close(a: &[f32], b: &[f32], tol: f32, what: &str) {
-        assert_eq!(a.len(), b.len(), "{what}: lengths");
-        for (i, (x, y)) in a.iter().zip(b).enumerate() {
-            assert!(
-                (x - y).abs() <= tol * (1.0 + y.abs()),
-                "{what}[{i}]: fused {x} vs primitive {y}"
-            );
-        }
-    }
-
-    /// Runs `f` on fresh variables, backpropagates `sum(f(..) * probe)` and returns the
-    /// output and every input's gradient.
-    fn run(
-        inputs: &[Tensor],
-        probe: &Tensor,
-        f: impl Fn(&[Tensor]) -> Tensor,
-    ) -> (Vec<f32>, Vec<Vec<f32>>) {
-        let vars: Vec<Var> = inputs.iter().map(|t| Var::from_tensor(t).unwrap()).collect();
-        let ts: Vec<Tensor> = vars.iter().map(|v| v.as_tensor().clone()).collect();
-        let out = f(&ts);
-        let grads = out.mul(probe).unwrap().sum_all().unwrap().backward().unwrap();
-        let g = vars.iter().map(|v| values(grads.get(v).expect("gradient"))).collect();
-        (values(&out), g)
-    }
-
-    fn compare(
-        inputs: &[Tensor],
-        fused: impl Fn(&[Tensor]) -> Tensor,
-        prim: impl Fn(&[Tensor]) -> Tensor,
-        what: &str,
-    ) {
-        let out_shape = prim(inputs).dims().to_vec();
-        let probe = random(&out_shape, 99);
-        let (fv, fg) = run(inputs, &probe, fused);
-        let (pv, pg) = run(inputs, &probe, prim);
-        assert_close(&fv, &pv, 1e-4, &format!("{what} value"));
-        for (i, (a, b)) in fg.iter().zip(&pg).enumerate() {
-            assert_close(a, b, 2e-3, &format!("{what} grad of input {i}"));
-        }
-    }
-
     #[test]
-    fn fused_layer_norm_matches_primitive() {
-        // Large enough for the parallel path, and small.
-        for (rows, d, seed) in [(3, 16, 1), (600, 64, 2)] {
-            let inputs =
-                [random(&[rows, d], seed), random(&[d], seed + 10), random(&[d], seed + 20)];
-            compare(
-                &inputs,
-                |t| {
-                    t[0].apply_op3(&t[1], &t[2], RowNorm { row_len: d, channels: d, eps: 1e-5 })
-                        .unwrap()
-                },
-                |t| primitive::layer_norm(&t[0], &t[1], &t[2], 1e-5).unwrap(),
-                "layer_norm",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_group_norm_matches_primitive() {
-        for (shape, seed) in [([2usize, 4, 4, 8], 3u64), ([3, 16, 16, 32], 4)] {
-            let c = shape[3];
-            let inputs = [random(&shape, seed), random(&[c], seed + 10), random(&[c], seed + 20)];
-            let row_len = shape[1] * shape[2] * c;
-            compare(
-                &inputs,
-                |t| {
-                    t[0].apply_op3(&t[1], &t[2], RowNorm { row_len, channels: c, eps: 1e-5 })
-                        .unwrap()
-                },
-                |t| primitive::group_norm1(&t[0], &t[1], &t[2], 1e-5).unwrap(),
-                "group_norm",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_gelu_matches_primitive() {
-        for (n, seed) in [(50usize, 5u64), (40_000, 6)] {
-            let inputs = [(random(&[n], seed) * 3.0).unwrap()];
-            compare(
-                &inputs,
-                |t| t[0].apply_op1(Gelu).unwrap(),
-                |t| primitive::gelu(&t[0]).unwrap(),
-                "gelu",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_softmax_matches_primitive() {
-        for (shape, seed) in [(vec![2usize, 3, 7], 7u64), (vec![8, 4, 203, 40], 8)] {
-            let inputs = [(random(&shape, seed) * 4.0).unwrap()];
-            compare(
-                &inputs,
-                |t| t[0].apply_op1(SoftmaxLast).unwrap(),
-                |t| primitive::softmax_last(&t[0]).unwrap(),
-                "softmax",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_im2col_matches_primitive() {
-        for (shape, seed) in [([1usize, 3, 4, 2], 9u64), ([2, 16, 16, 8], 10)] {
-            let inputs = [random(&shape, seed)];
-            compare(
-                &inputs,
-                |t| t[0].apply_op1(Im2Col3x3).unwrap(),
-                |t| primitive::im2col3x3(&t[0]).unwrap(),
-                "im2col",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_attention_matches_primitive() {
-        // Single-head slices; T and M off the block and lane multiples, dh 4, 8 and 12.
-        for (n, t, m, dh, seed) in [
-            (2usize, 5usize, 7usize, 4usize, 11u64),
-            (8, 40, 40, 8, 12),
-            (3, 6, 1, 4, 13),
-            (2, 17, 23, 12, 16),
-        ] {
-            let inputs = [
-                random(&[n, t, dh], seed),
-                random(&[n, m, dh], seed + 1),
-                random(&[n, m, dh], seed + 2),
-            ];
-            compare(
-                &inputs,
-                |x| {
-                    let op = Attention { heads: 1, scale: 1.0 / (dh as f32).sqrt() };
-                    x[0].apply_op3(&x[1], &x[2], op).unwrap()
-                },
-                |x| {
-                    let s = (x[0].matmul(&x[1].t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
-                        .unwrap();
-                    primitive::softmax_last(&s).unwrap().matmul(&x[2]).unwrap()
-                },
-                "attention",
-            );
-        }
-    }
-
-    /// The three packed layouts of the multi-head kernel against the primitive head split
-    /// (itself built on candle matmuls and candle's softmax here).
-    #[test]
-    fn fused_multi_head_attention_matches_primitive() {
-        let reference = |q: &Tensor, k: &Tensor, v: &Tensor, heads: usize| {
-            let (b, t, d) = q.dims3().unwrap();
-            let m = k.dim(1).unwrap();
-            let dh = d / heads;
-            let split = |x: &Tensor, n: usize| {
-                x.reshape((b, n, heads, dh))
-                    .unwrap()
-                    .transpose(1, 2)
-                    .unwrap()
-                    .contiguous()
-                    .unwrap()
-                    .reshape((b * heads, n, dh))
-                    .unwrap()
-            };
-            let (q, k, v) = (split(q, t), split(k, m), split(v, m));
-            let s = (q.matmul(&k.t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt())).unwrap();
-            candle_nn::ops::softmax(&s, D::Minus1)
-                .unwrap()
-                .matmul(&v)
-                .unwrap()
-                .reshape((b, heads, t, dh))
-                .unwrap()
-                .transpose(1, 2)
-                .unwrap()
-                .reshape((b, t, d))
-                .unwrap()
-        };
-        for (b, t, m, d, heads, seed) in [
-            (2usize, 11usize, 1usize, 16usize, 2usize, 20u64),
-            (3, 21, 9, 24, 4, 21),
-            (1, 9, 9, 32, 4, 22),
-        ] {
-            let scale = 1.0 / ((d / heads) as f32).sqrt();
-            let op = Attention { heads, scale };
-            // Self-attention on packed qkv.
-            compare(
-                &[random(&[b, t, 3 * d], seed)],
-                |x| x[0].apply_op1(op).unwrap(),
-                |x| {
-                    let n = |i: usize| x[0].narrow(2, i * d, d).unwrap();
-                    reference(&n(0), &n(1), &n(2), heads)
-                },
-                "self-attention",
-            );
-            // Cross-attention with packed kv.
-            compare(
-                &[random(&[b, t, d], seed + 1), random(&[b, m, 2 * d], seed + 2)],
-                |x| x[0].apply_op2(&x[1], op).unwrap(),
-                |x| {
-                    let n = |i: usize| x[1].narrow(2, i * d, d).unwrap();
-                    reference(&x[0], &n(0), &n(1), heads)
-                },
-                "cross-attention",
-            );
-            // Separate q, k, v.
-            compare(
-                &[
-                    random(&[b, t, d], seed + 3),
-                    random(&[b, m, d], seed + 4),
-                    random(&[b, m, d], seed + 5),
-                ],
-                |x| x[0].apply_op3(&x[1], &x[2], op).unwrap(),
-                |x| reference(&x[0], &x[1], &x[2], heads),
-                "multi-head attention",
-            );
-        }
-    }
-
-    #[test]
-    fn attention_rejects_bad_shapes() {
-        let op = Attention { heads: 3, scale: 1.0 };
-        assert!(random(&[1, 4, 3 * 8], 30).apply_op1(op).is_err(), "8 into 3 heads");
-        let op = Attention { heads: 2, scale: 1.0 };
-        assert!(random(&[1, 4, 10], 31).apply_op1(op).is_err(), "qkv width not 3 d");
-        let q = random(&[1, 4, 8], 32);
-        assert!(q.apply_op2(&random(&[1, 3, 8], 33), op).is_err(), "kv width not 2 d");
-        assert!(q.apply_op2(&random(&[2, 3, 16], 34), op).is_err(), "batch mismatch");
-    }
-
-    #[test]
-    fn fused_unpatchify_sample_matches_primitive() {
-        // uv partly outside [-1, 1] (border clamp), k 2 and 4, several batches.
-        for (b, h, w, c, out, k, s, seed) in [
-            (2usize, 3usize, 4usize, 5usize, 6usize, 2usize, 7usize, 40u64),
-            (3, 4, 4, 16, 8, 4, 11, 41),
-        ] {
-            let uv = (random(&[b, s, 2], seed) * 0.8).unwrap();
-            let (index, tap_weight) = crate::ste::sample_taps(&uv, b, h * k, w * k).unwrap();
-            let op = UnpatchifySample { k, index, weight: tap_weight };
-            let inputs = [
-                random(&[b, h, w, c], seed + 1),
-                random(&[c, k, k, out], seed + 2),
-                random(&[out], seed + 3),
-            ];
-            compare(
-                &inputs,
-                |t| t[0].apply_op3(&t[1], &t[2], op.clone()).unwrap(),
-                |t| {
-                    let map = primitive::unpatchify(&t[0], &t[1], &t[2], k).unwrap();
-                    crate::sample_bilinear(&map, &uv).unwrap()
-                },
-                "unpatchify-sample",
-            );
-        }
-    }
-
-    #[test]
-    fn constant_lhs_matmul_matches_primitive() {
-        let lhs = random(&[37, 9], 50);
-        let rhs = Var::from_tensor(&random(&[9, 5], 51)).unwrap();
-        let probe = random(&[37, 5], 52);
-        let grad_of = |out: Tensor| {
-            let grads = out.mul(&probe).unwrap().sum_all().unwrap().backward().unwrap();
-            (values(&out), values(grads.get(&rhs).unwrap()))
-        };
-        let (fv, fg) = grad_of(lhs.apply_op2(rhs.as_tensor(), MatMulConstLhs).unwrap());
-        let (pv, pg) = grad_of(lhs.matmul(rhs.as_tensor()).unwrap());
-        assert_close(&fv, &pv, 1e-5, "const-lhs matmul value");
-        assert_close(&fg, &pg, 1e-5, "const-lhs matmul rhs grad");
-        // The wrapper only takes the fused path for a left operand without gradient.
-        let tracked = Var::from_tensor(&lhs).unwrap();
-        let y = matmul(tracked.as_tensor(), rhs.as_tensor()).unwrap();
-        let grads = y.sum_all().unwrap().backward().unwrap();
-        assert!(grads.get(&tracked).is_some(), "a variable lhs keeps its gradient");
-    }
-
-    #[test]
-    fn fused_bias_gelu_matches_primitive() {
-        for (rows, c, seed) in [(5usize, 3usize, 60u64), (3000, 16, 61)] {
-            let inputs = [(random(&[rows, c], seed) * 2.0).unwrap(), random(&[c], seed + 1)];
-            compare(
-                &inputs,
-                |t| t[0].apply_op2(&t[1], BiasGelu).unwrap(),
-                |t| primitive::gelu(&t[0].broadcast_add(&t[1]).unwrap()).unwrap(),
-                "bias + GELU",
-            );
-        }
-    }
-
-    #[test]
-    fn fused_bias_add_matches_primitive() {
-        for (rows, c, seed) in [(5usize, 3usize, 14u64), (3000, 16, 15)] {
-            let inputs = [random(&[rows, c], seed), random(&[c], seed + 1)];
-            compare(
-                &inputs,
-                |t| t[0].apply_op2(&t[1], BiasAdd).unwrap(),
-                |t| t[0].broadcast_add(&t[1]).unwrap(),
-                "bias",
-            );
-        }
+    fn fused_ops_choice_is_scoped_to_the_thread() {
+        assert_eq!(fused_ops(), FusedOps::ALL);
+        let x = random(&[4, 8], 3);
+        let before = fused_dispatches();
+        with_fused_ops(FusedOps::NONE, || {
+            assert_eq!(fused_ops(), FusedOps::NONE);
+            // Another thread still sees its own default.
+            assert_eq!(std::thread::spawn(fused_ops).join().unwrap(), FusedOps::ALL);
+            gelu(&x).unwrap();
+        });
+        assert_eq!(fused_dispatches(), before, "the primitive GELU dispatched a kernel");
+        assert_eq!(fused_ops(), FusedOps::ALL, "the choice was not restored");
+        gelu(&x).unwrap();
+        assert_eq!(fused_dispatches(), before + 1);
+        let caught = std::panic::catch_unwind(|| with_fused_ops(FusedOps::GELU, || panic!("x")));
+        assert!(caught.is_err());
+        assert_eq!(fused_ops(), FusedOps::ALL, "a panic left the choice changed");
     }
 
     #[test]
@@ -650,33 +393,5 @@ mod tests {
         assert_eq!(FusedOps::GELU.union(FusedOps::SOFTMAX).0, 12);
         assert!(!FusedOps::ALL.without(FusedOps::GELU).contains(FusedOps::GELU));
         assert!(FusedOps::ALL.without(FusedOps::GELU).contains(FusedOps::SOFTMAX));
-    }
-
-    proptest! {
-        #![proptest_config(ProptestConfig::with_cases(24))]
-        #[test]
-        fn softmax_rows_are_distributions(rows in 1usize..5, n in 1usize..40, seed in 0u64..1000, scale in 0.1f64..30.0) {
-            let x = (random(&[rows, n], seed) * scale).unwrap();
-            let y = x.apply_op1(SoftmaxLast).unwrap().to_vec2::<f32>().unwrap();
-            for row in y {
-                let s: f32 = row.iter().sum();
-                prop_assert!((s - 1.0).abs() < 1e-5);
-                prop_assert!(row.iter().all(|v| *v >= 0.0 && v.is_finite()));
-            }
-        }
-
-        #[test]
-        fn layer_norm_rows_are_standardised(rows in 1usize..6, d in 2usize..50, seed in 0u64..1000, shift in -100f64..100.0) {
-            let x = ((random(&[rows, d], seed) * 3.0).unwrap() + shift).unwrap();
-            let ones = Tensor::ones(d, candle_core::DType::F32, &Device::Cpu).unwrap();
-            let zeros = Tensor::zeros(d, candle_core::DType::F32, &Device::Cpu).unwrap();
-            let y = x.apply_op3(&ones, &zeros, RowNorm { row_len: d, channels: d, eps: 1e-5 }).unwrap();
-            for row in y.to_vec2::<f32>().unwrap() {
-                let mean: f32 = row.iter().sum::<f32>() / d as f32;
-                let var: f32 = row.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
-                prop_assert!(mean.abs() < 1e-3);
-                prop_assert!((var - 1.0).abs() < 1e-2);
-            }
-        }
     }
 }

@@ -1,11 +1,12 @@
-//! The gradient checks again with every fused kernel switched off (this file is its own
-//! test process, so the process-wide switch does not race with other tests).
+//! The gradient checks again with every fused kernel switched off, and the network-level
+//! comparison of the fused kernels with the primitive formulas. The kernel choice is per
+//! thread ([`with_fused_ops`]), so these tests do not race with each other.
 
 mod common;
 
 use candle_core::Device;
 use common::*;
-use read_nets::ops::{FusedOps, set_fused_ops};
+use read_nets::ops::{FusedOps, fused_dispatches, with_fused_ops};
 use read_nets::{
     LatentReverseConfig, LatentReverseNet, MotionVae, MotionVaeConfig, Preset, ReverseNet,
     ReverseNetConfig, Trainable,
@@ -13,7 +14,12 @@ use read_nets::{
 
 #[test]
 fn every_parameter_gets_a_gradient_through_the_primitive_ops() {
-    set_fused_ops(FusedOps::NONE);
+    let before = fused_dispatches();
+    with_fused_ops(FusedOps::NONE, primitive_gradient_checks);
+    assert_eq!(fused_dispatches(), before, "a fused kernel ran with every kernel switched off");
+}
+
+fn primitive_gradient_checks() {
     let cfg = ReverseNetConfig::preset(Preset::Tiny);
     let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 11).unwrap();
     let out = t
@@ -52,10 +58,14 @@ fn fused_and_primitive_networks_agree() {
             .to_vec1::<f32>()
             .unwrap()
     };
-    set_fused_ops(FusedOps::ALL);
-    let fused = run();
-    set_fused_ops(FusedOps::NONE);
-    let primitive = run();
+    let before = fused_dispatches();
+    let fused = with_fused_ops(FusedOps::ALL, run);
+    let fused_kernels = fused_dispatches() - before;
+    let primitive = with_fused_ops(FusedOps::NONE, run);
+    // Otherwise both sides ran the same code and the comparison would prove nothing.
+    assert!(fused_kernels > 0, "the fused forward pass dispatched no fused kernel");
+    assert_eq!(fused_dispatches() - before, fused_kernels, "the primitive pass ran a kernel");
+    assert_eq!(fused.len(), primitive.len());
     for (a, b) in fused.iter().zip(&primitive) {
         assert!((a - b).abs() < 1e-4, "{a} vs {b}");
     }

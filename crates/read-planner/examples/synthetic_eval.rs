@@ -56,7 +56,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             _ => &[ReverseSolver::EulerMaruyama],
         };
         for &solver in solvers {
-            planner.set_solver(solver);
+            if method == Method::ReadO {
+                planner.set_solver(solver)?;
+            }
             let label = if method == Method::ReadO {
                 format!("{method} {solver:?}")
             } else {

@@ -122,7 +122,9 @@ pub struct PlannerConfig {
     pub solver: ReverseSolver,
     /// Retrieval at inference.
     pub retrieval: RetrievalSettings,
-    /// Seed of the inference noise (each plan draws from (seed, plan counter)).
+    /// Seed of the inference noise. Each plan's noise generator is seeded from this seed
+    /// and a CRC-32 of its observation's image, so a plan depends on the seed and the
+    /// observation alone, not on the order or the batch it was asked for in.
     pub seed: u64,
 }
 

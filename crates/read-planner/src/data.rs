@@ -1,41 +1,38 @@
-//! The in-memory training set: channels-last network images and camera-frame motions.
+//! The training set: channels-last network images and camera-frame motions.
+
+use std::borrow::Cow;
 
 use candle_core::{Device, Tensor};
-use ndarray::ArrayView3;
-use read_dataset::{Dataset, EpisodeView};
+use ndarray::ArrayViewMut3;
+use read_dataset::Dataset;
+pub use read_dataset::IMAGE_CHANNELS;
 use read_motion::distance::motion_features;
 use read_motion::{Camera, Motion, POSE_DIM};
 
 use crate::error::{PlannerError, Result};
 
-/// Network input channels: RGB and normalised depth.
-pub const IMAGE_CHANNELS: usize = 4;
-
-/// Converts read-dataset's channels-first `[4, H, W]` network input to the channels-last
-/// `[H, W, 4]` layout the networks take.
-pub fn channels_last(chw: ArrayView3<'_, f32>) -> Vec<f32> {
-    let (c, h, w) = chw.dim();
-    let mut out = vec![0.0f32; h * w * c];
-    for ((ci, y, x), &value) in chw.indexed_iter() {
-        out[(y * w + x) * c + ci] = value;
-    }
-    out
+/// Where a training set's images live.
+#[derive(Debug, Clone)]
+enum Images {
+    /// `[N, H, W, 4]` flat, in memory (synthetic sets, sets built from arrays).
+    InMemory(Vec<f32>),
+    /// A dataset's memory-mapped shards, normalised when a batch is read: the set costs
+    /// no memory beyond the maps, whatever the dataset's size.
+    Mapped(Dataset),
 }
 
-/// The channels-last `[H, W, 4]` network image of a dataset episode.
-pub fn episode_image(episode: &EpisodeView<'_>) -> Vec<f32> {
-    channels_last(episode.network_input().view())
-}
-
-/// Demonstrations held in memory for training and for the retrieval database:
-/// `N` images `[H, W, 4]` (channels-last, RGB and depth in [0, 1]) and `N` motions `[S, 10]`.
+/// Demonstrations for training and for the retrieval database: `N` images `[H, W, 4]`
+/// (channels-last, RGB and depth in [0, 1], `read_dataset::write_network_image`) and `N`
+/// motions `[S, 10]`. The motions are held in memory; the images of a set made from a
+/// dataset stay in its memory-mapped shards and are read batch by batch.
 #[derive(Debug, Clone)]
 pub struct TrainingSet {
-    images: Vec<f32>,
+    images: Images,
     motions: Vec<f32>,
     image_size: [usize; 2],
     horizon: usize,
     camera: Camera,
+    fingerprint: String,
 }
 
 impl TrainingSet {
@@ -70,40 +67,54 @@ impl TrainingSet {
                 motions.len() / per_motion
             )));
         }
-        if n == 0 {
-            return Err(PlannerError::InvalidData("no episodes".into()));
+        let mut fingerprint = Fingerprint::new(image_size, horizon);
+        for (i, image) in images.chunks_exact(per_image).enumerate() {
+            check_finite(i, image)?;
+            fingerprint.add(image);
         }
-        if let Some(i) = images.iter().position(|x| !x.is_finite()) {
-            return Err(PlannerError::InvalidData(format!(
-                "image {} has a non-finite value at flat index {}",
-                i / per_image,
-                i % per_image
-            )));
-        }
-        for (i, m) in motions.chunks_exact(per_motion).enumerate() {
-            Motion::from_flat(m, horizon)
-                .map_err(|e| PlannerError::InvalidData(format!("motion {i}: {e}")))?;
-        }
-        Ok(TrainingSet { images, motions, image_size, horizon, camera })
+        let fingerprint = check_motions(&motions, horizon, fingerprint)?;
+        Ok(TrainingSet {
+            images: Images::InMemory(images),
+            motions,
+            image_size,
+            horizon,
+            camera,
+            fingerprint,
+        })
     }
 
-    /// Every episode of a dataset (images converted to channels-last).
+    /// Every episode of a dataset. The images are not copied: the set keeps the dataset's
+    /// memory maps and normalises the images of each batch as it is read. Building it reads
+    /// every image once, to check its values and compute the [fingerprint](Self::fingerprint).
     pub fn from_dataset(dataset: &Dataset) -> Result<Self> {
         let size = dataset.image_size();
-        let mut images =
-            Vec::with_capacity(dataset.len() * size.height * size.width * IMAGE_CHANNELS);
-        let mut motions = Vec::with_capacity(dataset.len() * dataset.horizon() * POSE_DIM);
+        let image_size = [size.height, size.width];
+        let horizon = dataset.horizon();
+        let mut motions = Vec::with_capacity(dataset.len() * horizon * POSE_DIM);
+        let mut fingerprint = Fingerprint::new(image_size, horizon);
+        let mut image = Vec::new();
         for episode in dataset.episodes() {
-            images.extend(episode_image(&episode));
+            image.clear();
+            image.extend(episode.network_image());
+            check_finite(episode.index, &image)?;
+            fingerprint.add(&image);
             motions.extend(episode.motion.iter().copied());
         }
-        TrainingSet::new(
-            images,
+        if image_size[0] * image_size[1] == 0 || horizon == 0 {
+            return Err(PlannerError::InvalidData(format!(
+                "image size {}x{} and horizon {horizon} must be positive",
+                image_size[0], image_size[1]
+            )));
+        }
+        let fingerprint = check_motions(&motions, horizon, fingerprint)?;
+        Ok(TrainingSet {
+            images: Images::Mapped(dataset.clone()),
             motions,
-            [size.height, size.width],
-            dataset.horizon(),
-            *dataset.camera(),
-        )
+            image_size,
+            horizon,
+            camera: *dataset.camera(),
+            fingerprint,
+        })
     }
 
     /// Number of episodes.
@@ -135,10 +146,21 @@ impl TrainingSet {
         self.image_size[0] * self.image_size[1] * IMAGE_CHANNELS
     }
 
-    /// Image `i`, `[H, W, 4]` flat.
-    pub fn image(&self, i: usize) -> &[f32] {
+    /// Image `i`, `[H, W, 4]` flat: borrowed from memory, or read and normalised from the
+    /// dataset's shards.
+    ///
+    /// # Panics
+    /// When `i` is not below [`len`](Self::len), like slice indexing.
+    pub fn image(&self, i: usize) -> Cow<'_, [f32]> {
         let n = self.image_len();
-        &self.images[i * n..(i + 1) * n]
+        match &self.images {
+            Images::InMemory(images) => Cow::Borrowed(&images[i * n..(i + 1) * n]),
+            Images::Mapped(dataset) => {
+                assert!(i < self.len(), "image {i} of a training set of {}", self.len());
+                let episode = dataset.episode(i).expect("checked above: the index is in range");
+                Cow::Owned(episode.network_image())
+            }
+        }
     }
 
     /// Motion `i`, `[S, 10]` flat.
@@ -166,12 +188,28 @@ impl TrainingSet {
         Ok(out)
     }
 
-    /// The images of `indices` as a `[B, H, W, 4]` tensor.
+    /// The images of `indices` as a `[B, H, W, 4]` tensor (read from the shards for a set
+    /// made from a dataset: the only copy of those images is the batch).
     pub fn images_tensor(&self, indices: &[usize], device: &Device) -> Result<Tensor> {
         let [h, w] = self.image_size;
-        let mut data = Vec::with_capacity(indices.len() * self.image_len());
-        for &i in indices {
-            data.extend_from_slice(self.image(i));
+        let n = self.image_len();
+        if let Some(&bad) = indices.iter().find(|&&i| i >= self.len()) {
+            return Err(PlannerError::InvalidInput {
+                name: "indices",
+                reason: format!("image {bad} of a training set of {}", self.len()),
+            });
+        }
+        let mut data = vec![0.0f32; indices.len() * n];
+        for (out, &i) in data.chunks_exact_mut(n).zip(indices) {
+            match &self.images {
+                Images::InMemory(images) => out.copy_from_slice(&images[i * n..(i + 1) * n]),
+                Images::Mapped(dataset) => {
+                    let episode = dataset.episode(i)?;
+                    let view = ArrayViewMut3::from_shape((h, w, IMAGE_CHANNELS), out)
+                        .map_err(|e| PlannerError::InvalidData(format!("image {i}: {e}")))?;
+                    episode.write_network_input(view);
+                }
+            }
         }
         Ok(Tensor::from_vec(data, (indices.len(), h, w, IMAGE_CHANNELS), device)?)
     }
@@ -186,37 +224,64 @@ impl TrainingSet {
     }
 
     /// A fingerprint of the data (count and CRC-32 of sizes, images and motions), stored
-    /// in a model directory so that a model can say which data it was trained on.
+    /// in a model directory so that a model can say which data it was trained on. It
+    /// depends on the values only: a set read from a dataset and the same values in
+    /// memory have the same fingerprint.
     pub fn fingerprint(&self) -> String {
+        self.fingerprint.clone()
+    }
+}
+
+/// The CRC-32 of a training set: sizes, then every image value, then every motion value.
+struct Fingerprint(crc32fast::Hasher);
+
+impl Fingerprint {
+    fn new(image_size: [usize; 2], horizon: usize) -> Self {
         let mut hasher = crc32fast::Hasher::new();
-        for n in [self.image_size[0], self.image_size[1], self.horizon] {
+        for n in [image_size[0], image_size[1], horizon] {
             hasher.update(&(n as u64).to_le_bytes());
         }
-        for x in self.images.iter().chain(&self.motions) {
-            hasher.update(&x.to_le_bytes());
-        }
-        format!("{}x{:08x}", self.len(), hasher.finalize())
+        Fingerprint(hasher)
     }
+
+    fn add(&mut self, values: &[f32]) {
+        for x in values {
+            self.0.update(&x.to_le_bytes());
+        }
+    }
+
+    fn finish(mut self, motions: &[f32], count: usize) -> String {
+        self.add(motions);
+        format!("{count}x{:08x}", self.0.finalize())
+    }
+}
+
+fn check_finite(episode: usize, image: &[f32]) -> Result<()> {
+    match image.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(PlannerError::InvalidData(format!(
+            "image {episode} has a non-finite value at flat index {i}"
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Checks that there is at least one motion and every motion is valid, and finishes the
+/// fingerprint.
+fn check_motions(motions: &[f32], horizon: usize, fingerprint: Fingerprint) -> Result<String> {
+    let per_motion = horizon * POSE_DIM;
+    if motions.is_empty() {
+        return Err(PlannerError::InvalidData("no episodes".into()));
+    }
+    for (i, m) in motions.chunks_exact(per_motion).enumerate() {
+        Motion::from_flat(m, horizon)
+            .map_err(|e| PlannerError::InvalidData(format!("motion {i}: {e}")))?;
+    }
+    Ok(fingerprint.finish(motions, motions.len() / per_motion))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ndarray::Array3;
-    use proptest::prelude::*;
-
-    proptest! {
-        /// Every value lands at `(y W + x) C + c` and nothing is lost or duplicated.
-        #[test]
-        fn channels_last_is_a_permutation(c in 1usize..5, h in 1usize..6, w in 1usize..6) {
-            let chw = Array3::from_shape_fn((c, h, w), |(ci, y, x)| ((ci * h + y) * w + x) as f32);
-            let hwc = channels_last(chw.view());
-            prop_assert_eq!(hwc.len(), c * h * w);
-            for ((ci, y, x), &v) in chw.indexed_iter() {
-                prop_assert_eq!(hwc[(y * w + x) * c + ci], v);
-            }
-        }
-    }
 
     #[test]
     fn training_sets_reject_bad_data_with_reasons() {
@@ -234,14 +299,5 @@ mod tests {
         nan[5] = f32::NAN;
         let e = TrainingSet::new(nan, motion, [4, 4], 3, camera).unwrap_err();
         assert!(e.to_string().contains("non-finite"), "{e}");
-    }
-
-    #[test]
-    fn channels_last_moves_the_channel_axis() {
-        let chw = Array3::from_shape_fn((4, 2, 3), |(c, y, x)| (100 * c + 10 * y + x) as f32);
-        let hwc = channels_last(chw.view());
-        // Pixel (y = 1, x = 2), channel 3.
-        assert_eq!(hwc[(3 + 2) * 4 + 3], 312.0);
-        assert_eq!(hwc[0..4], [0.0, 100.0, 200.0, 300.0]);
     }
 }

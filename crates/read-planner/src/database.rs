@@ -156,9 +156,12 @@ impl RetrievalDatabase {
             embeddings,
             feature_dim,
             settings,
+            None,
         )
     }
 
+    // The parts of a database, as `build` computes them and `load` reads them.
+    #[allow(clippy::too_many_arguments)]
     fn from_parts(
         camera: Camera,
         horizon: usize,
@@ -167,6 +170,7 @@ impl RetrievalDatabase {
         embeddings: Vec<f32>,
         feature_dim: usize,
         settings: &RetrievalSettings,
+        saved_index: Option<HnswIndex>,
     ) -> Result<Self> {
         let n = motions.len() / (horizon * POSE_DIM).max(1);
         if n == 0 || feature_dim == 0 {
@@ -182,7 +186,9 @@ impl RetrievalDatabase {
         }
         let database =
             TrajectoryDatabase::from_flat(horizon, feature_dim, uv, trajectory_features)?;
-        let index = if n >= settings.hnsw_above {
+        let index = if let Some(index) = saved_index {
+            SearchIndex::Hnsw(index)
+        } else if n >= settings.hnsw_above {
             SearchIndex::Hnsw(HnswIndex::build(
                 &embeddings,
                 feature_dim,
@@ -316,6 +322,18 @@ impl RetrievalDatabase {
         write_safetensors(path, &tensors, Some(HashMap::from([(META_KEY.to_string(), json)])))
     }
 
+    /// Saves the HNSW shortlist index to the directory `path` when the database uses one;
+    /// whether it did. [`load_with_index`](Self::load_with_index) reads it back.
+    pub fn save_index(&self, path: &Path) -> Result<bool> {
+        match self.retriever.index() {
+            SearchIndex::Hnsw(index) => {
+                index.save(path)?;
+                Ok(true)
+            }
+            SearchIndex::Exact(_) => Ok(false),
+        }
+    }
+
     /// Reads a database written by [`RetrievalDatabase::save`], checking its version and
     /// that its tensors have `horizon` poses and `feature_dim` features.
     pub fn load(
@@ -323,6 +341,20 @@ impl RetrievalDatabase {
         horizon: usize,
         feature_dim: usize,
         settings: &RetrievalSettings,
+    ) -> Result<Self> {
+        Self::load_with_index(path, horizon, feature_dim, settings, None)
+    }
+
+    /// [`load`](Self::load), with the HNSW index saved by [`save_index`](Self::save_index)
+    /// at `index` instead of building one. The index is checked: its checksums (by
+    /// read-retrieval), dimension, metric, size against the database, and build settings
+    /// against `settings`.
+    pub fn load_with_index(
+        path: &Path,
+        horizon: usize,
+        feature_dim: usize,
+        settings: &RetrievalSettings,
+        index: Option<&Path>,
     ) -> Result<Self> {
         let (tensors, metadata) = read_safetensors(path)?;
         let json = metadata.get(META_KEY).ok_or_else(|| PlannerError::Inconsistent {
@@ -371,6 +403,39 @@ impl RetrievalDatabase {
                         .into(),
             });
         }
-        Self::from_parts(meta.camera, horizon, motions, features, embeddings, feature_dim, settings)
+        let saved_index = match index {
+            None => None,
+            Some(index_path) => {
+                let index = HnswIndex::load_expecting(index_path, feature_dim, Metric::L2)?;
+                let inconsistent = |reason: String| PlannerError::Inconsistent {
+                    path: index_path.to_path_buf(),
+                    reason,
+                };
+                if index.len() != n {
+                    return Err(inconsistent(format!(
+                        "the index holds {} entries, the database {n}",
+                        index.len()
+                    )));
+                }
+                if index.config() != settings.hnsw {
+                    return Err(inconsistent(format!(
+                        "built with {:?}, the model's retrieval settings say {:?}",
+                        index.config(),
+                        settings.hnsw
+                    )));
+                }
+                Some(index)
+            }
+        };
+        Self::from_parts(
+            meta.camera,
+            horizon,
+            motions,
+            features,
+            embeddings,
+            feature_dim,
+            settings,
+            saved_index,
+        )
     }
 }

@@ -32,8 +32,9 @@
 //! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
 //!   checked on load (missing files, versions, shapes).
 //!
-//! Images are channels-last `[H, W, 4]` throughout (RGB and depth in [0, 1]); the
-//! dataset's channels-first network input is transposed by [`channels_last`].
+//! Images are channels-last `[H, W, 4]` throughout (RGB and depth in [0, 1]), as
+//! read-dataset makes them ([`read_dataset::write_network_image`]); a [`TrainingSet`] made
+//! from a dataset reads its batches from the memory-mapped shards.
 //! Everything runs on candle's CPU backend.
 //!
 //! ## Example
@@ -75,6 +76,7 @@ mod forward;
 mod model;
 mod model_dir;
 mod planner;
+mod refine;
 pub mod synthetic;
 mod train;
 
@@ -82,12 +84,15 @@ pub use adam::Adam;
 pub use config::{
     Method, NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, StepLr, TrainConfig,
 };
-pub use data::{IMAGE_CHANNELS, TrainingSet, channels_last, episode_image};
+pub use data::{IMAGE_CHANNELS, TrainingSet};
 pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};
 pub use error::{PlannerError, Result};
 pub use features::ImageFeatures;
 pub use forward::{latent_forward, marginal, marginal_coefficients, read_forward};
 pub use model::{Model, Weights};
-pub use model_dir::{CONFIG_FILE, DATABASE_FILE, MODEL_FORMAT_VERSION, ModelDir, ModelManifest};
+pub use model_dir::{
+    CONFIG_FILE, DATABASE_FILE, INDEX_DIR, MODEL_FORMAT_VERSION, ModelDir, ModelInput,
+    ModelManifest,
+};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};

@@ -8,7 +8,12 @@
 //!   reverse.safetensors + .json the task-space reverse network (READ, READ-O)
 //!   latent_reverse.safetensors + .json   the latent reverse network (READ-L)
 //!   database.safetensors        retrieval database: motions, trajectory features, embeddings
+//!   index.hnsw/                 the database's HNSW shortlist index, when it uses one
+//!                               (read-retrieval's saved index, checksummed)
 //! ```
+//!
+//! `config.json` also records the input normalisation ([`ModelInput`]: the training data's
+//! depth range and camera), which turns a raw RGB-D image into the network input.
 //!
 //! Weights go through read-nets' checkpoint functions, which check every tensor's name and
 //! shape against the network rebuilt from `config.json`.
@@ -16,6 +21,8 @@
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
+use read_dataset::{Dataset, DepthRange};
+use read_motion::Camera;
 use read_nets::{
     LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable, load_checkpoint,
     save_checkpoint, write_atomic,
@@ -35,6 +42,8 @@ pub const MODEL_FORMAT_VERSION: u32 = 1;
 pub const CONFIG_FILE: &str = "config.json";
 /// Name of the retrieval database file.
 pub const DATABASE_FILE: &str = "database.safetensors";
+/// Name of the saved HNSW index (a directory), when the database uses one.
+pub const INDEX_DIR: &str = "index.hnsw";
 const VAE_STEM: &str = "vae";
 const REVERSE_STEM: &str = "reverse";
 const LATENT_STEM: &str = "latent_reverse";
@@ -59,6 +68,31 @@ pub struct ModelManifest {
     pub database_entries: usize,
     /// Features per trajectory step in the database.
     pub database_feature_dim: usize,
+    /// How raw images become the network input; absent in model directories written
+    /// before it was recorded here (`read-cli` kept it in `training_data.json`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub input: Option<ModelInput>,
+    /// The saved HNSW index ([`INDEX_DIR`]), when the database uses one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hnsw_index: Option<String>,
+}
+
+/// The input normalisation of a model: what turns a raw RGB image and depth map into the
+/// network input it was trained on (`read_dataset::write_network_image`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelInput {
+    /// Depth (metres) mapped to 0 and 1 in the network input.
+    pub depth_range: DepthRange,
+    /// The camera every training image was taken with.
+    pub camera: Camera,
+}
+
+impl ModelInput {
+    /// The input normalisation of a dataset's images.
+    pub fn of(dataset: &Dataset) -> Self {
+        ModelInput { depth_range: dataset.depth_range(), camera: *dataset.camera() }
+    }
 }
 
 /// Saving and loading model directories.
@@ -91,6 +125,16 @@ impl ModelDir {
     /// directory beside `dir` and renamed into place, so `dir` is either the old model or
     /// the complete new one.
     pub fn save(dir: &Path, model: &Model, database: &RetrievalDatabase) -> Result<()> {
+        Self::save_with_input(dir, model, database, None)
+    }
+
+    /// [`save`](Self::save), recording the input normalisation the model was trained with.
+    pub fn save_with_input(
+        dir: &Path,
+        model: &Model,
+        database: &RetrievalDatabase,
+        input: Option<ModelInput>,
+    ) -> Result<()> {
         let name = dir
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
@@ -102,7 +146,7 @@ impl ModelDir {
             std::fs::remove_dir_all(&tmp).map_err(io_error(&tmp))?;
         }
         std::fs::create_dir_all(&tmp).map_err(io_error(&tmp))?;
-        Self::write_contents(&tmp, model, database)?;
+        Self::write_contents(&tmp, model, database, input)?;
         let old = parent.join(format!(".{name}.old-{}", std::process::id()));
         if dir.exists() {
             std::fs::rename(dir, &old).map_err(io_error(dir))?;
@@ -114,7 +158,12 @@ impl ModelDir {
         Ok(())
     }
 
-    fn write_contents(dir: &Path, model: &Model, database: &RetrievalDatabase) -> Result<()> {
+    fn write_contents(
+        dir: &Path,
+        model: &Model,
+        database: &RetrievalDatabase,
+        input: Option<ModelInput>,
+    ) -> Result<()> {
         match &model.weights {
             Weights::Read { vae, reverse } => {
                 save_checkpoint::<MotionVae>(
@@ -149,6 +198,8 @@ impl ModelDir {
             }
         }
         database.save(&dir.join(DATABASE_FILE))?;
+        // The shortlist index is saved beside the database, so loading does not rebuild it.
+        let hnsw_index = database.save_index(&dir.join(INDEX_DIR))?.then(|| INDEX_DIR.to_string());
         let manifest = ModelManifest {
             format_version: MODEL_FORMAT_VERSION,
             method: model.config.method,
@@ -158,6 +209,8 @@ impl ModelDir {
             dataset_fingerprint: model.fingerprint.clone(),
             database_entries: database.len(),
             database_feature_dim: database.feature_dim(),
+            input,
+            hnsw_index,
         };
         let path = dir.join(CONFIG_FILE);
         let json = serde_json::to_vec_pretty(&manifest).map_err(json_error(&path))?;
@@ -212,11 +265,13 @@ impl ModelDir {
             },
         };
         let database_path = dir.join(DATABASE_FILE);
-        let database = RetrievalDatabase::load(
+        let index_path = manifest.hnsw_index.as_deref().map(|name| dir.join(name));
+        let database = RetrievalDatabase::load_with_index(
             &database_path,
             networks.horizon(),
             manifest.database_feature_dim,
             &manifest.planner.retrieval,
+            index_path.as_deref(),
         )?;
         if database.len() != manifest.database_entries {
             return Err(PlannerError::Inconsistent {
@@ -236,6 +291,12 @@ impl ModelDir {
             weights,
         };
         Ok((model, database))
+    }
+
+    /// The input normalisation recorded in `dir/config.json` (`None` for a model directory
+    /// written before it was recorded).
+    pub fn input(dir: &Path) -> Result<Option<ModelInput>> {
+        Ok(Self::manifest(dir)?.input)
     }
 
     /// Loads a ready planner.

@@ -7,16 +7,15 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use read_dataset::EpisodeView;
 use read_motion::{Motion, POSE_DIM};
-use read_nets::standard_normal;
 use read_sde::IrSde;
 
 use crate::config::{Method, ReverseSolver};
-use crate::data::{IMAGE_CHANNELS, episode_image};
+use crate::data::IMAGE_CHANNELS;
 use crate::database::{RetrievalDatabase, Retrieved};
 use crate::error::{PlannerError, Result};
 use crate::features::ImageFeatures;
-use crate::forward::{latent_forward, marginal};
 use crate::model::{Model, Weights};
+use crate::refine::{self, Codec, LatentReverse, TaskSpaceReverse};
 
 /// What a planner sees: one channels-last RGB-D network image `[H, W, 4]` (RGB and depth
 /// in [0, 1], as `read_dataset::EpisodeView::network_input` makes them).
@@ -50,10 +49,10 @@ impl Observation {
         Ok(Observation { image, size })
     }
 
-    /// The network image of a dataset episode (converted from the dataset's channels-first layout).
+    /// The network image of a dataset episode (`EpisodeView::network_image`).
     pub fn from_episode(episode: &EpisodeView<'_>) -> Result<Self> {
         let (h, w) = episode.depth.dim();
-        Observation::new(episode_image(episode), [h, w])
+        Observation::new(episode.network_image(), [h, w])
     }
 
     /// The image, `[H, W, 4]` flat.
@@ -204,9 +203,27 @@ impl DiffusionPlanner {
         Ok(())
     }
 
-    /// Sets READ-O's reverse solver.
-    pub fn set_solver(&mut self, solver: ReverseSolver) {
+    /// Sets READ-O's reverse solver. READ always runs the cold-diffusion loop of Alg. 1 and
+    /// READ-L Euler-Maruyama in its latent, so for them this is an error rather than a
+    /// setting that would be silently ignored.
+    pub fn set_solver(&mut self, solver: ReverseSolver) -> Result<()> {
+        let method = self.model.config.method;
+        if method != Method::ReadO {
+            return Err(PlannerError::InvalidConfig {
+                field: "solver".into(),
+                reason: format!(
+                    "{method} has no choice of reverse solver (only read-o does: {method} always \
+                     uses {})",
+                    if method == Method::Read {
+                        "the cold-diffusion loop"
+                    } else {
+                        "Euler-Maruyama in latent space"
+                    }
+                ),
+            });
+        }
         self.model.config.solver = solver;
+        Ok(())
     }
 
     fn images(&self, observations: &[Observation]) -> Result<Tensor> {
@@ -307,210 +324,59 @@ impl DiffusionPlanner {
         let times = self.model.config.time_grid.times(steps)?;
         let mut rngs: Vec<ChaCha8Rng> =
             seeds.iter().map(|&s| ChaCha8Rng::seed_from_u64(s)).collect();
-        let out = match (&self.model.weights, self.model.config.solver) {
+        let weights = &self.model.weights;
+        let out = match (weights, self.model.config.solver) {
             (Weights::Read { .. }, _) | (Weights::ReadO { .. }, ReverseSolver::ColdDiffusion) => {
-                self.cold_diffusion(features, &mr, &times, &mut rngs)?
+                // READ re-noises in the VAE latent, READ-O (w/ CD) in task space.
+                let codec = match weights.vae() {
+                    Some(vae) if self.model.config.method == Method::Read => {
+                        Some(vae as &dyn Codec)
+                    }
+                    _ => None,
+                };
+                let denoiser = self.task_space_reverse(features)?;
+                refine::cold_diffusion(&denoiser, codec, &self.sde, &mr, &times, &mut rngs)?
             }
             (Weights::ReadO { .. }, ReverseSolver::EulerMaruyama) => {
-                self.task_euler_maruyama(features, &mr, &times, &mut rngs)?
+                let denoiser = self.task_space_reverse(features)?;
+                refine::euler_maruyama(&denoiser, &self.sde, &mr, &mr, &times, &mut rngs)?
             }
             (Weights::ReadL { .. }, _) => {
-                self.latent_euler_maruyama(features, &mr, &times, &mut rngs)?
+                let (Some(vae), Some(network)) = (weights.vae(), weights.latent()) else {
+                    return Err(PlannerError::InvalidData(
+                        "READ-L needs its VAE and latent network".into(),
+                    ));
+                };
+                let ImageFeatures::Tokens { tokens, .. } = features else {
+                    return Err(PlannerError::InvalidData("READ-L needs image tokens".into()));
+                };
+                let denoiser = LatentReverse { network, tokens };
+                refine::latent_euler_maruyama(&denoiser, vae, &self.sde, &mr, &times, &mut rngs)?
             }
         };
         to_motions(&out, s)
     }
 
-    /// Per-row standard normal noise of shape `[B, rest..]`, each row from its own generator.
-    fn noise(&self, rngs: &mut [ChaCha8Rng], rest: &[usize]) -> Result<Tensor> {
-        let rows = rngs
-            .iter_mut()
-            .map(|rng| Ok(standard_normal(rest, rng, &self.device)?.unsqueeze(0)?))
-            .collect::<Result<Vec<_>>>()?;
-        Ok(Tensor::cat(&rows, 0)?)
-    }
-
-    fn times_tensor(&self, t: f64, b: usize) -> Result<(Vec<f32>, Tensor)> {
-        let values = vec![t as f32; b];
-        let tensor = Tensor::new(values.as_slice(), &self.device)?;
-        Ok((values, tensor))
-    }
-
-    fn reverse_call(&self, features: &ImageFeatures, x: &Tensor, t: &Tensor) -> Result<Tensor> {
-        let reverse = self
+    /// The task-space reverse network with this batch's feature map.
+    fn task_space_reverse<'a>(
+        &'a self,
+        features: &'a ImageFeatures,
+    ) -> Result<TaskSpaceReverse<'a>> {
+        let network = self
             .model
             .weights
             .reverse()
             .ok_or_else(|| PlannerError::InvalidData("no task-space reverse network".into()))?;
-        let ImageFeatures::Map(map) = features else {
+        let ImageFeatures::Map(features) = features else {
             return Err(PlannerError::InvalidData("task-space reverse needs a feature map".into()));
         };
-        Ok(reverse.forward_with_features(map, x, t)?)
-    }
-
-    /// Alg. 1: predict, re-noise to the next grid time, predict again; READ re-noises in
-    /// the VAE latent, READ-O (w/ CD) in task space.
-    fn cold_diffusion(
-        &self,
-        features: &ImageFeatures,
-        mr: &Tensor,
-        times: &[f64],
-        rngs: &mut [ChaCha8Rng],
-    ) -> Result<Tensor> {
-        let b = mr.dim(0)?;
-        let n = times.len() - 1;
-        let vae = self.model.weights.vae();
-        let zr = match vae {
-            Some(vae) if self.model.config.method == Method::Read => Some(vae.encode(mr)?),
-            _ => None,
-        };
-        let mut x = mr.clone();
-        let mut predicted = mr.clone();
-        for i in 0..n {
-            let (_, t) = self.times_tensor(times[i], b)?;
-            predicted = self.reverse_call(features, &x, &t)?;
-            if i + 1 == n {
-                break;
-            }
-            let (t_next, _) = self.times_tensor(times[i + 1], b)?;
-            x = match (vae, &zr) {
-                (Some(vae), Some(zr)) => {
-                    let z0 = vae.encode(&predicted)?;
-                    let noise = self.noise(rngs, &z0.dims()[1..])?;
-                    latent_forward(vae, &self.sde, &z0, zr, &t_next, &noise)?
-                }
-                _ => {
-                    let noise = self.noise(rngs, &predicted.dims()[1..])?;
-                    marginal(&self.sde, &predicted, mr, &t_next, &noise)?
-                }
-            };
-        }
-        Ok(predicted)
-    }
-
-    /// One Euler-Maruyama step of the reverse SDE from `times.0` to `times.1` for every
-    /// row, on host values, with the score implied by the predicted clean sample
-    /// (`IrSde::score_from_clean`).
-    fn euler_maruyama_step(
-        &self,
-        x: &Tensor,
-        predicted: &Tensor,
-        retrieved: &Tensor,
-        times: (f64, f64),
-        noise: StepNoise<'_>,
-    ) -> Result<Tensor> {
-        let (t, t_next) = times;
-        let host = |v: &Tensor| -> Result<Vec<f64>> {
-            Ok(v.flatten_all()?.to_vec1::<f32>()?.into_iter().map(f64::from).collect())
-        };
-        let (mut xs, ps, rs) = (host(x)?, host(predicted)?, host(retrieved)?);
-        let noise = match noise {
-            StepNoise::Fresh(rngs) => host(&self.noise(rngs, &x.dims()[1..])?)?,
-            StepNoise::Zero => vec![0.0; xs.len()],
-        };
-        let mut score = vec![0.0; xs.len()];
-        let rows = x.dim(0)?;
-        let row = xs.len() / rows.max(1);
-        for r in 0..rows {
-            let span = r * row..(r + 1) * row;
-            self.sde.score_from_clean(
-                t,
-                &xs[span.clone()],
-                &ps[span.clone()],
-                &rs[span.clone()],
-                &mut score[span.clone()],
-            )?;
-            self.sde.reverse_step(
-                t,
-                t_next,
-                &mut xs[span.clone()],
-                &rs[span.clone()],
-                &score[span.clone()],
-                &noise[span],
-            )?;
-        }
-        let values: Vec<f32> = xs.into_iter().map(|v| v as f32).collect();
-        Ok(Tensor::from_vec(values, x.dims(), &self.device)?)
-    }
-
-    /// READ-O: Euler-Maruyama in task space from `MR` at t = 1.
-    fn task_euler_maruyama(
-        &self,
-        features: &ImageFeatures,
-        mr: &Tensor,
-        times: &[f64],
-        rngs: &mut [ChaCha8Rng],
-    ) -> Result<Tensor> {
-        let b = mr.dim(0)?;
-        let mut x = mr.clone();
-        let n = times.len() - 1;
-        for i in 0..n {
-            let (_, t) = self.times_tensor(times[i], b)?;
-            let predicted = self.reverse_call(features, &x, &t)?;
-            x = self.euler_maruyama_step(
-                &x,
-                &predicted,
-                mr,
-                (times[i], times[i + 1]),
-                StepNoise::for_step(i, n, rngs),
-            )?;
-        }
-        Ok(x)
-    }
-
-    /// READ-L: Euler-Maruyama in the VAE latent from `Enc(MR)`, decoded at the end.
-    fn latent_euler_maruyama(
-        &self,
-        features: &ImageFeatures,
-        mr: &Tensor,
-        times: &[f64],
-        rngs: &mut [ChaCha8Rng],
-    ) -> Result<Tensor> {
-        let (Some(vae), Some(latent)) = (self.model.weights.vae(), self.model.weights.latent())
-        else {
-            return Err(PlannerError::InvalidData(
-                "READ-L needs its VAE and latent network".into(),
-            ));
-        };
-        let ImageFeatures::Tokens { tokens, .. } = features else {
-            return Err(PlannerError::InvalidData("READ-L needs image tokens".into()));
-        };
-        let b = mr.dim(0)?;
-        let zr = vae.encode(mr)?;
-        let mut z = zr.clone();
-        let n = times.len() - 1;
-        for i in 0..n {
-            let (_, t) = self.times_tensor(times[i], b)?;
-            let predicted = latent.forward_with_tokens(tokens, &z, &t)?;
-            z = self.euler_maruyama_step(
-                &z,
-                &predicted,
-                &zr,
-                (times[i], times[i + 1]),
-                StepNoise::for_step(i, n, rngs),
-            )?;
-        }
-        Ok(vae.decode(&z)?)
+        Ok(TaskSpaceReverse { network, features })
     }
 }
 
 impl Planner for DiffusionPlanner {
     fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>> {
         self.plan_with(observations, RetrievalMode::Image, &[])
-    }
-}
-
-/// The noise of one Euler-Maruyama step.
-enum StepNoise<'a> {
-    /// Fresh standard normal noise, row `r` from generator `r`.
-    Fresh(&'a mut [ChaCha8Rng]),
-    /// None: the last step returns the mean of the transition (the usual final denoising).
-    Zero,
-}
-
-impl<'a> StepNoise<'a> {
-    fn for_step(step: usize, steps: usize, rngs: &'a mut [ChaCha8Rng]) -> Self {
-        if step + 1 == steps { StepNoise::Zero } else { StepNoise::Fresh(rngs) }
     }
 }
 

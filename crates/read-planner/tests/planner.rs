@@ -3,9 +3,9 @@
 
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, Method, ModelDir, Observation, Planner, PlannerConfig, PlannerError,
-    Progress, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainConfig, TrainingSet, synthetic,
-    train,
+    DiffusionPlanner, INDEX_DIR, Method, ModelDir, ModelInput, Observation, Planner, PlannerConfig,
+    PlannerError, Progress, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainConfig,
+    TrainingSet, synthetic, train,
 };
 
 fn set() -> TrainingSet {
@@ -80,6 +80,9 @@ fn plans_are_deterministic_refined_and_batched_like_single_plans() {
 fn zero_steps_is_retrieval_alone() {
     let set = set();
     let mut p = planner(Method::Read, &set);
+    // READ's loop is fixed by the method: asking for a solver is an error, not ignored.
+    let e = p.set_solver(ReverseSolver::EulerMaruyama).unwrap_err();
+    assert!(matches!(e, PlannerError::InvalidConfig { .. }), "{e}");
     p.set_inference_steps(0).unwrap();
     let plan = p.plan(&observation(&set, 4)).unwrap();
     assert_eq!(plan.motion, plan.retrieved.motion);
@@ -92,7 +95,7 @@ fn read_o_solvers_differ_and_both_run() {
     let mut p = planner(Method::ReadO, &set);
     let o = observation(&set, 2);
     let em = p.plan(&o).unwrap();
-    p.set_solver(ReverseSolver::ColdDiffusion);
+    p.set_solver(ReverseSolver::ColdDiffusion).unwrap();
     let cd = p.plan(&o).unwrap();
     assert_ne!(em.motion, cd.motion);
 }
@@ -200,4 +203,60 @@ fn an_hnsw_shortlist_still_finds_a_database_image() {
         // The image's own embedding is at distance 0, so it survives the shortlist.
         assert_eq!(p.plan(&observation(&set, i)).unwrap().retrieved.index, i);
     }
+}
+
+#[test]
+fn a_model_directory_keeps_its_hnsw_index_and_its_input_normalisation() {
+    let set = set();
+    let mut config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    config.inference_steps = 2;
+    config.retrieval.hnsw_above = 4;
+    config.retrieval.retriever.shortlist = read_retrieval::Shortlist::Nearest(3);
+    let schedule = TrainConfig {
+        vae_steps: 2,
+        steps: 2,
+        batch_size: 4,
+        seed: 2,
+        ..TrainConfig::preset(Preset::Tiny)
+    };
+    let model = train(&set, &config, &schedule, None, Progress::Hidden).unwrap();
+    let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
+    assert!(database.uses_hnsw());
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model");
+    let input = ModelInput {
+        depth_range: read_dataset::DepthRange { near: 0.2, far: 1.2 },
+        camera: *set.camera(),
+    };
+    ModelDir::save_with_input(&path, &model, &database, Some(input)).unwrap();
+    let manifest = ModelDir::manifest(&path).unwrap();
+    assert_eq!(manifest.hnsw_index.as_deref(), Some(INDEX_DIR));
+    assert_eq!(manifest.input, Some(input));
+    assert_eq!(ModelDir::input(&path).unwrap(), Some(input));
+    assert!(path.join(INDEX_DIR).is_dir());
+
+    let planner = DiffusionPlanner::new(model, database).unwrap();
+    let loaded = ModelDir::load_planner(&path).unwrap();
+    assert!(loaded.database().uses_hnsw());
+    for i in [1, 7] {
+        let o = observation(&set, i);
+        let (a, b) = (loaded.plan(&o).unwrap(), planner.plan(&o).unwrap());
+        assert_eq!((a.motion, a.retrieved), (b.motion, b.retrieved));
+    }
+
+    // A damaged index is an error, not silently rebuilt.
+    let graph = std::fs::read_dir(path.join(INDEX_DIR))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|p| p.to_string_lossy().ends_with(".hnsw.graph"))
+        .unwrap();
+    let mut bytes = std::fs::read(&graph).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0xff;
+    std::fs::write(&graph, bytes).unwrap();
+    let e = ModelDir::load(&path).unwrap_err();
+    assert!(matches!(e, PlannerError::Retrieval(_)), "{e}");
+    // So is a missing one that the manifest names.
+    std::fs::remove_dir_all(path.join(INDEX_DIR)).unwrap();
+    assert!(ModelDir::load(&path).is_err());
 }

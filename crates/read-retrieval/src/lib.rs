@@ -28,6 +28,28 @@
 //! depend on thread count. Measured build times, latencies and recall are in
 //! `docs/performance.md`.
 //!
+//! ## Features
+//!
+//! Both are on by default; a plain k-NN user can turn them off
+//! (`default-features = false`) and build neither nalgebra nor the rand crates:
+//!
+//! * `motion`: [`MotionIndex`] (needs read-motion, hence nalgebra);
+//! * `synthetic`: [`ClusteredGaussian`] and [`recall_at_k`], seeded test data and recall
+//!   (needs rand, rand_chacha and rand_distr).
+//!
+//! ## Build it optimised, also in your dev profile
+//!
+//! HNSW construction is about ten times slower unoptimised: building an index of 10 000
+//! vectors took 133 s in a debug build against 13 s optimised. A crate that depends on
+//! this one should optimise it even in its dev profile:
+//!
+//! ```toml
+//! [profile.dev.package.read-retrieval]
+//! opt-level = 3
+//! [profile.dev.package.hnsw_rs]
+//! opt-level = 3
+//! ```
+//!
 //! ## Example
 //!
 //! ```
@@ -81,18 +103,22 @@ mod distance;
 mod error;
 mod exact;
 mod hnsw;
+#[cfg(feature = "motion")]
 mod motion;
 mod rerank;
 mod retriever;
 mod search;
+#[cfg(feature = "synthetic")]
 mod synthetic;
 
 pub use distance::{Metric, SquaredL2, squared_l2};
 pub use error::{Result, RetrievalError, SamplerError};
 pub use exact::ExactIndex;
 pub use hnsw::{HNSW_FORMAT, HNSW_FORMAT_VERSION, HnswConfig, HnswIndex, Insertion};
+#[cfg(feature = "motion")]
 pub use motion::MotionIndex;
 pub use rerank::{TrajectoryDatabase, TrajectorySampler, rerank};
 pub use retriever::{Retriever, RetrieverConfig, Shortlist};
 pub use search::{Neighbour, VectorSearch};
+#[cfg(feature = "synthetic")]
 pub use synthetic::{ClusteredGaussian, recall_at_k};

@@ -1,61 +1,21 @@
 //! `read-cli train`: train READ, READ-O or READ-L on a dataset and write a model directory.
 //!
-//! The model directory is read-planner's ([`ModelDir`]) plus one file of this command,
-//! `training_data.json` ([`TrainingData`]): the task, the depth range of the network input
-//! and the camera of the data, which `infer --image/--depth` needs to turn a raw depth map
-//! into the network's input. Everything is written into a staging directory beside `--out`
-//! and renamed into place, so `--out` is either absent, the old model or the complete new one.
+//! The model directory is read-planner's ([`ModelDir`]), with the input normalisation of
+//! the data ([`ModelInput`]: the depth range and camera that `infer --image/--depth` needs
+//! to turn a raw depth map into the network's input) recorded in its manifest. Everything
+//! is written into a staging directory beside `--out` and renamed into place, so `--out` is
+//! either absent, the old model or the complete new one.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use read_dataset::{Dataset, DepthRange, Split};
-use read_motion::Camera;
+use read_dataset::Dataset;
 use read_nets::Preset;
 use read_planner::{
-    Method, ModelDir, PlannerConfig, Progress, RetrievalDatabase, ReverseSolver, TrainConfig,
+    Method, ModelDir, ModelInput, PlannerConfig, Progress, RetrievalDatabase, ReverseSolver, TrainConfig,
     Trainer, TrainingSet,
 };
-use serde::{Deserialize, Serialize};
-
-/// Name of this command's file in a model directory.
-pub const TRAINING_DATA_FILE: &str = "training_data.json";
-
-/// What a model directory records about the data it was trained on, beyond read-planner's
-/// fingerprint: what `infer` needs to build an observation from a raw image and depth map.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct TrainingData {
-    /// The dataset's task name (e.g. `reach_target`).
-    pub task: String,
-    /// The dataset's split.
-    pub split: Split,
-    /// The dataset directory as given on the command line.
-    pub dir: PathBuf,
-    /// Episodes trained on.
-    pub episodes: usize,
-    /// Depth (metres) mapped to 0 and 1 in the network input.
-    pub depth_range: DepthRange,
-    /// The camera every training image was taken with.
-    pub camera: Camera,
-}
-
-impl TrainingData {
-    /// Reads `model/training_data.json`; `None` when the model directory has none (a model
-    /// not written by `read-cli train`).
-    pub fn load(model: &Path) -> anyhow::Result<Option<TrainingData>> {
-        let path = model.join(TRAINING_DATA_FILE);
-        if !path.exists() {
-            return Ok(None);
-        }
-        let text =
-            std::fs::read(&path).with_context(|| format!("cannot read {}", path.display()))?;
-        let data = serde_json::from_slice(&text)
-            .with_context(|| format!("{} is not a valid training-data file", path.display()))?;
-        Ok(Some(data))
-    }
-}
 
 /// The three methods, as clap values.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -244,25 +204,22 @@ fn sibling(path: &Path, suffix: &str) -> PathBuf {
     parent.join(format!(".{name}.{suffix}"))
 }
 
-/// Writes `model` with `database` and `data` to `out`: into a staging directory beside it
-/// first, then renamed into place (an existing `out` is replaced only once the new model is
-/// complete).
+/// Writes `model` with `database` and the input normalisation `input` to `out`: into a
+/// staging directory beside it first, then renamed into place (an existing `out` is
+/// replaced only once the new model is complete).
 fn save_model(
     out: &Path,
     model: &read_planner::Model,
     database: &RetrievalDatabase,
-    data: &TrainingData,
+    input: ModelInput,
 ) -> anyhow::Result<()> {
     let staging = sibling(out, &format!("staging-{}", std::process::id()));
     if staging.exists() {
         std::fs::remove_dir_all(&staging)
             .with_context(|| format!("cannot remove {}", staging.display()))?;
     }
-    ModelDir::save(&staging, model, database)
+    ModelDir::save_with_input(&staging, model, database, Some(input))
         .with_context(|| format!("cannot write the model to {}", staging.display()))?;
-    let json = serde_json::to_vec_pretty(data).context("cannot serialise the training data")?;
-    let path = staging.join(TRAINING_DATA_FILE);
-    std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
     let old = sibling(out, &format!("old-{}", std::process::id()));
     if out.exists() {
         std::fs::rename(out, &old)
@@ -331,15 +288,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
     let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
         .context("cannot build the retrieval database")?;
-    let data = TrainingData {
-        task: manifest.task.clone(),
-        split: manifest.split,
-        dir: args.data.clone(),
-        episodes: set.len(),
-        depth_range: dataset.depth_range(),
-        camera: *dataset.camera(),
-    };
-    save_model(&args.out, &model, &database, &data)?;
+    save_model(&args.out, &model, &database, ModelInput::of(&dataset))?;
     // The run is complete and saved: its checkpoint can no longer be resumed from.
     if checkpoint.exists() {
         std::fs::remove_file(&checkpoint)

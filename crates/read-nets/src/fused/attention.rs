@@ -614,3 +614,55 @@ impl CustomOp3 for Attention {
         ))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fused::testing::*;
+    use crate::ops::primitive;
+    use candle_core::D;
+
+    #[test]
+    fn fused_attention_matches_primitive() {
+        // Single-head slices; T and M off the block and lane multiples, dh 4, 8 and 12.
+        for (n, t, m, dh, seed) in [
+            (2usize, 5usize, 7usize, 4usize, 11u64),
+            (8, 40, 40, 8, 12),
+            (3, 6, 1, 4, 13),
+            (2, 17, 23, 12, 16),
+        ] {
+            let inputs = [
+                random(&[n, t, dh], seed),
+                random(&[n, m, dh], seed + 1),
+                random(&[n, m, dh], seed + 2),
+            ];
+            compare(
+                &inputs,
+                |x| {
+                    let op = Attention { heads: 1, scale: 1.0 / (dh as f32).sqrt() };
+                    x[0].apply_op3(&x[1], &x[2], op).unwrap()
+                },
+                |x| {
+                    let s = (x[0].matmul(&x[1].t().unwrap()).unwrap() * (1.0 / (dh as f64).sqrt()))
+                        .unwrap();
+                    primitive::softmax_last(&s).unwrap().matmul(&x[2]).unwrap()
+                },
+                "attention",
+            );
+        }
+    }
+
+    /// The three packed layouts of the multi-head kernel against the primitive head split
+    /// (itself built on candle matmuls and candle's softmax here).
+
+    #[test]
+    fn attention_rejects_bad_shapes() {
+        let op = Attention { heads: 3, scale: 1.0 };
+        assert!(random(&[1, 4, 3 * 8], 30).apply_op1(op).is_err(), "8 into 3 heads");
+        let op = Attention { heads: 2, scale: 1.0 };
+        assert!(random(&[1, 4, 10], 31).apply_op1(op).is_err(), "qkv width not 3 d");
+        let q = random(&[1, 4, 8], 32);
+        assert!(q.apply_op2(&random(&[1, 3, 8], 33), op).is_err(), "kv width not 2 d");
+        assert!(q.apply_op2(&random(&[2, 3, 16], 34), op).is_err(), "batch mismatch");
+    }
+}

@@ -1,0 +1,60 @@
+//! # read-eval: evaluate a motion planner in the read-sim benchmark
+//!
+//! A planner is judged by what its motions do, not by how close they are to a
+//! demonstration: this crate takes a test split of a read-sim task (a read-dataset
+//! directory whose manifest names the task and whose episodes carry the seeds of their
+//! scenes), re-creates every episode's scene from its seed, checks that it looks like the
+//! stored image, plans a motion from the stored RGB-D image, executes the plan in
+//! read-sim's physics, and counts what succeeded. The report ([`Evaluation`]) holds the
+//! success rate with its 95 % Wilson interval, the failures by kind, the motion distances
+//! of the plans and of the retrieved motions to the expert's, and the plan and simulation
+//! times, with every episode's result.
+//!
+//! Any [`read_planner::Planner`] can be evaluated ([`evaluate`]), including one that was
+//! never trained; [`evaluate_diffusion`] also starts READ's refinement from the i-th
+//! nearest motion to the truth (the paper's Tables 2a and 2b), and [`evaluate_with`]
+//! takes any function of the observation and the expert motion. `read-cli eval` is a thin
+//! command-line front end to this crate.
+//!
+//! Episodes are planned one at a time and in order, so a result does not depend on a
+//! batch size, and the whole evaluation is deterministic given the planner.
+//!
+//! ## Example
+//!
+//! A planner that always proposes the same motion, evaluated on a split:
+//!
+//! ```no_run
+//! use read_dataset::Dataset;
+//! use read_eval::{EvalOptions, TestSplit, evaluate};
+//! use read_planner::{Observation, Plan, Planner, PlannerError};
+//!
+//! struct Constant(Plan);
+//!
+//! impl Planner for Constant {
+//!     fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>, PlannerError> {
+//!         Ok(vec![self.0.clone(); observations.len()])
+//!     }
+//! }
+//!
+//! # fn constant_plan() -> Plan { unimplemented!() }
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let dataset = Dataset::open("data/RT/test")?;
+//! let split = TestSplit::new(&dataset, Some(50))?;
+//! let evaluation = evaluate(&Constant(constant_plan()), &split, &EvalOptions::default(), &mut |_| {})?;
+//! print!("{}", evaluation.summary());
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! `tests/evaluate.rs` runs the same with a split built from read-sim's expert.
+#![deny(missing_docs)]
+
+mod error;
+mod evaluate;
+mod report;
+mod scene;
+
+pub use error::{EvalError, Result, Step};
+pub use evaluate::{EvalOptions, TestSplit, evaluate, evaluate_diffusion, evaluate_with};
+pub use report::{EpisodeResult, Evaluation, Summary, failure_kind, median};
+pub use scene::{SceneCheck, check_scene, same_camera};
