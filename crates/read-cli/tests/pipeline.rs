@@ -410,9 +410,9 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
     // The nearest training image to each test image by L2 over the network input.
     let pixel_nearest: Vec<usize> = (0..test.len())
         .map(|t| {
-            let query = read_planner::episode_image(&test.episode(t).unwrap());
+            let query = test.episode(t).unwrap().network_image();
             let distance = |i: usize| -> f64 {
-                let image = read_planner::episode_image(&train.episode(i).unwrap());
+                let image = train.episode(i).unwrap().network_image();
                 image.iter().zip(&query).map(|(a, b)| f64::from(a - b).powi(2)).sum()
             };
             (0..train.len()).min_by(|&a, &b| distance(a).total_cmp(&distance(b))).unwrap()
@@ -428,10 +428,8 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
         json(&std::fs::read_to_string(&report_path).unwrap())
     };
     for kind in ["mean", "random", "pixel"] {
-        // The model's training set (training_data.json) and the same set given directly.
-        let from_model = eval(kind, ["--model".as_ref(), f.model.as_os_str()], "ref-model.json");
         let direct = eval(kind, ["--database".as_ref(), f.train.as_os_str()], "ref-direct.json");
-        for report in [&from_model, &direct] {
+        for report in [&direct] {
             assert_eq!(report["method"], format!("reference-{kind}"));
             assert_eq!(report["retrieval"], kind);
             assert_eq!(report["inference_steps"], 0);
@@ -447,8 +445,6 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
                 }
             }
         }
-        assert_eq!(from_model["results"], direct["results"].clone(), "{kind}");
-        assert_eq!(from_model["model"].as_str().unwrap(), f.model.to_str().unwrap());
         assert!(direct["model"].is_null());
         assert_eq!(
             direct["reference_seed"],

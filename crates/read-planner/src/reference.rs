@@ -157,7 +157,7 @@ impl ReferencePlanner {
                 let dim = h * w * IMAGE_CHANNELS;
                 let mut images = Vec::with_capacity(set.len() * dim);
                 for i in 0..set.len() {
-                    images.extend_from_slice(set.image(i));
+                    images.extend_from_slice(&set.image(i));
                 }
                 Answer::Pixel(ExactIndex::from_vectors(&images, dim, Metric::L2)?)
             }

@@ -258,7 +258,7 @@ fn run_reference(
         solver: None,
         retrieval: kind.to_string(),
         database: Some(database.to_path_buf()),
-        reference_seed: Some(args.reference_seed),
+        reference_seed: (kind == ReferenceKind::Random).then_some(args.reference_seed),
         data: args.data.clone(),
         retrieve_from: None,
         scene_check: args.scene_check,
