@@ -477,6 +477,12 @@ impl<'a> Trainer<'a> {
         })
     }
 
+    /// The model with the best validation's weights so far (`None` before any validation):
+    /// the "best" model beside a last-step choice.
+    pub fn best_model(&self) -> Result<Option<Model>> {
+        self.best.as_ref().map(|best| self.snapshot(best)).transpose()
+    }
+
     /// The model as the last step left it (the weight average if the run keeps one): the
     /// "last" model beside a best-validation choice.
     pub fn last_model(&self) -> Result<Model> {
@@ -511,7 +517,7 @@ impl<'a> Trainer<'a> {
         tracing::info!(?record, "validation");
         let improved = self.history.best().is_none_or(|b| record.plan_distance < b.plan_distance);
         self.history.records.push(record);
-        if improved && self.model.train.selection == Selection::BestValidation {
+        if improved {
             let copies = planning
                 .into_iter()
                 .map(|(k, t)| Ok((k, t.detach().copy()?)))

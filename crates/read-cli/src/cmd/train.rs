@@ -24,6 +24,9 @@ pub const VALIDATION_FILE: &str = "validation.json";
 /// The last step's model, inside a model directory whose weights were chosen by validation
 /// from an earlier step (a complete model directory of its own).
 pub const LAST_MODEL_DIR: &str = "last";
+/// The best validation's model, inside a model directory that holds the last step's
+/// weights, when the two differ (a complete model directory of its own).
+pub const BEST_MODEL_DIR: &str = "best";
 
 /// The three methods, as clap values.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
@@ -184,8 +187,8 @@ pub struct Args {
     /// --validation].
     #[arg(long)]
     validate_every: Option<u64>,
-    /// Which weights become the model [default: best with --validation, else last]; with
-    /// best, the last step's model is kept too, in OUT/last.
+    /// Which weights become the model [default: last]; with --validation the other one is
+    /// kept too, in OUT/best or OUT/last, when they differ.
     #[arg(long, value_enum)]
     select: Option<SelectArg>,
     /// Fraction of training samples drawn at t = 1 with the retrieved motion itself as
@@ -287,10 +290,11 @@ impl Args {
             train.clean_start_fraction = fraction;
         }
         if self.validation.is_some() {
-            train.validate_every = self
-                .validate_every
-                .unwrap_or(if train.validate_every > 0 { train.validate_every } else { (train.steps / 10).max(1) });
-            train.selection = Selection::BestValidation;
+            train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
+                train.validate_every
+            } else {
+                (train.steps / 10).max(1)
+            });
         } else if let Some(every) = self.validate_every {
             train.validate_every = every;
         }
@@ -322,7 +326,10 @@ fn save_model(
     model: &read_planner::Model,
     database: &RetrievalDatabase,
     input: ModelInput,
-    validation: Option<(&ValidationHistory, Option<(&read_planner::Model, &RetrievalDatabase)>)>,
+    validation: Option<(
+        &ValidationHistory,
+        Option<(&str, &read_planner::Model, &RetrievalDatabase)>,
+    )>,
 ) -> anyhow::Result<()> {
     let staging = sibling(out, &format!("staging-{}", std::process::id()));
     if staging.exists() {
@@ -335,8 +342,8 @@ fn save_model(
         let json = serde_json::to_vec_pretty(history).context("cannot serialise the validations")?;
         let path = staging.join(VALIDATION_FILE);
         std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
-        if let Some((last, last_database)) = last {
-            let dir = staging.join(LAST_MODEL_DIR);
+        if let Some((other, last, last_database)) = last {
+            let dir = staging.join(other);
             ModelDir::save_with_input(&dir, last, last_database, Some(input))
                 .with_context(|| format!("cannot write the last model to {}", dir.display()))?;
         }
@@ -448,10 +455,16 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
     let last_loss = trainer.losses().last().copied();
     let (seconds, steps) = (started.elapsed().as_secs_f64(), trainer.step() - first_step);
-    let last = if validation.is_some() && schedule.selection == Selection::BestValidation {
-        Some(trainer.last_model().context("cannot copy the last model")?)
-    } else {
-        None
+    // The model not chosen, kept beside the chosen one when validation ran.
+    let other = match (validation.is_some(), schedule.selection) {
+        (false, _) => None,
+        (true, Selection::BestValidation) => {
+            Some((LAST_MODEL_DIR, trainer.last_model().context("cannot copy the last model")?))
+        }
+        (true, Selection::Last) => trainer
+            .best_model()
+            .context("cannot copy the best validation's model")?
+            .map(|m| (BEST_MODEL_DIR, m)),
     };
     let (model, history) = trainer.finish_with_history().context("training did not finish")?;
     if let Some(chosen) = &history.chosen
@@ -459,19 +472,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     {
         eprintln!("chosen weights: {}", chosen.reason);
     }
-    // The last model is kept beside the chosen one only when they differ.
-    let last = last.filter(|_| {
-        history.chosen.as_ref().is_some_and(|c| c.selection == Selection::BestValidation)
-            && history.chosen.as_ref().map(|c| c.step) != Some(schedule.steps)
-    });
+    // The other model is kept only when it is not the chosen one's step.
+    let best_step = history.best().map(|r| r.step);
+    let last = other.filter(|_| best_step.is_some() && best_step != Some(schedule.steps));
 
     let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
         .context("cannot build the retrieval database")?;
     let last = match last {
-        Some(last) => {
-            let db = RetrievalDatabase::build(&last.weights, &set, &config.retrieval)
-                .context("cannot build the last model's retrieval database")?;
-            Some((last, db))
+        Some((name, other)) => {
+            let db = RetrievalDatabase::build(&other.weights, &set, &config.retrieval)
+                .with_context(|| format!("cannot build the {name} model's retrieval database"))?;
+            Some((name, other, db))
         }
         None => None,
     };
@@ -480,7 +491,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &model,
         &database,
         ModelInput::of(&dataset),
-        validation.as_ref().map(|_| (&history, last.as_ref().map(|(m, d)| (m, d)))),
+        validation.as_ref().map(|_| (&history, last.as_ref().map(|(n, m, d)| (*n, m, d)))),
     )?;
     // The run is complete and saved: its checkpoint can no longer be resumed from.
     if checkpoint.exists() {
