@@ -9,7 +9,8 @@ use ndarray::{Array2, Array3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use read_dataset::{
-    BatchOptions, Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions,
+    BatchOptions, Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, OpenOptions, Split,
+    WriterOptions,
 };
 use read_motion::{Camera, DEFAULT_HORIZON, WorldMotion, WorldPose};
 
@@ -74,6 +75,21 @@ fn batches(c: &mut Criterion) {
     group.bench_function("validate 128 episodes, 128x128", |b| {
         b.iter(|| assert!(black_box(dataset.validate()).is_empty()))
     });
+    // What the CRC-32 check at open costs: open with and without it, on this dataset or
+    // on the one READ_BENCH_DATASET names (e.g. a 1000-episode split of `cargo xtask
+    // datasets`), with its pages already in the page cache.
+    let other = std::env::var_os("READ_BENCH_DATASET").map(std::path::PathBuf::from);
+    let target = other.as_deref().unwrap_or(dir.path());
+    let opened = Dataset::open(target).unwrap();
+    let name = format!("{} episodes, {}x{}", opened.len(), opened.image_size().height, opened.image_size().width);
+    drop(opened);
+    for verify_checksums in [false, true] {
+        let options = OpenOptions { verify_checksums, ..OpenOptions::default() };
+        let label = if verify_checksums { "open, checking CRC-32" } else { "open, no CRC-32" };
+        group.bench_function(format!("{label}: {name}"), |b| {
+            b.iter(|| black_box(Dataset::open_with(target, options).unwrap()))
+        });
+    }
     group.finish();
 }
 

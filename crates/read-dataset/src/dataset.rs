@@ -6,10 +6,26 @@ use ndarray::{Array3, ArrayView2, ArrayView3, ArrayViewMut3};
 use read_motion::{Camera, Motion, MotionError, WorldMotion};
 
 use crate::check::{camera_motion, check_episode_values, world_motion};
-use crate::shard::{MOTION, MOTION_WORLD, Shard};
+use crate::shard::{MOTION, MOTION_WORLD, Shard, ShardAccess};
 use crate::{
     DatasetError, DatasetHeader, DepthRange, Episode, EpisodeRecord, ImageSize, Manifest, Result,
 };
+
+/// How [`Dataset::open_with`] opens a dataset.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct OpenOptions {
+    /// Map the shards (the default) or read them into memory.
+    pub access: ShardAccess,
+    /// Check every shard's CRC-32 against the manifest before any episode is handed out
+    /// (the default; one pass over the data at memory speed).
+    pub verify_checksums: bool,
+}
+
+impl Default for OpenOptions {
+    fn default() -> Self {
+        OpenOptions { access: ShardAccess::Map, verify_checksums: true }
+    }
+}
 
 /// An open dataset: the manifest, and every shard mapped and its structure checked.
 #[derive(Debug)]
@@ -21,25 +37,41 @@ pub struct Dataset {
 
 impl Dataset {
     /// Opens `dir`: reads and checks the manifest (format, version, counts, shard ranges),
-    /// then maps every shard and checks its length, its safetensors header and its four
-    /// tensors' dtypes and shapes against the manifest. Values are not read: see
+    /// then maps every shard and checks its length, its safetensors header, its four
+    /// tensors' dtypes and shapes against the manifest, and its CRC-32, so that no command
+    /// uses bytes that changed since they were written. Values are not checked: see
     /// [`validate`](Self::validate).
     pub fn open(dir: impl AsRef<Path>) -> Result<Dataset> {
+        Self::open_with(dir, OpenOptions::default())
+    }
+
+    /// [`open`](Self::open) with a choice of access and checksum verification.
+    pub fn open_with(dir: impl AsRef<Path>, options: OpenOptions) -> Result<Dataset> {
         let dir = dir.as_ref().to_path_buf();
         let manifest = Manifest::load(&dir)?;
-        let shards = manifest
-            .shards
-            .iter()
-            .map(|record| {
-                Shard::open(
-                    dir.join(&record.file),
-                    record.bytes,
-                    record.episodes,
-                    manifest.image,
-                    manifest.horizon,
-                )
-            })
-            .collect::<Result<Vec<_>>>()?;
+        let mut shards = Vec::with_capacity(manifest.shards.len());
+        for record in &manifest.shards {
+            let shard = Shard::open(
+                &dir,
+                dir.join(&record.file),
+                record.bytes,
+                record.episodes,
+                manifest.image,
+                manifest.horizon,
+                options.access,
+            )?;
+            if options.verify_checksums {
+                let found = shard.crc32();
+                if found != record.crc32 {
+                    return Err(DatasetError::ShardChecksum {
+                        file: shard.path.clone(),
+                        expected: record.crc32,
+                        found,
+                    });
+                }
+            }
+            shards.push(shard);
+        }
         Ok(Dataset { dir, manifest, shards })
     }
 
@@ -173,10 +205,12 @@ impl ValidationReport {
 
 /// Opens and fully validates `dir`: a structural error (the manifest, a missing or
 /// truncated shard, a bad header) is the one problem reported, since nothing after it
-/// can be read; otherwise every content problem is.
+/// can be read; otherwise every content problem is. Shards are read into memory rather
+/// than mapped, so a file truncated meanwhile is an error and not a crash.
 pub fn validate_dir(dir: impl AsRef<Path>) -> ValidationReport {
     let dir = dir.as_ref().to_path_buf();
-    match Dataset::open(&dir) {
+    let options = OpenOptions { access: ShardAccess::Read, verify_checksums: false };
+    match Dataset::open_with(&dir, options) {
         Ok(dataset) => {
             let problems = dataset.validate();
             ValidationReport { dir, episodes_checked: dataset.len(), problems }

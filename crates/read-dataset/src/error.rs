@@ -48,7 +48,7 @@ impl fmt::Display for ValueProblem {
 #[derive(Debug, Error)]
 pub enum DatasetError {
     /// An operating-system error on a file or directory.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file or directory.
         path: PathBuf,
@@ -65,9 +65,15 @@ pub enum DatasetError {
         /// The expected manifest path.
         path: PathBuf,
     },
+    /// The dataset directory itself does not exist.
+    #[error("{path}: no such directory")]
+    MissingDirectory {
+        /// The directory.
+        path: PathBuf,
+    },
     /// The manifest is not JSON, or not JSON of this format (a missing, misspelt or
     /// mistyped field).
-    #[error("{path}: {source}")]
+    #[error("{path}: not a valid manifest")]
     ManifestSyntax {
         /// The manifest.
         path: PathBuf,
@@ -104,6 +110,37 @@ pub enum DatasetError {
         /// What disagrees with what.
         problem: String,
     },
+    /// A JSON file (the manifest, a shard's header) has an object with a key twice.
+    #[error("{path}: {detail}: a key given twice is ambiguous; keep one")]
+    DuplicateKey {
+        /// The file.
+        path: PathBuf,
+        /// The key, with line and column.
+        detail: String,
+    },
+    /// A shard is a symbolic link to a file outside the dataset directory.
+    #[error(
+        "{file}: a symbolic link to {target}, outside the dataset directory: shards must live in the dataset"
+    )]
+    ShardOutsideDataset {
+        /// The shard's path in the dataset.
+        file: PathBuf,
+        /// Where the link leads.
+        target: PathBuf,
+    },
+    /// A directory to be replaced holds a file no dataset writer wrote.
+    #[error(
+        "{path}: holds `{file}`, which is not part of a dataset: refusing to replace (and so delete) it"
+    )]
+    NotADataset {
+        /// The directory.
+        path: PathBuf,
+        /// The foreign entry.
+        file: String,
+    },
+    /// A file-system operation failed (a regular-file check, a bound, an atomic write).
+    #[error(transparent)]
+    Fs(#[from] read_fs::FsError),
     /// A shard named in the manifest does not exist.
     #[error("{file}: shard listed in manifest.json is missing")]
     MissingShard {
@@ -133,7 +170,7 @@ pub enum DatasetError {
         found: u32,
     },
     /// A shard is not a readable safetensors file (bad header length, JSON, offsets).
-    #[error("{file}: not a valid safetensors file: {source}")]
+    #[error("{file}: not a valid safetensors file")]
     ShardHeader {
         /// The shard.
         file: PathBuf,
@@ -210,7 +247,7 @@ pub enum DatasetError {
     },
     /// A pose of a stored motion is invalid (NaN, grip outside `[0, 1]`, degenerate
     /// rotation, behind the camera).
-    #[error("{file}, tensor `{tensor}`, episode {episode}: {source}")]
+    #[error("{file}, tensor `{tensor}`, episode {episode}: invalid pose")]
     InvalidMotion {
         /// The shard that holds (or would hold) the episode.
         file: PathBuf,
@@ -262,7 +299,9 @@ pub enum DatasetError {
         count: usize,
     },
     /// The writer's target directory already holds files.
-    #[error("{path}: directory is not empty; choose another directory or ExistingFiles::Replace")]
+    #[error(
+        "{path}: directory is not empty; choose another directory, or replace the dataset in it (ExistingFiles::Replace)"
+    )]
     AlreadyExists {
         /// The directory.
         path: PathBuf,

@@ -100,6 +100,7 @@ mod batch;
 mod check;
 mod dataset;
 mod error;
+mod json;
 mod manifest;
 mod shard;
 mod writer;
@@ -108,11 +109,11 @@ pub use batch::{Batch, BatchOptions, Batches, Order, Remainder, epoch_order};
 pub use check::{
     FRAME_TOLERANCE_GRIP, FRAME_TOLERANCE_ROT6D, FRAME_TOLERANCE_UV, FRAME_TOLERANCE_Z,
 };
-pub use dataset::{Dataset, EpisodeView, ValidationReport, validate_dir};
+pub use dataset::{Dataset, EpisodeView, OpenOptions, ValidationReport, validate_dir};
 pub use error::{DatasetError, Result, ValueProblem};
 pub use manifest::{
     DatasetHeader, DepthRange, EpisodeRecord, FORMAT_NAME, FORMAT_VERSION, ImageSize,
-    MANIFEST_FILE, Manifest, ShardRecord, Split,
+    MANIFEST_FILE, MAX_HORIZON, MAX_IMAGE_SIDE, MAX_MANIFEST_BYTES, Manifest, ShardRecord, Split,
 };
-pub use shard::{DEPTH, MOTION, MOTION_WORLD, RGB};
+pub use shard::{DEPTH, MOTION, MOTION_WORLD, RGB, ShardAccess};
 pub use writer::{DatasetWriter, Episode, ExistingFiles, WriterOptions, episode_bytes};

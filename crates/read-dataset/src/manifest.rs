@@ -18,6 +18,17 @@ pub const FORMAT_VERSION: u32 = 1;
 /// The manifest's file name inside a dataset directory.
 pub const MANIFEST_FILE: &str = "manifest.json";
 
+/// The largest manifest read: about 400 000 episode records. Parsing takes several times
+/// the file's size in memory, so a bound keeps a corrupt or hostile manifest from
+/// exhausting it; a larger dataset would split into several directories.
+pub const MAX_MANIFEST_BYTES: u64 = 64 << 20;
+
+/// The largest image side accepted, in pixels (the paper uses 256).
+pub const MAX_IMAGE_SIDE: usize = 8192;
+
+/// The largest horizon accepted, in poses (the paper uses 101).
+pub const MAX_HORIZON: usize = 100_000;
+
 /// Which part of an experiment a dataset serves.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -185,15 +196,22 @@ impl Manifest {
     /// then [`Manifest::check`].
     pub fn load(dir: &Path) -> Result<Manifest> {
         let path = dir.join(MANIFEST_FILE);
-        let text = match std::fs::read_to_string(&path) {
+        let text = match read_fs::read_bounded(&path, MAX_MANIFEST_BYTES) {
             Ok(text) => text,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(read_fs::FsError::Io { source, .. })
+                if source.kind() == std::io::ErrorKind::NotFound =>
+            {
+                if !dir.is_dir() {
+                    return Err(DatasetError::MissingDirectory { path: dir.to_path_buf() });
+                }
                 return Err(DatasetError::MissingManifest { path });
             }
-            Err(source) => return Err(DatasetError::Io { path, source }),
+            Err(e) => return Err(e.into()),
         };
-        let value: serde_json::Value = serde_json::from_str(&text)
+        let value: serde_json::Value = serde_json::from_slice(&text)
             .map_err(|source| DatasetError::ManifestSyntax { path: path.clone(), source })?;
+        crate::json::check_unique_keys(&text)
+            .map_err(|detail| DatasetError::DuplicateKey { path: path.clone(), detail })?;
         let format = value.get("format").and_then(|f| f.as_str()).unwrap_or("");
         if format != FORMAT_NAME {
             return Err(DatasetError::WrongFormat { path, found: format.to_owned() });
@@ -242,6 +260,12 @@ impl Manifest {
         if let Some((i, e)) = self.episodes.iter().enumerate().find(|(i, e)| e.index != *i) {
             return Err(format!("episode record {i} has index {}, expected {i}", e.index));
         }
+        if self.image.height.max(self.image.width) > MAX_IMAGE_SIDE {
+            return Err(format!(
+                "image is {}x{} (height x width); the largest side accepted is {MAX_IMAGE_SIDE} pixels",
+                self.image.height, self.image.width
+            ));
+        }
         let k = &self.camera.intrinsics;
         if (self.image.height, self.image.width) != (k.height as usize, k.width as usize) {
             return Err(format!(
@@ -250,8 +274,11 @@ impl Manifest {
             ));
         }
         self.depth.validate()?;
-        if self.horizon < 2 {
-            return Err(format!("horizon {} must be at least 2 poses", self.horizon));
+        if self.horizon < 2 || self.horizon > MAX_HORIZON {
+            return Err(format!(
+                "horizon {} must be at least 2 poses (and at most {MAX_HORIZON})",
+                self.horizon
+            ));
         }
         if self.task.trim().is_empty() {
             return Err("task name is empty".into());
@@ -277,7 +304,13 @@ impl Manifest {
             if shard.episodes == 0 {
                 return Err(format!("shard {i} ({}) holds no episodes", shard.file));
             }
-            next += shard.episodes;
+            // Counts come from the file: checked, so a huge value is an error, not a wrap.
+            next = next.checked_add(shard.episodes).ok_or_else(|| {
+                format!(
+                    "shard {i} ({}) holds {} episodes from {}: the total overflows",
+                    shard.file, shard.episodes, shard.first_episode
+                )
+            })?;
         }
         if next != self.count {
             return Err(format!("the shards hold {next} episodes but count is {}", self.count));

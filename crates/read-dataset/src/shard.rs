@@ -27,9 +27,6 @@ pub const MOTION_WORLD: &str = "motion_world";
 /// The four tensors of a shard, in file order (f32 first, so each starts 4-byte aligned).
 const TENSORS: [&str; 4] = [DEPTH, MOTION, MOTION_WORLD, RGB];
 
-/// Suffix of every file while it is written; the final name appears only by rename.
-pub(crate) const TEMP_SUFFIX: &str = ".tmp";
-
 /// File name of shard number `i`.
 pub(crate) fn shard_file_name(i: usize) -> String {
     format!("shard-{i:05}.safetensors")
@@ -107,7 +104,6 @@ pub(crate) fn write_shard(
     horizon: usize,
 ) -> Result<(u64, u32)> {
     let path = dir.join(file_name);
-    let temp = dir.join(format!("{file_name}{TEMP_SUFFIX}"));
     let mut offset = 0;
     let mut infos = Vec::with_capacity(4);
     for (name, dtype, shape) in shapes(buffers.episodes, image, horizon) {
@@ -127,38 +123,125 @@ pub(crate) fn write_shard(
     // the data (and every f32 tensor, since they come first) starts aligned.
     header.resize(header.len().next_multiple_of(8), b' ');
 
-    let io = DatasetError::io(&temp);
-    let file = File::create(&temp).map_err(DatasetError::io(&temp))?;
-    let mut out = Crc32Writer {
-        inner: BufWriter::with_capacity(1 << 20, file),
-        hasher: crc32fast::Hasher::new(),
-        bytes: 0,
+    let mut result = (0, 0);
+    read_fs::write_atomic_with(&path, |temp: &Path| -> Result<()> {
+        let file = File::create_new(temp).map_err(DatasetError::io(temp))?;
+        let mut out = Crc32Writer {
+            inner: BufWriter::with_capacity(1 << 20, file),
+            hasher: crc32fast::Hasher::new(),
+            bytes: 0,
+        };
+        let written = (|| -> std::io::Result<()> {
+            out.write_all(&(header.len() as u64).to_le_bytes())?;
+            out.write_all(&header)?;
+            write_f32s(&mut out, &buffers.depth)?;
+            write_f32s(&mut out, &buffers.motion)?;
+            write_f32s(&mut out, &buffers.motion_world)?;
+            out.write_all(&buffers.rgb)?;
+            out.flush()
+        })();
+        written.map_err(DatasetError::io(temp))?;
+        let Crc32Writer { inner, hasher, bytes } = out;
+        inner
+            .into_inner()
+            .map_err(|e| DatasetError::Io { path: temp.to_path_buf(), source: e.into_error() })?;
+        result = (bytes, hasher.finalize());
+        Ok(())
+    })?;
+    Ok(result)
+}
+
+/// How a shard's bytes are held.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ShardAccess {
+    /// Memory-mapped (training, inference): no copy, but the file must not be truncated
+    /// while it is open (the process would get SIGBUS; see docs/dataset-format.md).
+    Map,
+    /// Read into memory (validation): a file that changes afterwards cannot hurt.
+    Read,
+}
+
+/// A shard's bytes: a map, or an owned buffer of `u32`s (so that it is 4-byte aligned for
+/// the f32 tensors) and the length in bytes.
+#[derive(Debug)]
+enum Bytes {
+    Mapped(Mmap),
+    Owned(Vec<u32>, usize),
+}
+
+impl std::ops::Deref for Bytes {
+    type Target = [u8];
+
+    fn deref(&self) -> &[u8] {
+        match self {
+            Bytes::Mapped(map) => map,
+            // SAFETY: the buffer holds at least `len` initialised bytes (`read_owned`
+            // filled them), u8 has no alignment requirement, and the slice borrows `self`.
+            Bytes::Owned(words, len) => unsafe {
+                std::slice::from_raw_parts(words.as_ptr().cast::<u8>(), *len)
+            },
+        }
+    }
+}
+
+/// Reads exactly `len` bytes of `file` into an aligned buffer; a file that is shorter
+/// (truncated since its length was checked) is an error, not a crash.
+fn read_owned(file: &mut File, len: u64, path: &Path) -> Result<Bytes> {
+    use std::io::Read;
+    let len = usize::try_from(len).map_err(|_| DatasetError::ShardLength {
+        file: path.to_path_buf(),
+        expected: len,
+        found: len,
+    })?;
+    let mut words = vec![0u32; len.div_ceil(4)];
+    // SAFETY: the u32 buffer spans at least `len` bytes, every byte pattern is a valid u32,
+    // and this mutable byte view is the only one while it lives.
+    let buffer = unsafe { std::slice::from_raw_parts_mut(words.as_mut_ptr().cast::<u8>(), len) };
+    file.read_exact(buffer).map_err(DatasetError::io(path))?;
+    Ok(Bytes::Owned(words, len))
+}
+
+/// Fails when a shard's JSON header names a tensor (or any key) twice: the safetensors
+/// parser would keep the last one silently.
+fn check_unique_header_keys(bytes: &[u8], path: &Path) -> Result<()> {
+    let Some(len) = bytes.get(..8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    else {
+        return Ok(()); // Too short: the safetensors parser reports it.
     };
-    let written = (|| -> std::io::Result<()> {
-        out.write_all(&(header.len() as u64).to_le_bytes())?;
-        out.write_all(&header)?;
-        write_f32s(&mut out, &buffers.depth)?;
-        write_f32s(&mut out, &buffers.motion)?;
-        write_f32s(&mut out, &buffers.motion_world)?;
-        out.write_all(&buffers.rgb)?;
-        out.flush()
-    })();
-    written.map_err(DatasetError::io(&temp))?;
-    let Crc32Writer { inner, hasher, bytes } = out;
-    let file = inner
-        .into_inner()
-        .map_err(|e| DatasetError::Io { path: temp.clone(), source: e.into_error() })?;
-    file.sync_all().map_err(io)?;
-    drop(file);
-    std::fs::rename(&temp, &path).map_err(DatasetError::io(&path))?;
-    Ok((bytes, hasher.finalize()))
+    let Some(header) = usize::try_from(len)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .and_then(|end| bytes.get(8..end))
+    else {
+        return Ok(()); // A length past the end: the safetensors parser reports it.
+    };
+    crate::json::check_unique_keys(header).map_err(|detail| DatasetError::DuplicateKey {
+        path: path.to_path_buf(),
+        detail,
+    })
+}
+
+/// Fails when the shard at `path` is a symlink whose target lies outside `dir`: a dataset
+/// is one directory, and a link out of it would let a manifest read any file.
+fn check_inside(path: &Path, dir: &Path) -> Result<()> {
+    let is_link = std::fs::symlink_metadata(path).is_ok_and(|m| m.file_type().is_symlink());
+    if !is_link {
+        return Ok(());
+    }
+    let target = std::fs::canonicalize(path).map_err(DatasetError::io(path))?;
+    let root = std::fs::canonicalize(dir).map_err(DatasetError::io(dir))?;
+    if target.starts_with(&root) {
+        Ok(())
+    } else {
+        Err(DatasetError::ShardOutsideDataset { file: path.to_path_buf(), target })
+    }
 }
 
 /// An open shard: its memory map and where each tensor's bytes lie in it.
 #[derive(Debug)]
 pub(crate) struct Shard {
     pub(crate) path: PathBuf,
-    map: Mmap,
+    map: Bytes,
     episodes: usize,
     image: ImageSize,
     horizon: usize,
@@ -170,22 +253,27 @@ impl Shard {
     /// and the shapes that `episodes`, `image` and `horizon` imply, and `expected_bytes`
     /// bytes.
     pub(crate) fn open(
+        dir: &Path,
         path: PathBuf,
         expected_bytes: u64,
         episodes: usize,
         image: ImageSize,
         horizon: usize,
+        access: ShardAccess,
     ) -> Result<Shard> {
         if cfg!(target_endian = "big") {
             return Err(DatasetError::BigEndianHost);
         }
-        let file = match File::open(&path) {
+        let mut file = match read_fs::open_regular(&path) {
             Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            Err(read_fs::FsError::Io { source, .. })
+                if source.kind() == std::io::ErrorKind::NotFound =>
+            {
                 return Err(DatasetError::MissingShard { file: path });
             }
-            Err(source) => return Err(DatasetError::Io { path, source }),
+            Err(e) => return Err(e.into()),
         };
+        check_inside(&path, dir)?;
         let found = file.metadata().map_err(DatasetError::io(&path))?.len();
         if found != expected_bytes {
             return Err(DatasetError::ShardLength { file: path, expected: expected_bytes, found });
@@ -197,12 +285,20 @@ impl Shard {
                 source: SafeTensorError::HeaderTooSmall,
             });
         }
-        // SAFETY: the map is read-only. Like every reader of memory-mapped files, we rely
-        // on nobody truncating or rewriting the shard while the dataset is open; the
-        // writer never does (it writes new files and renames them into place).
-        let map = unsafe { Mmap::map(&file) }.map_err(DatasetError::io(&path))?;
+        let map = match access {
+            // SAFETY: the map is read-only. Like every reader of memory-mapped files, we
+            // rely on nobody truncating or rewriting the shard while the dataset is open
+            // (docs/dataset-format.md says so); the writer never does (it writes new files
+            // and renames them into place).
+            ShardAccess::Map => {
+                Bytes::Mapped(unsafe { Mmap::map(&file) }.map_err(DatasetError::io(&path))?)
+            }
+            ShardAccess::Read => read_owned(&mut file, found, &path)?,
+        };
         let (header_len, metadata) = SafeTensors::read_metadata(&map)
             .map_err(|source| DatasetError::ShardHeader { file: path.clone(), source })?;
+        // After the parser accepted the header, so that this reports only repeated keys.
+        check_unique_header_keys(&map, &path)?;
         let data_start = 8 + header_len;
         let stored = metadata.tensors();
         if let Some(name) = stored.keys().find(|name| !TENSORS.contains(&name.as_str())) {

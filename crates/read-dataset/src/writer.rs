@@ -1,7 +1,5 @@
 //! The streaming writer: episodes in, shards out, manifest last.
 
-use std::fs::File;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use ndarray::{Array2, Array3, ArrayView2, ArrayView3};
@@ -11,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::check::check_episode_values;
 use crate::manifest::{FORMAT_NAME, FORMAT_VERSION, MANIFEST_FILE};
 use crate::shard::{
-    DEPTH, MOTION, MOTION_WORLD, RGB, ShardBuffers, TEMP_SUFFIX, shard_file_name, write_shard,
+    DEPTH, MOTION, MOTION_WORLD, RGB, ShardBuffers, shard_file_name, write_shard,
 };
 use crate::{
     DatasetError, DatasetHeader, EpisodeRecord, EpisodeView, Manifest, Result, ShardRecord,
@@ -78,9 +76,11 @@ pub enum ExistingFiles {
     /// Fail with [`DatasetError::AlreadyExists`] unless the directory is empty or absent.
     #[default]
     Refuse,
-    /// Delete a previous dataset's files (its manifest first, so it stops looking
-    /// complete, then shards and leftover temporary files). Any other file still makes
-    /// `create` fail: the writer never deletes what it did not write.
+    /// Replace a previous dataset: the new one is written into a staging directory
+    /// beside it and swapped into place by [`DatasetWriter::finish`], so until then (and
+    /// if the build is interrupted) the old dataset stays complete and readable. A
+    /// directory holding anything but a dataset's files still makes `create` fail: the
+    /// writer never deletes what it did not write.
     Replace,
 }
 
@@ -129,6 +129,13 @@ pub fn episode_bytes(header: &DatasetHeader) -> usize {
 #[derive(Debug)]
 pub struct DatasetWriter {
     dir: PathBuf,
+    /// Where the files go until `finish`: `dir` itself, or a staging directory beside it
+    /// when an existing dataset is being replaced.
+    write_dir: PathBuf,
+    /// Whether `finish` swaps `write_dir` into the place of an existing `dir`.
+    replacing: bool,
+    /// Set by `finish`; a writer dropped before it removes its staging directory.
+    finished: bool,
     header: DatasetHeader,
     options: WriterOptions,
     buffers: ShardBuffers,
@@ -153,15 +160,32 @@ impl DatasetWriter {
             return Err(DatasetError::InvalidOptions("shard_episodes must be at least 1".into()));
         }
         std::fs::create_dir_all(&dir).map_err(DatasetError::io(&dir))?;
-        if options.existing == ExistingFiles::Replace {
-            remove_previous_dataset(&dir)?;
+        if let (Some(parent), Some(name)) = (dir.parent(), dir.file_name().and_then(|n| n.to_str()))
+        {
+            // Staging directories of builds that were killed: they hold nothing anyone can
+            // use (no manifest is ever written there before the swap).
+            let _ = read_fs::remove_stale_temporaries(parent, Some(name));
         }
-        let mut entries = std::fs::read_dir(&dir).map_err(DatasetError::io(&dir))?;
-        if entries.next().is_some() {
-            return Err(DatasetError::AlreadyExists { path: dir });
+        let empty = std::fs::read_dir(&dir).map_err(DatasetError::io(&dir))?.next().is_none();
+        let replacing = !empty;
+        if replacing {
+            if options.existing == ExistingFiles::Refuse {
+                return Err(DatasetError::AlreadyExists { path: dir });
+            }
+            check_previous_dataset(&dir)?;
         }
+        let write_dir = if replacing {
+            let staging = read_fs::temporary_sibling(&dir, "staging");
+            std::fs::create_dir(&staging).map_err(DatasetError::io(&staging))?;
+            staging
+        } else {
+            dir.clone()
+        };
         Ok(DatasetWriter {
             dir,
+            write_dir,
+            replacing,
+            finished: false,
             header,
             options,
             buffers: ShardBuffers::default(),
@@ -277,7 +301,7 @@ impl DatasetWriter {
         }
         let file = shard_file_name(self.shards.len());
         let (bytes, crc32) = write_shard(
-            &self.dir,
+            &self.write_dir,
             &file,
             &self.buffers,
             self.header.image_size(),
@@ -301,7 +325,7 @@ impl DatasetWriter {
     /// [`DatasetError::Empty`] when no episode was pushed, or an I/O error.
     pub fn finish(mut self) -> Result<Manifest> {
         if self.episodes.is_empty() {
-            return Err(DatasetError::Empty { path: self.dir });
+            return Err(DatasetError::Empty { path: self.dir.clone() });
         }
         self.flush_shard()?;
         let header = &self.header;
@@ -321,51 +345,38 @@ impl DatasetWriter {
         let json = serde_json::to_vec_pretty(&manifest).map_err(|source| {
             DatasetError::ManifestSyntax { path: self.dir.join(MANIFEST_FILE), source }
         })?;
-        write_file_atomically(&self.dir.join(MANIFEST_FILE), &json)?;
-        sync_dir(&self.dir)?;
+        read_fs::write_atomic(&self.write_dir.join(MANIFEST_FILE), &json)?;
+        if self.replacing {
+            read_fs::swap_dir(&self.write_dir, &self.dir, true)?;
+        }
+        self.finished = true;
         Ok(manifest)
     }
 }
 
-/// Writes `bytes` to `path` through `path.tmp`: written, synced, renamed.
-fn write_file_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
-    let mut temp = path.as_os_str().to_owned();
-    temp.push(TEMP_SUFFIX);
-    let temp = PathBuf::from(temp);
-    let mut file = File::create(&temp).map_err(DatasetError::io(&temp))?;
-    file.write_all(bytes).map_err(DatasetError::io(&temp))?;
-    file.sync_all().map_err(DatasetError::io(&temp))?;
-    drop(file);
-    std::fs::rename(&temp, path).map_err(DatasetError::io(path))
-}
-
-/// Makes the renames durable (on Unix a directory can be synced; elsewhere a rename is
-/// as durable as the platform makes it).
-fn sync_dir(dir: &Path) -> Result<()> {
-    #[cfg(unix)]
-    File::open(dir).and_then(|d| d.sync_all()).map_err(DatasetError::io(dir))?;
-    #[cfg(not(unix))]
-    let _ = dir;
-    Ok(())
-}
-
-/// The manifest first, then shards and temporary files; nothing else.
-fn remove_previous_dataset(dir: &Path) -> Result<()> {
-    let manifest = dir.join(MANIFEST_FILE);
-    match std::fs::remove_file(&manifest) {
-        Ok(()) => {}
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-        Err(source) => return Err(DatasetError::Io { path: manifest, source }),
+impl Drop for DatasetWriter {
+    /// An unfinished replacement leaves the old dataset as it was: its staging directory
+    /// goes (a killed process's is removed by the next `create` instead).
+    fn drop(&mut self) {
+        if self.replacing && !self.finished {
+            let _ = std::fs::remove_dir_all(&self.write_dir);
+        }
     }
+}
+
+/// Fails unless `dir` holds only what a dataset writer writes (the manifest, shards and
+/// temporaries), so that replacing it deletes no one else's file.
+fn check_previous_dataset(dir: &Path) -> Result<()> {
     for entry in std::fs::read_dir(dir).map_err(DatasetError::io(dir))? {
         let entry = entry.map_err(DatasetError::io(dir))?;
         let name = entry.file_name();
         let name = name.to_string_lossy();
-        let ours = (name.starts_with("shard-")
-            && (name.ends_with(".safetensors") || name.ends_with(".safetensors.tmp")))
-            || name == format!("{MANIFEST_FILE}{TEMP_SUFFIX}");
-        if ours && entry.file_type().map_err(DatasetError::io(entry.path()))?.is_file() {
-            std::fs::remove_file(entry.path()).map_err(DatasetError::io(entry.path()))?;
+        let ours = (name.starts_with("shard-") && name.ends_with(".safetensors"))
+            || name == MANIFEST_FILE
+            || read_fs::is_temporary_name(&name).is_some();
+        let regular = entry.file_type().map_err(DatasetError::io(entry.path()))?.is_file();
+        if !ours || !regular {
+            return Err(DatasetError::NotADataset { path: dir.to_path_buf(), file: name.into_owned() });
         }
     }
     Ok(())

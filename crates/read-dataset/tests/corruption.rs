@@ -107,10 +107,13 @@ fn a_flipped_data_byte_fails_the_checksum() {
     let at = tensor_offset(&bytes, "rgb") + 5;
     bytes[at] ^= 0x10;
     std::fs::write(&path, &bytes).unwrap();
-    let found = problems(dir.path());
+    // `validate` reports it among the other problems...
+    let found = validate_dir(dir.path()).problems;
     assert_eq!(found.len(), 1, "{found:?}");
     assert!(matches!(&found[0], DatasetError::ShardChecksum { file, expected, .. }
         if *file == path && *expected == manifest.shards[2].crc32));
+    // ...and every other command refuses the dataset when it opens it.
+    assert!(matches!(open_error(dir.path()), DatasetError::ShardChecksum { file, .. } if file == path));
 }
 
 #[test]
@@ -186,7 +189,7 @@ fn nan_and_out_of_range_values_name_tensor_episode_pose_and_field() {
         "{}",
         found[3]
     );
-    let message = found[2].to_string();
+    let message = full(&found[2]);
     assert!(
         message.contains("shard-00001.safetensors")
             && message.contains("tensor `motion`")
@@ -302,13 +305,13 @@ fn an_edited_manifest_that_is_not_the_format_is_rejected() {
         m["image"]["hieght"] = height;
     });
     assert!(
-        matches!(e, DatasetError::ManifestSyntax { .. }) && e.to_string().contains("hieght"),
+        matches!(e, DatasetError::ManifestSyntax { .. }) && full(&e).contains("hieght"),
         "{e}"
     );
     let (_d, e) = with_manifest_edit(|m| m["split"] = "training".into());
     assert!(matches!(e, DatasetError::ManifestSyntax { .. }), "{e}");
     let (_d, e) = with_manifest_edit(|m| m["camera"]["world_from_camera"][0][0] = 2.0.into());
-    assert!(e.to_string().contains("not a proper rotation"), "{e}");
+    assert!(full(&e).contains("not orthonormal"), "{e}");
 
     let dir = tempfile::tempdir().unwrap();
     small_dataset(dir.path());

@@ -205,12 +205,12 @@ fn the_writer_rejects_invalid_episodes_and_stays_usable() {
         matches!(error, DatasetError::InvalidMotion { episode: 1, tensor: "motion", .. }),
         "{error}"
     );
-    assert!(error.to_string().contains("pose 3, field z"), "{error}");
+    assert!(full(&error).contains("pose 3, field z"), "{error}");
     let mut grip = good[1].clone();
     grip.motion_world[[0, 9]] = 1.5;
     grip.motion[[0, 9]] = 1.5;
     let error = writer.push(&grip).unwrap_err();
-    assert!(error.to_string().contains("grip"), "{error}");
+    assert!(full(&error).contains("grip"), "{error}");
     let mut moved = good[1].clone();
     moved.motion[[5, 0]] += 0.01;
     assert!(matches!(
@@ -264,7 +264,7 @@ fn an_interrupted_build_is_not_a_dataset_and_replace_starts_over() {
     std::fs::write(dir.path().join("notes.txt"), "mine").unwrap();
     assert!(matches!(
         DatasetWriter::create(dir.path(), header.clone(), replace),
-        Err(DatasetError::AlreadyExists { .. })
+        Err(DatasetError::NotADataset { ref file, .. }) if file == "notes.txt"
     ));
     assert!(dir.path().join("notes.txt").exists());
 
@@ -276,6 +276,36 @@ fn an_interrupted_build_is_not_a_dataset_and_replace_starts_over() {
         DatasetWriter::create(empty.path().join("z"), header, zero),
         Err(DatasetError::InvalidOptions(_))
     ));
+}
+
+#[test]
+fn a_replacement_interrupted_before_finish_leaves_the_old_dataset_whole() {
+    let root = tempfile::tempdir().unwrap();
+    let dir = root.path().join("split");
+    let header = header(WIDTH, HEIGHT, HORIZON);
+    let old = random_episodes(6, &header, 2);
+    write(&dir, &header, &old, 1);
+    let replace = WriterOptions { shard_episodes: 1, existing: ExistingFiles::Replace };
+    let new = random_episodes(7, &header, 3);
+    let mut writer = DatasetWriter::create(&dir, header.clone(), replace).unwrap();
+    writer.push(&new[0]).unwrap();
+    writer.push(&new[1]).unwrap();
+    drop(writer); // killed half-way: shards written, no finish
+    let dataset = Dataset::open(&dir).unwrap();
+    assert_eq!(dataset.len(), 2);
+    assert_same_episode(&dataset, 1, &old[1]);
+    drop(dataset);
+    // Completed, the new dataset takes the old one's place, and nothing is left beside it.
+    let mut writer = DatasetWriter::create(&dir, header.clone(), replace).unwrap();
+    for episode in &new {
+        writer.push(episode).unwrap();
+    }
+    writer.finish().unwrap();
+    let dataset = Dataset::open(&dir).unwrap();
+    assert_eq!(dataset.len(), 3);
+    assert_same_episode(&dataset, 2, &new[2]);
+    let beside: Vec<_> = std::fs::read_dir(root.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+    assert_eq!(beside, ["split"]);
 }
 
 #[test]

@@ -110,6 +110,17 @@ pub fn write_manifest(dir: &Path, manifest: &serde_json::Value) {
         .unwrap();
 }
 
+/// An error's message and its causes, as the command line prints them.
+pub fn full(error: &(dyn std::error::Error + 'static)) -> String {
+    let mut text = error.to_string();
+    let mut cause = error.source();
+    while let Some(e) = cause {
+        text = format!("{text}: {e}");
+        cause = e.source();
+    }
+    text
+}
+
 /// Makes the manifest's length and checksum of shard `shard` match its bytes on disk, so
 /// that a test reaches the checks behind them.
 pub fn reseal_shard(dir: &Path, shard: usize) {
