@@ -1,7 +1,5 @@
 //! Branch-free `exp` and `erf` in f32, so that the loops over slices vectorise.
 
-use super::*;
-
 /// `e^x` in f32 without branches, so that loops over slices vectorise: range reduction
 /// `x = k ln 2 + r`, `|r| <= ln 2 / 2`, a degree-6 Taylor polynomial for `e^r` and the
 /// exponent bits for `2^k`. Relative error below 3e-7 for `x` in [-87, 88]; smaller
