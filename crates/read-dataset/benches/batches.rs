@@ -81,7 +81,12 @@ fn batches(c: &mut Criterion) {
     let other = std::env::var_os("READ_BENCH_DATASET").map(std::path::PathBuf::from);
     let target = other.as_deref().unwrap_or(dir.path());
     let opened = Dataset::open(target).unwrap();
-    let name = format!("{} episodes, {}x{}", opened.len(), opened.image_size().height, opened.image_size().width);
+    let name = format!(
+        "{} episodes, {}x{}",
+        opened.len(),
+        opened.image_size().height,
+        opened.image_size().width
+    );
     drop(opened);
     for verify_checksums in [false, true] {
         let options = OpenOptions { verify_checksums, ..OpenOptions::default() };

@@ -81,8 +81,8 @@ mod tests {
         assert!(check_unique_keys(br#"{"a": 1, "b": [{"a": 2}, {"a": 3}]}"#).is_ok());
         let e = check_unique_keys(br#"{"a": 1, "a": 2}"#).unwrap_err();
         assert!(e.contains("key \"a\" appears twice") && e.contains("line 1"), "{e}");
-        let e = check_unique_keys(br#"{"x": {"shards": [{"file": "s", "file": "t"}]}}"#)
-            .unwrap_err();
+        let e =
+            check_unique_keys(br#"{"x": {"shards": [{"file": "s", "file": "t"}]}}"#).unwrap_err();
         assert!(e.contains("\"file\""), "{e}");
     }
 }

@@ -208,17 +208,13 @@ fn check_unique_header_keys(bytes: &[u8], path: &Path) -> Result<()> {
     else {
         return Ok(()); // Too short: the safetensors parser reports it.
     };
-    let Some(header) = usize::try_from(len)
-        .ok()
-        .and_then(|n| n.checked_add(8))
-        .and_then(|end| bytes.get(8..end))
+    let Some(header) =
+        usize::try_from(len).ok().and_then(|n| n.checked_add(8)).and_then(|end| bytes.get(8..end))
     else {
         return Ok(()); // A length past the end: the safetensors parser reports it.
     };
-    crate::json::check_unique_keys(header).map_err(|detail| DatasetError::DuplicateKey {
-        path: path.to_path_buf(),
-        detail,
-    })
+    crate::json::check_unique_keys(header)
+        .map_err(|detail| DatasetError::DuplicateKey { path: path.to_path_buf(), detail })
 }
 
 /// Fails when the shard at `path` is a symlink whose target lies outside `dir`: a dataset

@@ -8,9 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::check::check_episode_values;
 use crate::manifest::{FORMAT_NAME, FORMAT_VERSION, MANIFEST_FILE};
-use crate::shard::{
-    DEPTH, MOTION, MOTION_WORLD, RGB, ShardBuffers, shard_file_name, write_shard,
-};
+use crate::shard::{DEPTH, MOTION, MOTION_WORLD, RGB, ShardBuffers, shard_file_name, write_shard};
 use crate::{
     DatasetError, DatasetHeader, EpisodeRecord, EpisodeView, Manifest, Result, ShardRecord,
 };
@@ -376,7 +374,10 @@ fn check_previous_dataset(dir: &Path) -> Result<()> {
             || read_fs::is_temporary_name(&name).is_some();
         let regular = entry.file_type().map_err(DatasetError::io(entry.path()))?.is_file();
         if !ours || !regular {
-            return Err(DatasetError::NotADataset { path: dir.to_path_buf(), file: name.into_owned() });
+            return Err(DatasetError::NotADataset {
+                path: dir.to_path_buf(),
+                file: name.into_owned(),
+            });
         }
     }
     Ok(())

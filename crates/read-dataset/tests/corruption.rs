@@ -113,7 +113,9 @@ fn a_flipped_data_byte_fails_the_checksum() {
     assert!(matches!(&found[0], DatasetError::ShardChecksum { file, expected, .. }
         if *file == path && *expected == manifest.shards[2].crc32));
     // ...and every other command refuses the dataset when it opens it.
-    assert!(matches!(open_error(dir.path()), DatasetError::ShardChecksum { file, .. } if file == path));
+    assert!(
+        matches!(open_error(dir.path()), DatasetError::ShardChecksum { file, .. } if file == path)
+    );
 }
 
 #[test]
@@ -304,10 +306,7 @@ fn an_edited_manifest_that_is_not_the_format_is_rejected() {
         let height = m["image"].as_object_mut().unwrap().remove("height").unwrap();
         m["image"]["hieght"] = height;
     });
-    assert!(
-        matches!(e, DatasetError::ManifestSyntax { .. }) && full(&e).contains("hieght"),
-        "{e}"
-    );
+    assert!(matches!(e, DatasetError::ManifestSyntax { .. }) && full(&e).contains("hieght"), "{e}");
     let (_d, e) = with_manifest_edit(|m| m["split"] = "training".into());
     assert!(matches!(e, DatasetError::ManifestSyntax { .. }), "{e}");
     let (_d, e) = with_manifest_edit(|m| m["camera"]["world_from_camera"][0][0] = 2.0.into());

@@ -318,7 +318,8 @@ fn a_replacement_interrupted_before_finish_leaves_the_old_dataset_whole() {
     let dataset = Dataset::open(&dir).unwrap();
     assert_eq!(dataset.len(), 3);
     assert_same_episode(&dataset, 2, &new[2]);
-    let beside: Vec<_> = std::fs::read_dir(root.path()).unwrap().flatten().map(|e| e.file_name()).collect();
+    let beside: Vec<_> =
+        std::fs::read_dir(root.path()).unwrap().flatten().map(|e| e.file_name()).collect();
     assert_eq!(beside, ["split"]);
 }
 

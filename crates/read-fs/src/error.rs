@@ -61,7 +61,10 @@ fn holder_text(holder: Option<u32>) -> String {
 }
 
 impl FsError {
-    pub(crate) fn io(action: &'static str, path: impl Into<PathBuf>) -> impl FnOnce(std::io::Error) -> FsError {
+    pub(crate) fn io(
+        action: &'static str,
+        path: impl Into<PathBuf>,
+    ) -> impl FnOnce(std::io::Error) -> FsError {
         let path = path.into();
         move |source| FsError::Io { action, path, source }
     }

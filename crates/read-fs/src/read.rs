@@ -69,7 +69,11 @@ pub fn read_bounded(path: &Path, limit: u64) -> Result<Vec<u8>> {
         .read_to_end(&mut bytes)
         .map_err(FsError::io("read", path))?;
     if bytes.len() as u64 > limit {
-        return Err(FsError::TooLarge { path: path.to_path_buf(), size: bytes.len() as u64, limit });
+        return Err(FsError::TooLarge {
+            path: path.to_path_buf(),
+            size: bytes.len() as u64,
+            limit,
+        });
     }
     Ok(bytes)
 }

@@ -173,11 +173,7 @@ fn process_alive(pid: u32) -> bool {
     if pid == std::process::id() {
         return true;
     }
-    if cfg!(target_os = "linux") {
-        Path::new("/proc").join(pid.to_string()).exists()
-    } else {
-        true
-    }
+    if cfg!(target_os = "linux") { Path::new("/proc").join(pid.to_string()).exists() } else { true }
 }
 
 /// Deletes the temporaries in `dir` (files and directories named by
@@ -291,16 +287,20 @@ mod tests {
     fn a_directory_is_swapped_only_when_complete() {
         let dir = tempfile::tempdir().unwrap();
         let target = dir.path().join("model");
-        replace_dir(&target, |d| std::fs::write(d.join("a"), b"1").map_err(FsError::io("write", d)))
-            .unwrap();
+        replace_dir(&target, |d| {
+            std::fs::write(d.join("a"), b"1").map_err(FsError::io("write", d))
+        })
+        .unwrap();
         let failed = replace_dir(&target, |d| -> Result<()> {
             std::fs::write(d.join("b"), b"2").unwrap();
             Err(FsError::Refused { path: d.to_path_buf(), reason: "interrupted".into() })
         });
         assert!(failed.is_err());
         assert!(target.join("a").is_file() && !target.join("b").exists());
-        replace_dir(&target, |d| std::fs::write(d.join("b"), b"2").map_err(FsError::io("write", d)))
-            .unwrap();
+        replace_dir(&target, |d| {
+            std::fs::write(d.join("b"), b"2").map_err(FsError::io("write", d))
+        })
+        .unwrap();
         assert!(!target.join("a").exists() && target.join("b").is_file());
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no staging or old left");
     }

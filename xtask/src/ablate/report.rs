@@ -469,10 +469,13 @@ mod tests {
         results.reports.insert((Task::PB, pixel), report(6, 10));
         results.reports.insert((Task::RT, reference_slug(ReferenceKind::Mean)), report(1, 10));
         let tables = BTreeSet::from([Table::T2b]);
-        let (md, csvs) = render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
+        let (md, csvs) =
+            render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
         // 3/10 = 30.0 (10.8-60.3), 6/10 = 60.0 (31.3-83.2), pooled 9/20 = 45.0 (25.8-65.8).
         assert!(
-            md.contains("| Pixel NN | 30.0 (10.8-60.3) | 60.0 (31.3-83.2) | **45.0 (25.8-65.8)** |"),
+            md.contains(
+                "| Pixel NN | 30.0 (10.8-60.3) | 60.0 (31.3-83.2) | **45.0 (25.8-65.8)** |"
+            ),
             "{md}"
         );
         // The mean has no PB result: no average.
