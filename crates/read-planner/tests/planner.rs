@@ -231,8 +231,18 @@ fn a_model_directory_keeps_its_hnsw_index_and_its_input_normalisation() {
     ModelDir::save_with_input(&path, &model, &database, Some(input)).unwrap();
     let manifest = ModelDir::manifest(&path).unwrap();
     assert_eq!(manifest.hnsw_index.as_deref(), Some(INDEX_DIR));
-    assert_eq!(manifest.input, Some(input));
-    assert_eq!(ModelDir::input(&path).unwrap(), Some(input));
+    // The camera goes through JSON as a 4x4 matrix whose rotation round-trips through a
+    // quaternion: equal to rounding, not bit for bit.
+    let same = |stored: Option<ModelInput>| {
+        let stored = stored.expect("the manifest records the input normalisation");
+        let (a, b) = (stored.camera, input.camera);
+        assert_eq!(stored.depth_range, input.depth_range);
+        assert_eq!(a.intrinsics, b.intrinsics);
+        let (ma, mb) = (a.world_from_camera.to_homogeneous(), b.world_from_camera.to_homogeneous());
+        assert!(ma.iter().zip(mb.iter()).all(|(x, y)| (x - y).abs() < 1e-12), "{ma} vs {mb}");
+    };
+    same(manifest.input);
+    same(ModelDir::input(&path).unwrap());
     assert!(path.join(INDEX_DIR).is_dir());
 
     let planner = DiffusionPlanner::new(model, database).unwrap();

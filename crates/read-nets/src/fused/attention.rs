@@ -620,7 +620,6 @@ mod tests {
     use super::*;
     use crate::fused::testing::*;
     use crate::ops::primitive;
-    use candle_core::D;
 
     #[test]
     fn fused_attention_matches_primitive() {

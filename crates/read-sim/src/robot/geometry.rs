@@ -219,8 +219,6 @@ pub fn arm_shapes(frames: &LinkFrames, opening: f64) -> Vec<ArmShape> {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn finger_offsets_follow_opening() {

@@ -106,8 +106,6 @@ pub fn wrap_angle(a: f64) -> f64 {
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
 
     #[test]
     fn wrap_angle_is_in_range() {

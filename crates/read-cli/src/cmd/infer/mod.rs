@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use read_planner::{Plan, Planner};
 
-pub use load::{LoadedModel, check_size, load_model};
+pub use load::{check_size, load_model};
 use input::{dataset_input, image_input};
 use output::{BothFrames, CAMERA_FIELDS, Fields, Report, RetrievedJson, TimingJson, WORLD_FIELDS, csv, millis};
 use overlay::{overlay, save_png};
