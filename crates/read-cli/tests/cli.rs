@@ -139,7 +139,7 @@ fn a_directory_that_is_not_a_dataset_is_an_error_not_a_panic() {
         let out = dataset_command(sub, &dir.path().join("nothing-here"));
         assert_eq!(out.status.code(), Some(1), "{sub}");
         let errors = text(&out.stderr);
-        assert!(errors.contains("no manifest.json"), "{errors}");
+        assert!(errors.contains("no such directory"), "{errors}");
         assert!(!errors.contains("panicked"), "{errors}");
     }
     std::fs::write(dir.path().join("manifest.json"), "{ not json").unwrap();

@@ -310,7 +310,7 @@ fn an_edited_manifest_that_is_not_the_format_is_rejected() {
     let (_d, e) = with_manifest_edit(|m| m["split"] = "training".into());
     assert!(matches!(e, DatasetError::ManifestSyntax { .. }), "{e}");
     let (_d, e) = with_manifest_edit(|m| m["camera"]["world_from_camera"][0][0] = 2.0.into());
-    assert!(full(&e).contains("not orthonormal"), "{e}");
+    assert!(full(&e).contains("not a proper rotation"), "{e}");
 
     let dir = tempfile::tempdir().unwrap();
     small_dataset(dir.path());
