@@ -22,7 +22,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Reproduce READ against READ-O and READ-L (the paper's Tables 1-3) on read-sim.
-    Ablate(ablate::Args),
+    Ablate(Box<ablate::Args>),
     /// Benchmarks too heavy for criterion; results go into docs/performance.md.
     #[command(subcommand)]
     Bench(Bench),
@@ -45,7 +45,7 @@ enum Bench {
 fn main() -> anyhow::Result<()> {
     init_logging();
     match Cli::parse().command {
-        Command::Ablate(args) => ablate::run(args),
+        Command::Ablate(args) => ablate::run(*args),
         Command::Bench(Bench::Nets(args)) => bench_nets::run(args),
         Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),
         Command::Ci(args) => ci::run(args),

@@ -18,7 +18,7 @@ enum Images {
     InMemory(Vec<f32>),
     /// A dataset's memory-mapped shards, normalised when a batch is read: the set costs
     /// no memory beyond the maps, whatever the dataset's size.
-    Mapped(Dataset),
+    Mapped(Box<Dataset>),
 }
 
 /// Demonstrations for training and for the retrieval database: `N` images `[H, W, 4]`
@@ -108,7 +108,7 @@ impl TrainingSet {
         }
         let fingerprint = check_motions(&motions, horizon, fingerprint)?;
         Ok(TrainingSet {
-            images: Images::Mapped(dataset.clone()),
+            images: Images::Mapped(Box::new(dataset.clone())),
             motions,
             image_size,
             horizon,

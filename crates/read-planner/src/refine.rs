@@ -300,6 +300,9 @@ mod tests {
         assert!(max_abs_diff(&out, &truth) < 0.05, "{}", max_abs_diff(&out, &truth));
     }
 
+    /// One refinement loop run with an oracle denoiser.
+    type LoopOf<'a> = dyn Fn(&Oracle) -> Result<Tensor> + 'a;
+
     #[test]
     fn the_denoiser_is_called_once_per_step_at_the_grid_times() {
         let (truth, mr) = (motions(2, 5), motions(2, 6));
@@ -307,7 +310,7 @@ mod tests {
             let times = TimeGrid::authors().times(steps).unwrap();
             let expected: Vec<Vec<f32>> =
                 times[..steps].iter().map(|&t| vec![t as f32; 2]).collect();
-            let run: [&dyn Fn(&Oracle) -> Result<Tensor>; 4] = [
+            let run: [&LoopOf<'_>; 4] = [
                 &|o| cold_diffusion(o, None, &sde(), &mr, &times, &mut rngs(2)),
                 &|o| cold_diffusion(o, Some(&Means), &sde(), &mr, &times, &mut rngs(2)),
                 &|o| euler_maruyama(o, &sde(), &mr, &mr, &times, &mut rngs(2)),

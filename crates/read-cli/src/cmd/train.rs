@@ -28,6 +28,9 @@ pub const LAST_MODEL_DIR: &str = "last";
 /// weights, when the two differ (a complete model directory of its own).
 pub const BEST_MODEL_DIR: &str = "best";
 
+/// The candidate not chosen as the model: its subdirectory name, its weights and database.
+type OtherModel<'a> = (&'a str, &'a read_planner::Model, &'a RetrievalDatabase);
+
 /// The three methods, as clap values.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]
 pub enum MethodArg {
@@ -326,10 +329,7 @@ fn save_model(
     model: &read_planner::Model,
     database: &RetrievalDatabase,
     input: ModelInput,
-    validation: Option<(
-        &ValidationHistory,
-        Option<(&str, &read_planner::Model, &RetrievalDatabase)>,
-    )>,
+    validation: Option<(&ValidationHistory, Option<OtherModel<'_>>)>,
 ) -> anyhow::Result<()> {
     let staging = sibling(out, &format!("staging-{}", std::process::id()));
     if staging.exists() {
