@@ -309,6 +309,16 @@ impl Args {
         (planner, train)
     }
 
+    /// Flags that would be silently ignored are errors: `--solver` only means something for
+    /// READ-O (READ always runs Alg. 1's loop, READ-L Euler-Maruyama in latent space).
+    fn check_flags(&self) -> anyhow::Result<()> {
+        let method = Method::from(self.method);
+        if self.solver.is_some() && method != Method::ReadO {
+            bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
+        }
+        Ok(())
+    }
+
     fn checkpoint_path(&self) -> PathBuf {
         self.checkpoint.clone().unwrap_or_else(|| sibling(&self.out, "checkpoint.safetensors"))
     }
@@ -364,6 +374,7 @@ fn save_model(
 
 /// Trains and writes the model.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
+    args.check_flags()?;
     let (config, schedule) = args.configs();
     config.validate().context("invalid planner settings")?;
     schedule.validate().context("invalid training settings")?;
@@ -573,6 +584,15 @@ mod tests {
         // Choosing the cold-diffusion loop changes READ-O's default N to 10.
         let (planner, _) = parse(&["--solver", "cold-diffusion"]).configs();
         assert_eq!((planner.solver, planner.inference_steps), (ReverseSolver::ColdDiffusion, 10));
+    }
+
+    #[test]
+    fn solver_is_an_error_where_it_would_be_ignored() {
+        assert!(parse(&["--solver", "cold-diffusion"]).check_flags().is_ok());
+        let mut argv = vec!["train", "--method", "read", "--data", "d", "--out", "m"];
+        argv.extend(["--solver", "euler-maruyama"]);
+        let e = Cli::try_parse_from(argv).unwrap().args.check_flags().unwrap_err();
+        assert!(e.to_string().contains("--solver"), "{e}");
     }
 
     #[test]
