@@ -28,8 +28,8 @@ use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
 use crate::model::{Model, Weights};
 use crate::validation::{
-    ChosenWeights, SELECTION_CRITERION, ValidationHistory, ValidationRecord, mean_and_median,
-    plan_distances,
+    ChosenWeights, SELECTION_CRITERION, ValidationHistory, ValidationRecord, check_compatible,
+    mean_and_median, plan_distances,
 };
 
 /// Version of the training-checkpoint layout.
@@ -338,20 +338,7 @@ impl<'a> Trainer<'a> {
     /// the run): see [`crate::validation`]. The set must have the training set's image size
     /// and horizon; a resumed run must be given the split it validated on before.
     pub fn with_validation(mut self, validation: &'a TrainingSet) -> Result<Self> {
-        if validation.image_size() != self.set.image_size()
-            || validation.horizon() != self.set.horizon()
-        {
-            return Err(PlannerError::InvalidData(format!(
-                "the validation set's {}x{} images and {} poses differ from the training set's \
-                 {}x{} and {}",
-                validation.image_size()[0],
-                validation.image_size()[1],
-                validation.horizon(),
-                self.set.image_size()[0],
-                self.set.image_size()[1],
-                self.set.horizon()
-            )));
-        }
+        check_compatible(self.set, validation)?;
         let fingerprint = validation.fingerprint();
         if !self.history.records.is_empty() && self.history.fingerprint != fingerprint {
             return Err(PlannerError::InvalidData(format!(
@@ -406,12 +393,7 @@ impl<'a> Trainer<'a> {
         self.adam = Adam::new(self.model.weights.varmap(phase)?)?;
         self.adam_phase = phase;
         if phase == Phase::Denoiser && self.model.train.ema_decay.is_some() && self.ema.is_none() {
-            let copies = self
-                .denoiser_tensors()?
-                .into_iter()
-                .map(|(k, t)| Ok((k, t.detach().copy()?)))
-                .collect::<Result<Vec<_>>>()?;
-            self.ema = Some(copies);
+            self.ema = Some(deep_copy(self.denoiser_tensors()?)?);
         }
         if phase == Phase::Denoiser
             && self.model.config.method.uses_vae()
@@ -518,11 +500,7 @@ impl<'a> Trainer<'a> {
         let improved = self.history.best().is_none_or(|b| record.plan_distance < b.plan_distance);
         self.history.records.push(record);
         if improved {
-            let copies = planning
-                .into_iter()
-                .map(|(k, t)| Ok((k, t.detach().copy()?)))
-                .collect::<Result<Vec<_>>>()?;
-            self.best = Some(copies);
+            self.best = Some(deep_copy(planning)?);
         }
         Ok(())
     }
@@ -932,6 +910,11 @@ fn encode_set(weights: &Weights, set: &TrainingSet, device: &Device) -> Result<T
         .map(|c| Ok(vae.encode(&set.motions_tensor(c, device)?)?.detach().contiguous()?))
         .collect::<Result<Vec<_>>>()?;
     Ok(Tensor::cat(&chunks, 0)?)
+}
+
+/// Copies of the tensors with storage of their own, outside any autograd graph.
+fn deep_copy(named: NamedTensors) -> Result<NamedTensors> {
+    named.into_iter().map(|(k, t)| Ok((k, t.detach().copy()?))).collect()
 }
 
 /// Overwrites each named tensor with the checkpoint's `<prefix>.<name>`.

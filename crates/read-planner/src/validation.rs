@@ -91,20 +91,7 @@ pub fn plan_distances(
     training: &TrainingSet,
     validation: &TrainingSet,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
-    if validation.image_size() != training.image_size()
-        || validation.horizon() != training.horizon()
-    {
-        return Err(PlannerError::InvalidData(format!(
-            "the validation set's {}x{} images and {} poses differ from the training set's \
-             {}x{} and {}",
-            validation.image_size()[0],
-            validation.image_size()[1],
-            validation.horizon(),
-            training.image_size()[0],
-            training.image_size()[1],
-            training.horizon()
-        )));
-    }
+    check_compatible(training, validation)?;
     let database = RetrievalDatabase::build(&model.weights, training, &model.config.retrieval)?;
     let planner = DiffusionPlanner::new(model, database)?;
     let camera = *validation.camera();
@@ -122,6 +109,25 @@ pub fn plan_distances(
         }
     }
     Ok((plans, retrievals))
+}
+
+/// A validation set must have the training set's image size and horizon.
+pub(crate) fn check_compatible(training: &TrainingSet, validation: &TrainingSet) -> Result<()> {
+    if validation.image_size() != training.image_size()
+        || validation.horizon() != training.horizon()
+    {
+        return Err(PlannerError::InvalidData(format!(
+            "the validation set's {}x{} images and {} poses differ from the training set's \
+             {}x{} and {}",
+            validation.image_size()[0],
+            validation.image_size()[1],
+            validation.horizon(),
+            training.image_size()[0],
+            training.image_size()[1],
+            training.horizon()
+        )));
+    }
+    Ok(())
 }
 
 /// Mean and median of `values` (0 for none).
