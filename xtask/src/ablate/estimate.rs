@@ -30,7 +30,7 @@ const VALIDATIONS: f64 = 10.0;
 /// workers, in minutes (datasets, which take seconds, are left out).
 pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
     let area = f64::from(s.resolution * s.resolution) / (64.0 * 64.0);
-    let seeds = 1.0;
+    let seeds = s.seeds.len() as f64;
     let mut seconds = 0.0;
     let read_trained = needs.trainings.iter().any(|t| t.method == Method::Read);
     for t in &needs.trainings {

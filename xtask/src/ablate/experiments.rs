@@ -248,6 +248,22 @@ impl EvalSpec {
     }
 }
 
+/// The training seeds of `--seeds` or `--seed` (one seed, the same as `--seeds SEED`):
+/// distinct, in the order given; `[0]` when neither is given.
+pub fn seeds(seeds: Option<&str>, seed: Option<u64>) -> anyhow::Result<Vec<u64>> {
+    let seeds = match (seeds, seed) {
+        (Some(_), Some(_)) => bail!("give --seeds or --seed, not both"),
+        (Some(text), None) => super::list::<u64, _>(text, "seeds")?,
+        (None, Some(seed)) => vec![seed],
+        (None, None) => vec![0],
+    };
+    let mut seen = BTreeSet::new();
+    if let Some(twice) = seeds.iter().find(|s| !seen.insert(**s)) {
+        bail!("--seeds names seed {twice} twice");
+    }
+    Ok(seeds)
+}
+
 /// What the tables need: the trainings and evaluations for one task (the same for every task).
 #[derive(Debug, Default)]
 pub struct Requirements {
@@ -417,6 +433,21 @@ mod tests {
         // READ has no solver choice: asking for one changes nothing.
         let read = EvalSpec::standard(Method::Read);
         assert_eq!(read.with_solver(ReverseSolver::ColdDiffusion), read);
+    }
+
+    #[test]
+    fn seeds_come_from_seeds_or_seed() {
+        assert_eq!(seeds(Some("0,1,2"), None).unwrap(), [0, 1, 2]);
+        assert_eq!(seeds(Some(" 7, 3 "), None).unwrap(), [7, 3]);
+        assert_eq!(seeds(None, Some(5)).unwrap(), [5]);
+        assert_eq!(seeds(None, None).unwrap(), [0]);
+        for (text, needle) in
+            [("1,1", "seed 1 twice"), ("0,x", "--seeds 0,x"), (",", "selects nothing")]
+        {
+            let e = format!("{:#}", seeds(Some(text), None).unwrap_err());
+            assert!(e.contains(needle), "{text}: {e}");
+        }
+        assert!(seeds(Some("1"), Some(1)).is_err());
     }
 
     #[test]

@@ -94,9 +94,14 @@ pub struct Args {
     /// step"), for recipe experiments; recorded in the tables' provenance.
     #[arg(long, allow_hyphen_values = true)]
     train_flags: Option<String>,
-    /// Seed of every training run.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Comma-separated training seeds: every model is trained once per seed, and every
+    /// table reports the per-seed rates, their mean and spread, and the pooled interval
+    /// [default: 0].
+    #[arg(long, conflicts_with = "seed")]
+    seeds: Option<String>,
+    /// One training seed (the same as `--seeds SEED`).
+    #[arg(long)]
+    seed: Option<u64>,
     /// Processes run at once [default: the number of CPUs].
     #[arg(long)]
     jobs: Option<usize>,
@@ -133,7 +138,8 @@ struct Settings {
     batch_size: usize,
     learning_rate: f64,
     extra_train_flags: Vec<String>,
-    seed: u64,
+    /// Training seeds, distinct, in the order given.
+    seeds: Vec<u64>,
     jobs: usize,
     overlays: usize,
     work: PathBuf,
@@ -217,7 +223,7 @@ impl Settings {
                 .as_deref()
                 .map(|f| f.split_whitespace().map(String::from).collect())
                 .unwrap_or_default(),
-            seed: args.seed,
+            seeds: experiments::seeds(args.seeds.as_deref(), args.seed)?,
             jobs,
             overlays: args.overlays,
             work: args.work.clone().unwrap_or_else(|| Path::new("targets/ablate").join(profile)),
@@ -239,16 +245,30 @@ impl Settings {
         self.work.join("data").join(task.code()).join(split.to_string())
     }
 
-    fn model_dir(&self, task: Task, training: Training) -> PathBuf {
-        self.work.join("models").join(task.code()).join(training.slug())
+    fn model_dir(&self, task: Task, training: Training, seed: u64) -> PathBuf {
+        self.work.join("models").join(task.code()).join(format!("seed{seed}")).join(training.slug())
     }
 
-    fn eval_path(&self, task: Task, spec: EvalSpec) -> PathBuf {
-        self.work.join("evals").join(task.code()).join(format!("{}.json", spec.slug()))
+    fn eval_path(&self, task: Task, spec: EvalSpec, seed: u64) -> PathBuf {
+        let dir = self.work.join("evals").join(task.code()).join(format!("seed{seed}"));
+        dir.join(format!("{}.json", spec.slug()))
     }
 
-    fn reference_eval_path(&self, task: Task, kind: ReferenceKind) -> PathBuf {
-        self.work.join("evals").join(task.code()).join(format!("{}.json", reference_slug(kind)))
+    /// The training seed a reference planner's evaluation depends on: each seed for the
+    /// random demonstration (its draws are seeded), none for the deterministic ones.
+    fn reference_seeds(&self, kind: ReferenceKind) -> Vec<Option<u64>> {
+        match kind {
+            ReferenceKind::Random => self.seeds.iter().copied().map(Some).collect(),
+            ReferenceKind::Mean | ReferenceKind::Pixel => vec![None],
+        }
+    }
+
+    fn reference_eval_path(&self, task: Task, kind: ReferenceKind, seed: Option<u64>) -> PathBuf {
+        let mut dir = self.work.join("evals").join(task.code());
+        if let Some(seed) = seed {
+            dir = dir.join(format!("seed{seed}"));
+        }
+        dir.join(format!("{}.json", reference_slug(kind)))
     }
 }
 
@@ -293,13 +313,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let mut results = Results { tasks: settings.tasks.clone(), ..Results::default() };
     for &task in &settings.tasks {
-        for &spec in &needs.evals {
-            let report = EvalReport::load(&settings.eval_path(task, spec))?;
-            results.reports.insert((task, spec.slug()), report);
+        for &seed in &settings.seeds {
+            for &spec in &needs.evals {
+                let report = EvalReport::load(&settings.eval_path(task, spec, seed))?;
+                results.insert(task, spec.slug(), Some(seed), report);
+            }
         }
         for &kind in &needs.references {
-            let report = EvalReport::load(&settings.reference_eval_path(task, kind))?;
-            results.reports.insert((task, reference_slug(kind)), report);
+            for seed in settings.reference_seeds(kind) {
+                let report = EvalReport::load(&settings.reference_eval_path(task, kind, seed))?;
+                results.insert(task, reference_slug(kind), seed, report);
+            }
         }
     }
     let provenance = provenance(&settings, commit, minutes, &summary);
@@ -394,8 +418,8 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
     let mut jobs = Vec::new();
     let mut model_job = BTreeMap::new();
     for &training in &trainings {
-        for &task in &s.tasks {
-            let out = s.model_dir(task, training);
+        for (&task, &seed) in s.tasks.iter().flat_map(|t| s.seeds.iter().map(move |e| (t, e))) {
+            let out = s.model_dir(task, training, seed);
             let mut args: Vec<String> = vec![
                 "train".into(),
                 "--method".into(),
@@ -419,7 +443,7 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 "--learning-rate".into(),
                 s.learning_rate.to_string(),
                 "--seed".into(),
-                s.seed.to_string(),
+                seed.to_string(),
             ];
             args.extend(training.variant.train_flags());
             args.extend(s.extra_train_flags.iter().cloned());
@@ -429,26 +453,26 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             let read = Training { method: Method::Read, variant: experiments::Variant::Default };
             let mut deps = Vec::new();
             if training.method == Method::ReadL
-                && let Some(&read_job) = model_job.get(&(task, read.slug()))
+                && let Some(&read_job) = model_job.get(&(task, read.slug(), seed))
             {
                 args.push("--vae-from".into());
-                args.push(s.model_dir(task, read).display().to_string());
+                args.push(s.model_dir(task, read, seed).display().to_string());
                 deps.push(read_job);
             }
-            model_job.insert((task, training.slug()), jobs.len());
-            let log = format!("train-{}", training.slug());
+            model_job.insert((task, training.slug(), seed), jobs.len());
+            let log = format!("seed{seed}/train-{}", training.slug());
             jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
         }
     }
     let mut evals = needs.evals.clone();
     evals.sort_by_key(|e| std::cmp::Reverse(e.steps));
     for &spec in &evals {
-        for &task in &s.tasks {
-            let out = s.eval_path(task, spec);
+        for (&task, &seed) in s.tasks.iter().flat_map(|t| s.seeds.iter().map(move |e| (t, e))) {
+            let out = s.eval_path(task, spec, seed);
             let mut args: Vec<String> = vec![
                 "eval".into(),
                 "--model".into(),
-                s.model_dir(task, spec.training).display().to_string(),
+                s.model_dir(task, spec.training, seed).display().to_string(),
                 "--data".into(),
                 s.data_dir(task, Split::Test).display().to_string(),
                 "--json".into(),
@@ -456,16 +480,18 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             ];
             args.extend(spec.eval_flags());
             args.push("--quiet".into());
-            let deps = vec![model_job[&(task, spec.training.slug())]];
-            let log = format!("eval-{}", spec.slug());
+            let deps = vec![model_job[&(task, spec.training.slug(), seed)]];
+            let log = format!("seed{seed}/eval-{}", spec.slug());
             jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
         }
     }
     // The reference planners answer from the training split itself: no model, no dependency.
     for &kind in &needs.references {
-        for &task in &s.tasks {
-            let out = s.reference_eval_path(task, kind);
-            let args: Vec<String> = vec![
+        for (&task, seed) in
+            s.tasks.iter().flat_map(|t| s.reference_seeds(kind).into_iter().map(move |e| (t, e)))
+        {
+            let out = s.reference_eval_path(task, kind, seed);
+            let mut args: Vec<String> = vec![
                 "eval".into(),
                 "--reference".into(),
                 kind.name().into(),
@@ -477,20 +503,26 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 out.display().to_string(),
                 "--quiet".into(),
             ];
-            let log = format!("eval-{}", reference_slug(kind));
+            let mut log = format!("eval-{}", reference_slug(kind));
+            if let Some(seed) = seed {
+                args.extend(["--reference-seed".into(), seed.to_string()]);
+                log = format!("seed{seed}/{log}");
+            }
             jobs.push(read_cli_job(s, read_cli, task, log, args, out, Vec::new()));
         }
     }
+    // Overlays of the first seed's models.
+    let seed = s.seeds[0];
     for &method in &s.methods {
         let training = Training { method, variant: experiments::Variant::Default };
         for &task in &s.tasks {
-            let Some(&dep) = model_job.get(&(task, training.slug())) else { continue };
+            let Some(&dep) = model_job.get(&(task, training.slug(), seed)) else { continue };
             for episode in 0..s.overlays.min(s.test) {
                 let out = overlay_path(&s.work, task, method, episode);
                 let args = vec![
                     "infer".into(),
                     "--model".into(),
-                    s.model_dir(task, training).display().to_string(),
+                    s.model_dir(task, training, seed).display().to_string(),
                     "--dataset".into(),
                     s.data_dir(task, Split::Test).display().to_string(),
                     "--episode".into(),
@@ -554,7 +586,7 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
             format!(
                 "training: preset {}, recipe {} ({} motion-VAE steps for READ and READ-L, then {} \
                  reverse-network steps at batch {}, learning rate {}{}), weights chosen on the \
-                 validation split; training seed {}; inference noise seed 0",
+                 validation split; training seed(s) {}; inference noise seed 0",
                 s.preset,
                 s.recipe,
                 s.vae_steps,
@@ -566,7 +598,7 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
                 } else {
                     format!(", extra flags `{}`", s.extra_train_flags.join(" "))
                 },
-                s.seed
+                s.seeds.iter().map(u64::to_string).collect::<Vec<_>>().join(", ")
             ),
             format!(
                 "run: {minutes:.1} min wall time on {cpus} CPU(s) with {} worker process(es) of \
@@ -577,39 +609,43 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
     }
 }
 
-/// READ's validation curves (mean plan distance against step, one series per task) as a
-/// PNG and a CSV, from the `validation.json` of each task's default READ model.
+/// READ's validation curves (mean plan distance against step) as a PNG, one series per
+/// task from the first seed's default READ model, and a CSV with every seed's.
 fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
     let training = Training { method: Method::Read, variant: experiments::Variant::Default };
     let mut curves = Vec::new();
-    let mut csv = String::from("task,step,loss,plan_distance,retrieval_distance,chosen\n");
+    let mut csv = String::from("task,seed,step,loss,plan_distance,retrieval_distance,chosen\n");
     for &task in &s.tasks {
-        let path = s.model_dir(task, training).join("validation.json");
-        let Ok(bytes) = std::fs::read(&path) else { continue };
-        let history: ValidationHistory = serde_json::from_slice(&bytes)
-            .with_context(|| format!("{} is not a validation history", path.display()))?;
-        let chosen = history.chosen.as_ref().map(|c| c.step);
-        for r in &history.records {
-            csv += &format!(
-                "{},{},{},{},{},{}\n",
-                task.code(),
-                r.step,
-                r.loss,
-                r.plan_distance,
-                r.retrieval_distance,
-                chosen == Some(r.step)
-            );
+        for (i, &seed) in s.seeds.iter().enumerate() {
+            let path = s.model_dir(task, training, seed).join("validation.json");
+            let Ok(bytes) = std::fs::read(&path) else { continue };
+            let history: ValidationHistory = serde_json::from_slice(&bytes)
+                .with_context(|| format!("{} is not a validation history", path.display()))?;
+            let chosen = history.chosen.as_ref().map(|c| c.step);
+            for r in &history.records {
+                csv += &format!(
+                    "{},{seed},{},{},{},{},{}\n",
+                    task.code(),
+                    r.step,
+                    r.loss,
+                    r.plan_distance,
+                    r.retrieval_distance,
+                    chosen == Some(r.step)
+                );
+            }
+            if i == 0 {
+                curves.push((
+                    task.code().to_string(),
+                    history.records.iter().map(|r| (r.step, r.plan_distance)).collect(),
+                ));
+            }
         }
-        curves.push((
-            task.code().to_string(),
-            history.records.iter().map(|r| (r.step, r.plan_distance)).collect(),
-        ));
     }
     if curves.is_empty() {
         return Ok(());
     }
     let img = plot::metric_against_step(
-        "READ: VALIDATION PLAN DISTANCE",
+        &format!("READ: VALIDATION PLAN DISTANCE (SEED {})", s.seeds[0]),
         "MEAN MOTION DISTANCE TO THE EXPERT (VALIDATION SPLIT)",
         &curves,
     );

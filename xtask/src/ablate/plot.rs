@@ -1,10 +1,13 @@
 //! A line plot of success rate against N, drawn into a PNG with a built-in 5x7 pixel font
-//! (no font files or plotting libraries needed on a fresh machine).
+//! (no font files or plotting libraries needed on a fresh machine). Each point is the mean
+//! over training seeds, with a vertical bar over the seeds' range.
 
 use std::path::Path;
 
 use anyhow::Context;
 use image::{Rgb, RgbImage};
+
+use super::report::Point;
 
 const WIDTH: u32 = 760;
 const HEIGHT: u32 = 460;
@@ -15,6 +18,10 @@ const BOTTOM: i32 = 390;
 const WHITE: Rgb<u8> = Rgb([255, 255, 255]);
 const BLACK: Rgb<u8> = Rgb([0, 0, 0]);
 const GRID: Rgb<u8> = Rgb([225, 225, 225]);
+/// Horizontal distance between neighbouring series at the same N, in pixels.
+const DODGE: i32 = 4;
+/// Half-width of the caps of a seed-range bar.
+const CAP: i32 = 4;
 /// Colours of the task series (Okabe-Ito, readable by colour-blind readers); the average is black.
 const PALETTE: [Rgb<u8>; 7] = [
     Rgb([230, 159, 0]),
@@ -143,12 +150,14 @@ fn square(img: &mut RgbImage, centre: (i32, i32), half: i32, colour: Rgb<u8>) {
     }
 }
 
-/// Draws success rate (0..1) against N for each `(name, points)` series; the x axis places
-/// the distinct N values at equal spacing (they span decades). The last series is drawn in
-/// black and thicker (the average).
-pub fn success_against_n(title: &str, series: &[(String, Vec<(usize, f64)>)]) -> RgbImage {
+/// Draws success rate (0..1) against N for each `(name, points)` series: a line through the
+/// means over seeds and, where the seeds differ, a capped bar from the lowest to the highest
+/// seed's rate. The x axis places the distinct N values at equal spacing (they span
+/// decades); series are dodged a few pixels apart so their bars do not hide each other. The
+/// last series is drawn in black and thicker (the average).
+pub fn success_against_n(title: &str, series: &[(String, Vec<Point>)]) -> RgbImage {
     let mut img = RgbImage::from_pixel(WIDTH, HEIGHT, WHITE);
-    let mut ns: Vec<usize> = series.iter().flat_map(|(_, p)| p.iter().map(|&(n, _)| n)).collect();
+    let mut ns: Vec<usize> = series.iter().flat_map(|(_, p)| p.iter().map(|p| p.n)).collect();
     ns.sort_unstable();
     ns.dedup();
     let x_of = |n: usize| {
@@ -178,9 +187,19 @@ pub fn success_against_n(title: &str, series: &[(String, Vec<(usize, f64)>)]) ->
     for (k, (name, points)) in series.iter().enumerate() {
         let last = k + 1 == series.len();
         let (colour, thickness) = if last { (BLACK, 4) } else { (PALETTE[k % PALETTE.len()], 2) };
-        let pixels: Vec<(i32, i32)> = points.iter().map(|&(n, r)| (x_of(n), y_of(r))).collect();
+        let dodge = DODGE * (2 * k as i32 - (series.len() as i32 - 1)) / 2;
+        let pixels: Vec<(i32, i32)> =
+            points.iter().map(|p| (x_of(p.n) + dodge, y_of(p.mean))).collect();
         for pair in pixels.windows(2) {
             line(&mut img, pair[0], pair[1], thickness, colour);
+        }
+        for (p, &(x, _)) in points.iter().zip(&pixels) {
+            let (low, high) = (y_of(p.min), y_of(p.max));
+            if low != high {
+                line(&mut img, (x, low), (x, high), 1, colour);
+                line(&mut img, (x - CAP, low), (x + CAP, low), 1, colour);
+                line(&mut img, (x - CAP, high), (x + CAP, high), 1, colour);
+            }
         }
         for &p in &pixels {
             square(&mut img, p, thickness + 1, colour);
@@ -271,11 +290,15 @@ mod tests {
         }
     }
 
+    fn flat(rates: &[(usize, f64)]) -> Vec<Point> {
+        rates.iter().map(|&(n, r)| Point { n, mean: r, min: r, max: r }).collect()
+    }
+
     #[test]
     fn series_are_drawn_where_their_values_are() {
         let series = vec![
-            ("RT".to_string(), vec![(0, 0.5), (1, 0.5), (10, 0.5)]),
-            ("AVG1".to_string(), vec![(0, 1.0), (1, 1.0), (10, 1.0)]),
+            ("RT".to_string(), flat(&[(0, 0.5), (1, 0.5), (10, 0.5)])),
+            ("AVG1".to_string(), flat(&[(0, 1.0), (1, 1.0), (10, 1.0)])),
         ];
         let img = success_against_n("READ", &series);
         assert_eq!(img.dimensions(), (WIDTH, HEIGHT));
@@ -305,6 +328,28 @@ mod tests {
         for label in ["VALIDATION", "PLAN DISTANCE", "REVERSE-NETWORK TRAINING STEP", "0.20"] {
             assert!(label.chars().all(|c| c == ' ' || glyph(c).is_some()), "{label}");
         }
+    }
+
+    #[test]
+    fn the_seed_range_is_a_bar_from_the_lowest_to_the_highest_seed() {
+        // One series (no dodge): at N = 1 the seeds range from 20 % to 80 %, mean 50 %.
+        let points = vec![
+            Point { n: 0, mean: 0.5, min: 0.5, max: 0.5 },
+            Point { n: 1, mean: 0.5, min: 0.2, max: 0.8 },
+            Point { n: 10, mean: 0.5, min: 0.5, max: 0.5 },
+        ];
+        let img = success_against_n("READ", &[("AVG1".to_string(), points)]);
+        let x = x_of_first(1);
+        let y = |rate: f64| BOTTOM - (rate * f64::from(BOTTOM - TOP)) as i32;
+        // The bar: black from 20 % to 80 % at x, with caps, and nothing beyond.
+        for rate in [0.2, 0.3, 0.7, 0.8] {
+            assert_eq!(*img.get_pixel(x as u32, y(rate) as u32), BLACK, "at {rate}");
+        }
+        assert_eq!(*img.get_pixel((x + CAP) as u32, y(0.8) as u32), BLACK);
+        assert_ne!(*img.get_pixel(x as u32, (y(0.8) - 3) as u32), BLACK);
+        assert_ne!(*img.get_pixel(x as u32, (y(0.2) + 3) as u32), BLACK);
+        // No bar where the seeds agree: above the mean at N = 0 is white (or grid).
+        assert_ne!(*img.get_pixel(x_of_first(0) as u32, (y(0.5) - 20) as u32), BLACK);
     }
 
     fn x_of_first(i: i32) -> i32 {

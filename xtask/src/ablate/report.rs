@@ -1,5 +1,10 @@
 //! The tables: evaluation reports read back, assembled like the paper's Tables 1-3, and
 //! written as Markdown and CSV with the provenance (command, commit, seeds, settings).
+//!
+//! A cell holds one evaluation per training seed. With one seed it shows the rate and its
+//! 95 % Wilson interval; with several, the per-seed rates, their mean, sample standard
+//! deviation and range, and the Wilson interval of all seeds' episodes pooled. Rows that
+//! depend on no seed (the deterministic reference planners) hold one evaluation.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -46,16 +51,73 @@ impl EvalReport {
     }
 }
 
-/// Every evaluation's report, by task and spec slug.
+/// The evaluations of one cell: `(training seed, rate)` in seed order; the seed is `None`
+/// for a row that depends on no seed.
+pub type Runs = Vec<(Option<u64>, SuccessRate)>;
+
+/// One cell's reports: `(training seed, report)` in the order they were added.
+pub type SeedReports = Vec<(Option<u64>, EvalReport)>;
+
+/// Every evaluation's report, by task and slug (an [`EvalSpec`]'s or a reference
+/// planner's), one per training seed.
 #[derive(Debug, Default)]
 pub struct Results {
     pub tasks: Vec<Task>,
-    pub reports: BTreeMap<(Task, String), EvalReport>,
+    pub reports: BTreeMap<(Task, String), SeedReports>,
 }
 
 impl Results {
-    fn get(&self, task: Task, spec: EvalSpec) -> Option<&EvalReport> {
-        self.reports.get(&(task, spec.slug()))
+    /// Adds the report of `slug` on `task` for `seed`.
+    pub fn insert(&mut self, task: Task, slug: String, seed: Option<u64>, report: EvalReport) {
+        let runs = self.reports.entry((task, slug)).or_default();
+        runs.push((seed, report));
+        runs.sort_by_key(|(seed, _)| *seed);
+    }
+
+    fn get(&self, task: Task, spec: EvalSpec) -> &[(Option<u64>, EvalReport)] {
+        self.reports.get(&(task, spec.slug())).map_or(&[][..], Vec::as_slice)
+    }
+
+    fn runs(&self, task: Task, slug: &str) -> Runs {
+        let reports = self.reports.get(&(task, slug.to_string())).map_or(&[][..], Vec::as_slice);
+        reports.iter().map(|(seed, r)| (*seed, r.rate())).collect()
+    }
+}
+
+/// A rate's spread over training seeds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SeedStats {
+    /// The mean of the per-seed rates.
+    pub mean: f64,
+    /// Their sample standard deviation (n - 1 in the denominator); 0 for one seed.
+    pub sd: f64,
+    pub min: f64,
+    pub max: f64,
+    /// Every seed's episodes together (its Wilson interval is the pooled 95 % interval).
+    pub pooled: SuccessRate,
+}
+
+impl SeedStats {
+    /// The statistics of `rates`; `None` for none.
+    pub fn of(rates: &[SuccessRate]) -> Option<SeedStats> {
+        if rates.is_empty() {
+            return None;
+        }
+        let values: Vec<f64> = rates.iter().map(SuccessRate::rate).collect();
+        let n = values.len() as f64;
+        let mean = values.iter().sum::<f64>() / n;
+        let sd = if values.len() < 2 {
+            0.0
+        } else {
+            (values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        };
+        Some(SeedStats {
+            mean,
+            sd,
+            min: values.iter().copied().fold(f64::INFINITY, f64::min),
+            max: values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            pooled: SuccessRate::pooled(rates),
+        })
     }
 }
 
@@ -73,7 +135,7 @@ struct Grid {
     title: String,
     note: String,
     labels: Vec<&'static str>,
-    rows: Vec<(Vec<String>, Vec<Option<SuccessRate>>)>,
+    rows: Vec<(Vec<String>, Vec<Runs>)>,
 }
 
 fn percent(x: f64) -> String {
@@ -97,17 +159,8 @@ impl Grid {
 
     /// A row of the evaluations named `slug` (an [`EvalSpec`]'s or a reference planner's).
     fn row_of_slug(&mut self, results: &Results, labels: Vec<String>, slug: &str) {
-        let cells = results
-            .tasks
-            .iter()
-            .map(|&t| results.reports.get(&(t, slug.to_string())).map(EvalReport::rate));
+        let cells = results.tasks.iter().map(|&t| results.runs(t, slug));
         self.rows.push((labels, cells.collect()));
-    }
-
-    /// The pooled average over tasks, when every task has a result.
-    fn average(cells: &[Option<SuccessRate>]) -> Option<SuccessRate> {
-        let all: Option<Vec<SuccessRate>> = cells.iter().copied().collect();
-        all.filter(|v| !v.is_empty()).map(|v| SuccessRate::pooled(&v))
     }
 
     fn markdown(&self, tasks: &[Task]) -> String {
@@ -119,17 +172,12 @@ impl Grid {
         let _ = writeln!(out, "|{}", "---|".repeat(header.len()));
         for (labels, cells) in &self.rows {
             let mut line: Vec<String> = labels.clone();
-            let show = |c: &Option<SuccessRate>| match c {
-                Some(r) => {
-                    let [lo, hi] = r.wilson95();
-                    format!("{} ({}-{})", percent(r.rate()), percent(lo), percent(hi))
-                }
-                None => "-".into(),
-            };
             line.extend(cells.iter().map(show));
-            line.push(match Grid::average(cells) {
-                Some(r) => format!("**{}**", show(&Some(r))),
-                None => "-".into(),
+            let average = average(cells);
+            line.push(if average.is_empty() {
+                "-".into()
+            } else {
+                format!("**{}**", show(&average))
             });
             let _ = writeln!(out, "| {} |", line.join(" | "));
         }
@@ -140,28 +188,82 @@ impl Grid {
     fn csv(&self, tasks: &[Task], provenance: &Provenance) -> String {
         let mut out = provenance_comment(provenance);
         let mut header: Vec<&str> = self.labels.clone();
-        header.extend(["task", "successes", "episodes", "success_rate", "ci95_low", "ci95_high"]);
+        header.extend([
+            "task",
+            "seed",
+            "successes",
+            "episodes",
+            "success_rate",
+            "ci95_low",
+            "ci95_high",
+            "seed_mean",
+            "seed_sd",
+            "seed_min",
+            "seed_max",
+        ]);
         let _ = writeln!(out, "{}", header.join(","));
         for (labels, cells) in &self.rows {
-            let named = tasks.iter().map(|t| t.code().to_string()).zip(cells.iter().copied());
-            let avg = (format!("Avg{}", tasks.len()), Grid::average(cells));
-            for (task, cell) in named.chain(std::iter::once(avg)) {
-                let Some(r) = cell else { continue };
-                let [lo, hi] = r.wilson95();
-                let _ = writeln!(
-                    out,
-                    "{},{task},{},{},{:.4},{:.4},{:.4}",
-                    labels.iter().map(|l| l.replace(',', ";")).collect::<Vec<_>>().join(","),
-                    r.successes,
-                    r.trials,
-                    r.rate(),
-                    lo,
-                    hi
-                );
+            let labels = labels.iter().map(|l| l.replace(',', ";")).collect::<Vec<_>>().join(",");
+            let named = tasks.iter().map(|t| t.code().to_string()).zip(cells.iter().cloned());
+            let avg = (format!("Avg{}", tasks.len()), average(cells));
+            for (task, runs) in named.chain(std::iter::once(avg)) {
+                let line = |seed: &str, r: &SuccessRate, spread: &str| {
+                    let [lo, hi] = r.wilson95();
+                    let (k, n, rate) = (r.successes, r.trials, r.rate());
+                    format!("{labels},{task},{seed},{k},{n},{rate:.4},{lo:.4},{hi:.4},{spread}\n")
+                };
+                for (seed, r) in &runs {
+                    let seed = seed.map_or_else(|| "none".to_string(), |s| s.to_string());
+                    out.push_str(&line(&seed, r, ",,,"));
+                }
+                if runs.len() >= 2 {
+                    let rates: Vec<SuccessRate> = runs.iter().map(|(_, r)| *r).collect();
+                    let Some(s) = SeedStats::of(&rates) else { continue };
+                    let spread = format!("{:.4},{:.4},{:.4},{:.4}", s.mean, s.sd, s.min, s.max);
+                    out.push_str(&line("all", &s.pooled, &spread));
+                }
             }
         }
         out
     }
+}
+
+/// The pooled average over tasks of each seed that every task has (none when a task has
+/// no result).
+fn average(cells: &[Runs]) -> Runs {
+    let Some(first) = cells.first() else { return Vec::new() };
+    first
+        .iter()
+        .filter_map(|&(seed, _)| {
+            let per_task: Option<Vec<SuccessRate>> = cells
+                .iter()
+                .map(|runs| runs.iter().find(|(s, _)| *s == seed).map(|&(_, r)| r))
+                .collect();
+            per_task.map(|rates| (seed, SuccessRate::pooled(&rates)))
+        })
+        .collect()
+}
+
+/// A cell: `rate (Wilson 95 %)` for one evaluation; for several seeds
+/// `mean ± sd [min-max] (pooled Wilson 95 %) per-seed/rates`.
+fn show(runs: &Runs) -> String {
+    let rates: Vec<SuccessRate> = runs.iter().map(|&(_, r)| r).collect();
+    let Some(s) = SeedStats::of(&rates) else { return "-".into() };
+    let [lo, hi] = s.pooled.wilson95();
+    if rates.len() == 1 {
+        return format!("{} ({}-{})", percent(s.mean), percent(lo), percent(hi));
+    }
+    let per_seed: Vec<String> = rates.iter().map(|r| percent(r.rate())).collect();
+    format!(
+        "{} ± {} [{}-{}] ({}-{}) {}",
+        percent(s.mean),
+        percent(s.sd),
+        percent(s.min),
+        percent(s.max),
+        percent(lo),
+        percent(hi),
+        per_seed.join("/")
+    )
 }
 
 fn provenance_comment(p: &Provenance) -> String {
@@ -198,7 +300,10 @@ fn grids(
     sweeps: &BTreeSet<Sweep>,
 ) -> Vec<Grid> {
     let ci = "Success rate in % over the test episodes, with the 95 % Wilson interval; the \
-              average pools the episodes of every task.";
+              average pools the episodes of every task. With several training seeds a cell \
+              reads `mean ± sd [min-max] (pooled 95 %) per-seed rates`: the mean of the \
+              per-seed rates, their sample standard deviation and range, the Wilson interval \
+              of all seeds' episodes pooled, and each seed's rate in seed order.";
     let mut out = Vec::new();
     for &table in tables {
         match table {
@@ -318,27 +423,29 @@ fn details(results: &Results, methods: &[Method]) -> String {
         "## Plan times, motion errors and failures (Table 1 runs)\n\nMotion distance \
          (read_motion::distance: camera-frame positions in metres and 0.1 x the 6D rotations) \
          from the retrieved motion and from the refined plan to the expert motion, medians over \
-         the test episodes: refinement helps where the second is smaller.\n\n| task | method | \
-         success | median plan time | distance retrieved | distance plan | failures |\n\
-         |---|---|---|---|---|---|---|\n",
+         the test episodes: refinement helps where the second is smaller. One row per training \
+         seed.\n\n| task | method | seed | success | median plan time | distance retrieved | \
+         distance plan | failures |\n|---|---|---|---|---|---|---|---|\n",
     );
     for &task in &results.tasks {
         for &m in methods {
-            let Some(r) = results.get(task, EvalSpec::standard(m)) else { continue };
-            let failures: Vec<String> =
-                r.failures.iter().map(|(kind, n)| format!("{n} {kind}")).collect();
-            let _ = writeln!(
-                out,
-                "| {} | {} | {}/{} | {:.1} ms | {} | {} | {} |",
-                task.code(),
-                method_label(m),
-                r.successes,
-                r.episodes,
-                r.plan_time_ms.median,
-                distance(&r.retrieved_distance),
-                distance(&r.plan_distance),
-                if failures.is_empty() { "none".into() } else { failures.join(", ") }
-            );
+            for (seed, r) in results.get(task, EvalSpec::standard(m)) {
+                let failures: Vec<String> =
+                    r.failures.iter().map(|(kind, n)| format!("{n} {kind}")).collect();
+                let seed = seed.map_or_else(|| "-".to_string(), |s| s.to_string());
+                let _ = writeln!(
+                    out,
+                    "| {} | {} | {seed} | {}/{} | {:.1} ms | {} | {} | {} |",
+                    task.code(),
+                    method_label(m),
+                    r.successes,
+                    r.episodes,
+                    r.plan_time_ms.median,
+                    distance(&r.retrieved_distance),
+                    distance(&r.plan_distance),
+                    if failures.is_empty() { "none".into() } else { failures.join(", ") }
+                );
+            }
         }
     }
     out.push('\n');
@@ -374,36 +481,50 @@ pub fn render(
     (md, csvs)
 }
 
-/// Success against N for READ (N = 0 from Table 2b, the rest from Table 3), per task:
-/// `(N, rate)` points for each series, task series first, then the average.
-pub fn success_against_n(results: &Results) -> Vec<(String, Vec<(usize, f64)>)> {
-    let read = |steps| {
-        EvalSpec::of(Training { method: Method::Read, variant: Variant::Default }).with_steps(steps)
+/// One point of the plot of success against N: the mean of the per-seed rates and their range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    pub n: usize,
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+}
+
+impl Point {
+    fn of(n: usize, runs: &Runs) -> Option<Point> {
+        let rates: Vec<SuccessRate> = runs.iter().map(|&(_, r)| r).collect();
+        SeedStats::of(&rates).map(|s| Point { n, mean: s.mean, min: s.min, max: s.max })
+    }
+}
+
+/// Success against N for READ (N = 0 from Table 2b, the rest from Table 3), per task: one
+/// [`Point`] per N for each series, task series first, then the average (per seed pooled
+/// over tasks, then the mean and range over seeds).
+pub fn success_against_n(results: &Results) -> Vec<(String, Vec<Point>)> {
+    let read = |steps: usize| {
+        EvalSpec::of(Training { method: Method::Read, variant: Variant::Default })
+            .with_steps(steps)
+            .slug()
     };
     let ns: Vec<usize> = std::iter::once(0).chain(super::experiments::SWEEP_N).collect();
     let mut series = Vec::new();
-    let mut pooled: Vec<Vec<SuccessRate>> = vec![Vec::new(); ns.len()];
     for &task in &results.tasks {
-        let mut points = Vec::new();
-        for (i, &n) in ns.iter().enumerate() {
-            if let Some(r) = results.get(task, read(n)) {
-                points.push((n, r.rate().rate()));
-                pooled[i].push(r.rate());
-            }
-        }
+        let points: Vec<Point> =
+            ns.iter().filter_map(|&n| Point::of(n, &results.runs(task, &read(n)))).collect();
         if !points.is_empty() {
             series.push((task.code().to_string(), points));
         }
     }
-    let complete = results.tasks.len();
-    let average: Vec<(usize, f64)> = ns
+    let average: Vec<Point> = ns
         .iter()
-        .zip(&pooled)
-        .filter(|(_, v)| v.len() == complete && complete > 0)
-        .map(|(&n, v)| (n, SuccessRate::pooled(v).rate()))
+        .filter_map(|&n| {
+            let cells: Vec<Runs> =
+                results.tasks.iter().map(|&t| results.runs(t, &read(n))).collect();
+            Point::of(n, &average(&cells))
+        })
         .collect();
     if !average.is_empty() {
-        series.push((format!("AVG{complete}"), average));
+        series.push((format!("AVG{}", results.tasks.len()), average));
     }
     series
 }
@@ -435,8 +556,8 @@ mod tests {
     fn table_one_shows_rates_intervals_and_the_pooled_average() {
         let mut results = Results { tasks: vec![Task::RT, Task::PB], ..Results::default() };
         let read = EvalSpec::standard(Method::Read);
-        results.reports.insert((Task::RT, read.slug()), report(8, 10));
-        results.reports.insert((Task::PB, read.slug()), report(2, 10));
+        results.insert(Task::RT, read.slug(), Some(0), report(8, 10));
+        results.insert(Task::PB, read.slug(), Some(0), report(2, 10));
         let tables = BTreeSet::from([Table::T1]);
         let (md, csvs) = render(
             &results,
@@ -451,23 +572,25 @@ mod tests {
         assert!(md.contains("| READ-O | 100 | - | - | - |"), "{md}");
         assert!(md.contains("cargo xtask ablate --quick") && md.contains("abc1234"));
         assert!(
-            md.contains("| RT | READ | 8/10 | 12.5 ms | 0.500 | 0.250 | 2 condition not met |"),
+            md.contains("| RT | READ | 0 | 8/10 | 12.5 ms | 0.500 | 0.250 | 2 condition not met |"),
             "{md}"
         );
         let (name, csv) = &csvs[0];
         assert_eq!(name, "table1.csv");
         assert!(csv.starts_with("# command: cargo xtask ablate --quick\n# commit: abc1234\n"));
-        assert!(csv.contains("READ,10,RT,8,10,0.8000,0.4902,0.9433"), "{csv}");
-        assert!(csv.contains("READ,10,Avg2,10,20,0.5000,"), "{csv}");
+        assert!(csv.contains("READ,10,RT,0,8,10,0.8000,0.4902,0.9433,,,,\n"), "{csv}");
+        assert!(csv.contains("READ,10,Avg2,0,10,20,0.5000,"), "{csv}");
+        // One seed: no pooled-over-seeds rows.
+        assert!(!csv.contains(",all,"), "{csv}");
     }
 
     #[test]
     fn table_two_b_has_the_reference_rows_beside_the_cheat() {
         let mut results = Results { tasks: vec![Task::RT, Task::PB], ..Results::default() };
         let pixel = reference_slug(ReferenceKind::Pixel);
-        results.reports.insert((Task::RT, pixel.clone()), report(3, 10));
-        results.reports.insert((Task::PB, pixel), report(6, 10));
-        results.reports.insert((Task::RT, reference_slug(ReferenceKind::Mean)), report(1, 10));
+        results.insert(Task::RT, pixel.clone(), None, report(3, 10));
+        results.insert(Task::PB, pixel, None, report(6, 10));
+        results.insert(Task::RT, reference_slug(ReferenceKind::Mean), None, report(1, 10));
         let tables = BTreeSet::from([Table::T2b]);
         let (md, csvs) =
             render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
@@ -483,7 +606,7 @@ mod tests {
         assert!(md.contains("| Random demo | - | - | - |"), "{md}");
         let cheat = md.find("| Cheat |").unwrap();
         assert!(cheat < md.find("| Mean motion |").unwrap());
-        assert!(csvs[0].1.contains("Pixel NN,Avg2,9,20,0.4500,"), "{}", csvs[0].1);
+        assert!(csvs[0].1.contains("Pixel NN,Avg2,none,9,20,0.4500,"), "{}", csvs[0].1);
     }
 
     #[test]
@@ -491,12 +614,107 @@ mod tests {
         let mut results = Results { tasks: vec![Task::RT], ..Results::default() };
         let read = EvalSpec::standard(Method::Read);
         for (n, k) in [(0, 5), (1, 6), (10, 7), (100, 8)] {
-            results.reports.insert((Task::RT, read.with_steps(n).slug()), report(k, 10));
+            results.insert(Task::RT, read.with_steps(n).slug(), Some(0), report(k, 10));
         }
         let series = success_against_n(&results);
         assert_eq!(series.len(), 2);
         assert_eq!(series[0].0, "RT");
-        assert_eq!(series[0].1, vec![(0, 0.5), (1, 0.6), (10, 0.7), (100, 0.8)]);
+        let point = |n, r| Point { n, mean: r, min: r, max: r };
+        assert_eq!(
+            series[0].1,
+            vec![point(0, 0.5), point(1, 0.6), point(10, 0.7), point(100, 0.8)]
+        );
         assert_eq!(series[1].0, "AVG1");
+    }
+
+    /// Three seeds: RT 8, 6, 7 of 10 and PB 2, 5, 3 of 10.
+    fn three_seeds() -> Results {
+        let mut results = Results { tasks: vec![Task::RT, Task::PB], ..Results::default() };
+        let read = EvalSpec::standard(Method::Read);
+        for (seed, rt, pb) in [(0, 8, 2), (1, 6, 5), (2, 7, 3)] {
+            // Inserted out of order: the cells list seeds in order all the same.
+            results.insert(Task::PB, read.slug(), Some(seed), report(pb, 10));
+            results.insert(Task::RT, read.slug(), Some(seed), report(rt, 10));
+        }
+        results
+    }
+
+    #[test]
+    fn seed_statistics_golden_values() {
+        let rates: Vec<SuccessRate> =
+            [8, 6, 7].map(|k| SuccessRate { successes: k, trials: 10 }).to_vec();
+        let s = SeedStats::of(&rates).unwrap();
+        // Mean 0.7; deviations 0.1, -0.1, 0: sample variance 0.02 / 2 = 0.01.
+        assert!((s.mean - 0.7).abs() < 1e-12 && (s.sd - 0.1).abs() < 1e-12, "{s:?}");
+        assert_eq!((s.min, s.max), (0.6, 0.8));
+        assert_eq!(s.pooled, SuccessRate { successes: 21, trials: 30 });
+        let one = SeedStats::of(&rates[..1]).unwrap();
+        assert_eq!((one.mean, one.sd, one.min, one.max), (0.8, 0.0, 0.8, 0.8));
+        assert!(SeedStats::of(&[]).is_none());
+    }
+
+    #[test]
+    fn tables_over_seeds_show_per_seed_rates_mean_spread_and_the_pooled_interval() {
+        let results = three_seeds();
+        let tables = BTreeSet::from([Table::T1]);
+        let (md, csvs) =
+            render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
+        // RT: mean 70.0, sd 10.0, range 60-80, pooled 21/30 has Wilson (52.1, 83.3).
+        // PB: 2, 5, 3 of 10: mean 33.3, sd 15.3, pooled 10/30 (19.2, 51.2).
+        // Avg2 per seed: 10/20, 11/20, 10/20: mean 51.7, sd 2.9; pooled 31/60 (39.3, 63.8).
+        assert!(
+            md.contains(
+                "| READ | 10 | 70.0 ± 10.0 [60.0-80.0] (52.1-83.3) 80.0/60.0/70.0 | \
+                 33.3 ± 15.3 [20.0-50.0] (19.2-51.2) 20.0/50.0/30.0 | \
+                 **51.7 ± 2.9 [50.0-55.0] (39.3-63.8) 50.0/55.0/50.0** |"
+            ),
+            "{md}"
+        );
+        let csv = &csvs[0].1;
+        assert!(csv.contains("READ,10,RT,1,6,10,0.6000,"), "{csv}");
+        assert!(
+            csv.contains("READ,10,RT,all,21,30,0.7000,0.5212,0.8334,0.7000,0.1000,0.6000,0.8000\n"),
+            "{csv}"
+        );
+        assert!(
+            csv.contains(
+                "READ,10,Avg2,all,31,60,0.5167,0.3931,0.6382,0.5167,0.0289,0.5000,0.5500\n"
+            ),
+            "{csv}"
+        );
+        // The details list each seed's run.
+        assert!(md.contains("| PB | READ | 2 | 3/10 |"), "{md}");
+    }
+
+    #[test]
+    fn a_task_missing_a_seed_leaves_that_seed_out_of_the_average() {
+        let mut results = three_seeds();
+        let read = EvalSpec::standard(Method::Read);
+        results.reports.get_mut(&(Task::PB, read.slug())).unwrap().retain(|(s, _)| *s != Some(1));
+        let cells: Vec<Runs> =
+            results.tasks.iter().map(|&t| results.runs(t, &read.slug())).collect();
+        let avg = average(&cells);
+        let seeds: Vec<Option<u64>> = avg.iter().map(|(s, _)| *s).collect();
+        assert_eq!(seeds, [Some(0), Some(2)]);
+        assert_eq!(avg[1].1, SuccessRate { successes: 10, trials: 20 });
+    }
+
+    #[test]
+    fn success_against_n_over_seeds_gives_the_mean_and_the_range() {
+        let mut results = Results { tasks: vec![Task::RT], ..Results::default() };
+        let read = EvalSpec::standard(Method::Read);
+        for (seed, k0, k10) in [(0, 5, 9), (1, 3, 6), (2, 4, 6)] {
+            results.insert(Task::RT, read.with_steps(0).slug(), Some(seed), report(k0, 10));
+            results.insert(Task::RT, read.slug(), Some(seed), report(k10, 10));
+        }
+        let series = success_against_n(&results);
+        let rt = &series[0].1;
+        assert_eq!(rt.len(), 2);
+        assert_eq!((rt[0].n, rt[0].min, rt[0].max), (0, 0.3, 0.5));
+        assert!((rt[0].mean - 0.4).abs() < 1e-12);
+        assert_eq!((rt[1].n, rt[1].min, rt[1].max), (10, 0.6, 0.9));
+        assert!((rt[1].mean - 0.7).abs() < 1e-12);
+        // One task: the average is the task.
+        assert_eq!(series[1].1, *rt);
     }
 }
