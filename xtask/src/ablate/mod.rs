@@ -13,6 +13,7 @@
 mod estimate;
 mod experiments;
 mod plot;
+mod profile;
 mod report;
 mod runner;
 
@@ -29,22 +30,25 @@ use read_sim::Task;
 
 use crate::datasets::{TEST_SEED, VALIDATION_SEED};
 use experiments::{EvalSpec, Sweep, Table, Training, reference_slug, requirements};
+use profile::Profile;
 use report::{EvalReport, Provenance, Results};
 use runner::Job;
 pub(crate) use runner::write_atomic;
 
 /// Options of `cargo xtask ablate`.
 ///
-/// Three profiles, each a training recipe (read_planner::Recipe) and a data size; flags given
-/// explicitly override them. Without a profile flag the default (standard) profile runs.
+/// Three profiles ([`Profile`]: tasks, data size, recipe, seeds, tables); flags given
+/// explicitly override them. Without a profile flag the default (standard) profile runs:
+/// the six tasks, three seeds, Tables 1 and 2b, at most 2 hours on 2 cores.
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// The 30-minute profile: RT, PB, RW; 200 train / 50 validation / 50 test episodes; the
-    /// quick recipe; Table 3 sweeps N only.
+    /// quick recipe; seed 0; every table, Table 3 sweeping N and clean starts.
     #[arg(long, conflicts_with = "full")]
     quick: bool,
     /// The long profile for more compute: all tasks, 1000 train / 100 validation / 100 test
-    /// episodes, the full recipe (about 40 minutes per model on one core).
+    /// episodes, the full recipe (about 40 minutes per model on one core), seeds 0, 1, 2,
+    /// every table and sweep.
     #[arg(long)]
     full: bool,
     /// Comma-separated task codes [default: RT,PB,RW with --quick, else all six].
@@ -53,21 +57,22 @@ pub struct Args {
     /// Comma-separated methods (read, read-o, read-l).
     #[arg(long, default_value = "read,read-o,read-l")]
     methods: String,
-    /// Comma-separated tables (1, 2a, 2b, 2c, 3).
-    #[arg(long, default_value = "1,2a,2b,2c,3")]
-    tables: String,
+    /// Comma-separated tables (1, 2a, 2b, 2c, 3) [default: 1,2b for the default profile,
+    /// else all].
+    #[arg(long)]
+    tables: Option<String>,
     /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start; k, lambda and
     /// theta-max retrain READ twice each, clean-start once) [default: n and clean-start with
-    /// --quick, else all].
+    /// --quick, all with --full].
     #[arg(long)]
     sweeps: Option<String>,
-    /// Training episodes per task [default: 200 with --quick, else 1000].
+    /// Training episodes per task [default: 1000 with --full, else 200].
     #[arg(long)]
     train: Option<usize>,
-    /// Test episodes per task [default: 50 with --quick, else 100].
+    /// Test episodes per task [default: 100 with --full, else 50].
     #[arg(long)]
     test: Option<usize>,
-    /// Validation episodes per task, for model selection [default: 50 with --quick, else 100].
+    /// Validation episodes per task, for model selection [default: 100 with --full, else 50].
     #[arg(long)]
     validation: Option<usize>,
     /// Image resolution of the datasets (the small preset takes 64).
@@ -96,7 +101,7 @@ pub struct Args {
     train_flags: Option<String>,
     /// Comma-separated training seeds: every model is trained once per seed, and every
     /// table reports the per-seed rates, their mean and spread, and the pooled interval
-    /// [default: 0].
+    /// [default: 0 with --quick, else 0,1,2].
     #[arg(long, conflicts_with = "seed")]
     seeds: Option<String>,
     /// One training seed (the same as `--seeds SEED`).
@@ -105,10 +110,10 @@ pub struct Args {
     /// Processes run at once [default: the number of CPUs].
     #[arg(long)]
     jobs: Option<usize>,
-    /// Datasets, models, evaluations and logs [default: targets/ablate/<quick|full>].
+    /// Datasets, models, evaluations and logs [default: targets/ablate/<profile>].
     #[arg(long)]
     work: Option<PathBuf>,
-    /// Where the tables go [default: docs/results/<quick|full>].
+    /// Where the tables go [default: docs/results/<profile>].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Test episodes per task drawn as overlays (retrieved and refined motion).
@@ -164,34 +169,26 @@ fn list<T: std::str::FromStr<Err = E>, E: Into<anyhow::Error>>(
 
 impl Settings {
     fn resolve(args: &Args) -> anyhow::Result<Settings> {
-        let quick = args.quick;
-        let (profile, recipe) = if quick {
-            ("quick", Recipe::Quick)
+        let profile = if args.quick {
+            Profile::QUICK
         } else if args.full {
-            ("full", Recipe::Full)
+            Profile::FULL
         } else {
-            ("standard", Recipe::Standard)
+            Profile::STANDARD
         };
+        let recipe = profile.recipe;
         let schedule = recipe.train_config();
-        let tasks = list::<Task, _>(
-            args.tasks.as_deref().unwrap_or(if quick { "RT,PB,RW" } else { "RT,PB,PC,PR,RW,OD" }),
-            "tasks",
-        )?;
+        let tasks = list::<Task, _>(args.tasks.as_deref().unwrap_or(profile.tasks), "tasks")?;
         let mut methods = list::<Method, _>(&args.methods, "methods")?;
         methods.sort_by_key(|m| Method::ALL.iter().position(|a| a == m));
         methods.dedup();
         let tables: BTreeSet<Table> =
-            list::<Table, _>(&args.tables, "tables")?.into_iter().collect();
-        let sweeps = list::<Sweep, _>(
-            args.sweeps.as_deref().unwrap_or(if quick {
-                "n,clean-start"
-            } else {
-                "n,k,lambda,theta-max,clean-start"
-            }),
-            "sweeps",
-        )?
-        .into_iter()
-        .collect();
+            list::<Table, _>(args.tables.as_deref().unwrap_or(profile.tables), "tables")?
+                .into_iter()
+                .collect();
+        let sweeps = list::<Sweep, _>(args.sweeps.as_deref().unwrap_or(profile.sweeps), "sweeps")?
+            .into_iter()
+            .collect();
         if ![64, 128, 256].contains(&args.resolution) {
             bail!("--resolution must be 64, 128 or 256, not {}", args.resolution);
         }
@@ -203,14 +200,14 @@ impl Settings {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, usize::from))
             .max(1);
         let settings = Settings {
-            profile,
+            profile: profile.name,
             tasks,
             methods,
             tables,
             sweeps,
-            train: args.train.unwrap_or(if quick { 200 } else { 1000 }),
-            validation: args.validation.unwrap_or(if quick { 50 } else { 100 }),
-            test: args.test.unwrap_or(if quick { 50 } else { 100 }),
+            train: args.train.unwrap_or(profile.train),
+            validation: args.validation.unwrap_or(profile.validation),
+            test: args.test.unwrap_or(profile.test),
             resolution: args.resolution,
             preset: args.preset.clone(),
             recipe,
@@ -223,11 +220,17 @@ impl Settings {
                 .as_deref()
                 .map(|f| f.split_whitespace().map(String::from).collect())
                 .unwrap_or_default(),
-            seeds: experiments::seeds(args.seeds.as_deref(), args.seed)?,
+            seeds: match (args.seeds.as_deref(), args.seed) {
+                (None, None) => experiments::seeds(Some(profile.seeds), None)?,
+                (seeds, seed) => experiments::seeds(seeds, seed)?,
+            },
             jobs,
             overlays: args.overlays,
-            work: args.work.clone().unwrap_or_else(|| Path::new("targets/ablate").join(profile)),
-            out: args.out.clone().unwrap_or_else(|| Path::new("docs/results").join(profile)),
+            work: args
+                .work
+                .clone()
+                .unwrap_or_else(|| Path::new("targets/ablate").join(profile.name)),
+            out: args.out.clone().unwrap_or_else(|| Path::new("docs/results").join(profile.name)),
         };
         if settings.train < 11 {
             bail!("--train {}: Table 2a needs at least 11 training episodes", settings.train);
@@ -680,4 +683,45 @@ fn write_results(s: &Settings, results: &Results, provenance: &Provenance) -> an
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser as _;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: Args,
+    }
+
+    fn settings(flags: &[&str]) -> Settings {
+        let argv = std::iter::once("ablate").chain(flags.iter().copied());
+        Settings::resolve(&Cli::try_parse_from(argv).unwrap().args).unwrap()
+    }
+
+    #[test]
+    fn the_default_profile_is_six_tasks_three_seeds_tables_one_and_two_b() {
+        let s = settings(&[]);
+        assert_eq!(s.profile, "standard");
+        assert_eq!(s.tasks.len(), 6);
+        assert_eq!(s.seeds, [0, 1, 2]);
+        assert_eq!(s.tables, BTreeSet::from([Table::T1, Table::T2b]));
+        assert_eq!((s.train, s.validation, s.test), (200, 50, 50));
+        assert_eq!(s.work, Path::new("targets/ablate/standard"));
+    }
+
+    #[test]
+    fn explicit_flags_override_the_profile() {
+        let s = settings(&["--quick", "--seed", "3", "--tables", "1", "--train", "40"]);
+        assert_eq!((s.profile, s.seeds.as_slice(), s.train), ("quick", [3].as_slice(), 40));
+        assert_eq!(s.tables, BTreeSet::from([Table::T1]));
+        let s = settings(&["--full", "--seeds", "4,5"]);
+        assert_eq!(
+            (s.train, s.seeds.as_slice(), s.recipe),
+            (1000, [4, 5].as_slice(), Recipe::Full)
+        );
+        assert_eq!(settings(&["--quick"]).seeds, [0]);
+    }
 }
