@@ -159,6 +159,52 @@ fn train_writes_a_complete_model_directory() {
 }
 
 #[test]
+fn validation_success_executes_each_validations_plans_and_best_success_chooses_by_it() {
+    let f = fixture();
+    let out = f.root.join("model-best-success");
+    let train = |extra: &[&str]| {
+        let mut args: Vec<std::ffi::OsString> = [
+            "train",
+            "--method",
+            "read",
+            "--preset",
+            "tiny",
+            "--steps",
+            "4",
+            "--vae-steps",
+            "2",
+            "--batch-size",
+            "2",
+            "-n",
+            "2",
+            "--validate-every",
+            "2",
+            "--quiet",
+        ]
+        .iter()
+        .map(Into::into)
+        .collect();
+        for (flag, path) in [("--data", &f.train), ("--validation", &f.test), ("--out", &out)] {
+            args.push(flag.into());
+            args.push(path.into());
+        }
+        args.extend(extra.iter().map(Into::into));
+        args
+    };
+    fails(&train(&["--select", "best-success"]), 1, "needs --validation-success");
+    ok(&train(&["--validation-success", "--select", "best-success"]));
+    let history = json(&std::fs::read_to_string(out.join("validation.json")).unwrap());
+    let records = history["records"].as_array().unwrap();
+    assert_eq!(records.len(), 2);
+    for r in records {
+        let success = r["success"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&success), "{r}");
+    }
+    assert_eq!(history["chosen"]["selection"], "best-success");
+    assert!(history["criterion"].as_str().unwrap().contains("success rate"), "{history}");
+}
+
+#[test]
 fn infer_on_an_episode_prints_both_frames_and_draws_the_overlay() {
     let f = fixture();
     let overlay = f.root.join("overlay-episode.png");

@@ -13,7 +13,9 @@
 //! Any [`read_planner::Planner`] can be evaluated ([`evaluate`]), including one that was
 //! never trained; [`evaluate_diffusion`] also starts READ's refinement from the i-th
 //! nearest motion to the truth (the paper's Tables 2a and 2b), and [`evaluate_with`]
-//! takes any function of the observation and the expert motion. `read-cli eval` is a thin
+//! takes any function of the observation and the expert motion; [`SimulatedJudge`] lends
+//! the same to a training run, which then chooses its weights by simulated success on the
+//! validation split (`read-cli train --validation-success`). `read-cli eval` is a thin
 //! command-line front end to this crate.
 //!
 //! Episodes are planned one at a time and in order, so a result does not depend on a
@@ -51,10 +53,12 @@
 
 mod error;
 mod evaluate;
+mod judge;
 mod report;
 mod scene;
 
 pub use error::{EvalError, Result, Step};
 pub use evaluate::{EvalOptions, TestSplit, evaluate, evaluate_diffusion, evaluate_with};
+pub use judge::SimulatedJudge;
 pub use report::{EpisodeResult, Evaluation, Summary, failure_kind, median};
 pub use scene::{SceneCheck, check_scene, same_camera};

@@ -280,6 +280,10 @@ pub enum Selection {
     /// (at the model's N) to the expert motions of the validation split; needs a
     /// validation set and `validate_every > 0`.
     BestValidation,
+    /// The weights at the validation whose plans succeeded most often when executed on the
+    /// validation split (a [`crate::ValidationJudge`], e.g. read-sim through `read-cli
+    /// train --validation-success`); needs `validate_every > 0`.
+    BestSuccess,
 }
 
 /// Training hyper-parameters (ALGORITHMS.md sections 2 and 5).
@@ -369,10 +373,10 @@ impl TrainConfig {
                 format!("must be in [0, 1], got {}", self.clean_start_fraction),
             ));
         }
-        if self.selection == Selection::BestValidation && self.validate_every == 0 {
+        if self.selection != Selection::Last && self.validate_every == 0 {
             return Err(invalid(
                 "train.selection",
-                "best-validation selection needs validate_every > 0 (and a validation set)",
+                "selecting on the validation split needs validate_every > 0 (and a validation set)",
             ));
         }
         Ok(())

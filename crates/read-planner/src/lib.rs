@@ -112,4 +112,4 @@ pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, Retr
 pub use recipe::Recipe;
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};
-pub use validation::{ValidationHistory, ValidationRecord};
+pub use validation::{ValidationHistory, ValidationJudge, ValidationRecord};

@@ -28,8 +28,8 @@ use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
 use crate::model::{Model, Weights};
 use crate::validation::{
-    ChosenWeights, SELECTION_CRITERION, ValidationHistory, ValidationRecord, check_compatible,
-    mean_and_median, plan_distances,
+    ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationJudge,
+    ValidationRecord, check_compatible, mean_and_median, planned_distances, validation_planner,
 };
 
 /// Version of the training-checkpoint layout.
@@ -119,6 +119,8 @@ pub struct Trainer<'a> {
     ema: Option<NamedTensors>,
     ema_updates: u64,
     validation: Option<ValidationState<'a>>,
+    /// Executes the plans of each validation, when the run has one.
+    judge: Option<Box<dyn ValidationJudge + 'a>>,
     history: ValidationHistory,
     best: Option<NamedTensors>,
 }
@@ -182,6 +184,7 @@ impl<'a> Trainer<'a> {
             ema: None,
             ema_updates: 0,
             validation: None,
+            judge: None,
             history: ValidationHistory::default(),
             best: None,
         };
@@ -358,7 +361,11 @@ impl<'a> Trainer<'a> {
             .collect();
         self.history.episodes = validation.len();
         self.history.fingerprint = fingerprint;
-        self.history.criterion = SELECTION_CRITERION.into();
+        self.history.criterion = match self.model.train.selection {
+            Selection::BestSuccess => SUCCESS_CRITERION,
+            Selection::Last | Selection::BestValidation => SELECTION_CRITERION,
+        }
+        .into();
         // In the denoiser phase already (READ-O from the start, or a resumed run), the
         // validation latents are needed now; otherwise entering that phase computes them.
         let latents = if self.adam_phase == Phase::Denoiser && self.model.config.method.uses_vae() {
@@ -368,6 +375,14 @@ impl<'a> Trainer<'a> {
         };
         self.validation = Some(ValidationState { set: validation, neighbours, latents });
         Ok(self)
+    }
+
+    /// Also executes the plans of every validation with `judge` and records their success
+    /// rate ([`ValidationRecord::success`]); [`Selection::BestSuccess`] needs one. A resumed
+    /// run must be given a judge if and only if its earlier validations had one.
+    pub fn with_judge(mut self, judge: Box<dyn ValidationJudge + 'a>) -> Self {
+        self.judge = Some(judge);
+        self
     }
 
     /// The validations so far (and, after [`Trainer::finish`], the choice).
@@ -485,7 +500,12 @@ impl<'a> Trainer<'a> {
         let planning = self.planning_tensors()?;
         let model = self.snapshot(&planning)?;
         let loss = self.validation_loss(&model, v)?;
-        let (plans, retrievals) = plan_distances(model, self.set, v.set)?;
+        let planner = validation_planner(model, self.set, v.set)?;
+        let (plans, retrievals) = planned_distances(&planner, v.set)?;
+        let success = match &mut self.judge {
+            Some(judge) => Some(judge.success_rate(&planner)?),
+            None => None,
+        };
         let (plan_distance, plan_distance_median) = mean_and_median(&plans);
         let (retrieval_distance, retrieval_distance_median) = mean_and_median(&retrievals);
         let record = ValidationRecord {
@@ -495,11 +515,13 @@ impl<'a> Trainer<'a> {
             plan_distance_median,
             retrieval_distance,
             retrieval_distance_median,
+            success,
         };
         tracing::info!(?record, "validation");
-        let improved = self.history.best().is_none_or(|b| record.plan_distance < b.plan_distance);
+        let previous = self.history.best_by(self.model.train.selection).map(|r| r.step);
         self.history.records.push(record);
-        if improved {
+        let best = self.history.best_by(self.model.train.selection).map(|r| r.step);
+        if best != previous {
             self.best = Some(deep_copy(planning)?);
         }
         Ok(())
@@ -568,6 +590,21 @@ impl<'a> Trainer<'a> {
                 if self.validation.is_none() {
                     return Err(PlannerError::InvalidData(
                         "validate_every is set but the run has no validation set".into(),
+                    ));
+                }
+                if self.model.train.selection == Selection::BestSuccess && self.judge.is_none() {
+                    return Err(PlannerError::InvalidData(
+                        "best-success selection needs a validation judge (read-cli train \
+                         --validation-success)"
+                            .into(),
+                    ));
+                }
+                let judged = self.history.records.last().map(|r| r.success.is_some());
+                if judged.is_some_and(|was| was != self.judge.is_some()) {
+                    return Err(PlannerError::InvalidData(
+                        "the run's earlier validations were judged by executing their plans and \
+                         this one is not, or the other way round: resume it as it was started"
+                            .into(),
                     ));
                 }
             }
@@ -834,24 +871,28 @@ impl<'a> Trainer<'a> {
         }
         let last_step = self.model.train.steps;
         let averaged = if self.ema.is_some() { " (weight average)" } else { "" };
-        let (chosen, tensors) = match (&self.best, self.history.best()) {
-            (Some(best), Some(record))
-                if self.model.train.selection == Selection::BestValidation =>
-            {
-                (
-                    ChosenWeights {
-                        selection: Selection::BestValidation,
-                        step: record.step,
-                        reason: format!(
-                            "step {} of {last_step}{averaged} had the lowest mean validation plan \
+        let selection = self.model.train.selection;
+        let last = self.history.records.last();
+        let (chosen, tensors) = match (&self.best, self.history.best_by(selection)) {
+            (Some(best), Some(record)) if selection != Selection::Last => {
+                let reason = match selection {
+                    Selection::BestSuccess => format!(
+                        "step {} of {last_step}{averaged} had the highest validation success \
+                         rate, {:.3} (last: {:.3}), at mean plan distance {:.4}",
+                        record.step,
+                        record.success.unwrap_or(f64::NAN),
+                        last.and_then(|r| r.success).unwrap_or(f64::NAN),
+                        record.plan_distance
+                    ),
+                    Selection::Last | Selection::BestValidation => format!(
+                        "step {} of {last_step}{averaged} had the lowest mean validation plan \
                          distance, {:.4} (last: {:.4})",
-                            record.step,
-                            record.plan_distance,
-                            self.history.records.last().map_or(f64::NAN, |r| r.plan_distance)
-                        ),
-                    },
-                    best.clone(),
-                )
+                        record.step,
+                        record.plan_distance,
+                        last.map_or(f64::NAN, |r| r.plan_distance)
+                    ),
+                };
+                (ChosenWeights { selection, step: record.step, reason }, best.clone())
             }
             _ => (
                 ChosenWeights {

@@ -8,6 +8,10 @@
 //! motion distance of ALGORITHMS.md section 1. The denoiser loss on the validation split is
 //! recorded beside them. The test split is never seen: choosing weights here is model
 //! selection on held-out data.
+//!
+//! A [`ValidationJudge`] adds what the motion distance cannot see: whether the plans
+//! *succeed*. The planner crate knows no simulator; its user (read-cli, with read-sim)
+//! passes one in, and [`Selection::BestSuccess`] chooses by it.
 
 use read_motion::Motion;
 use read_motion::distance::motion_distance;
@@ -27,6 +31,18 @@ const PLAN_BATCH: usize = 16;
 pub const SELECTION_CRITERION: &str = "the lowest mean motion distance from the plans (at the \
     model's N, retrieving from the training set) to the validation split's expert motions";
 
+/// What [`Selection::BestSuccess`] maximises, in words.
+pub const SUCCESS_CRITERION: &str = "the highest success rate of the plans (at the model's N, \
+    retrieving from the training set) executed on the validation split, the lower mean plan \
+    distance among equals";
+
+/// Judges a candidate model by executing its plans on held-out episodes (for example in
+/// read-sim): the success rate in `[0, 1]`.
+pub trait ValidationJudge {
+    /// The success rate of `planner`'s plans on the judge's episodes.
+    fn success_rate(&mut self, planner: &DiffusionPlanner) -> Result<f64>;
+}
+
 /// One validation of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -44,6 +60,10 @@ pub struct ValidationRecord {
     pub retrieval_distance: f64,
     /// Median of the same.
     pub retrieval_distance_median: f64,
+    /// The success rate of the plans executed on the validation split, when the run has a
+    /// [`ValidationJudge`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub success: Option<f64>,
 }
 
 /// Which weights a finished run handed out, and why.
@@ -66,7 +86,8 @@ pub struct ValidationHistory {
     pub episodes: usize,
     /// Fingerprint of the validation set ([`TrainingSet::fingerprint`]).
     pub fingerprint: String,
-    /// The criterion of [`Selection::BestValidation`] ([`SELECTION_CRITERION`]).
+    /// The criterion of the run's selection ([`SELECTION_CRITERION`], or
+    /// [`SUCCESS_CRITERION`] for [`Selection::BestSuccess`]).
     pub criterion: String,
     /// The validations, in step order.
     pub records: Vec<ValidationRecord>,
@@ -82,6 +103,29 @@ impl ValidationHistory {
             _ => Some(r),
         })
     }
+
+    /// The record with the highest success rate, the lower plan distance among equals, the
+    /// first of full equals (`None` without any judged record).
+    pub fn best_success(&self) -> Option<&ValidationRecord> {
+        let judged = self.records.iter().filter_map(|r| r.success.map(|s| (s, r)));
+        judged
+            .fold(None, |best: Option<(f64, &ValidationRecord)>, (s, r)| match best {
+                Some((bs, b)) if bs > s || (bs == s && b.plan_distance <= r.plan_distance) => {
+                    Some((bs, b))
+                }
+                _ => Some((s, r)),
+            })
+            .map(|(_, r)| r)
+    }
+
+    /// The best record by `selection`'s criterion (the plan distance for
+    /// [`Selection::Last`], whose "best" candidate is kept beside the model).
+    pub fn best_by(&self, selection: Selection) -> Option<&ValidationRecord> {
+        match selection {
+            Selection::BestSuccess => self.best_success(),
+            Selection::Last | Selection::BestValidation => self.best(),
+        }
+    }
 }
 
 /// The motion distances of `model`'s plans and retrievals on `validation`, retrieving from
@@ -91,9 +135,26 @@ pub fn plan_distances(
     training: &TrainingSet,
     validation: &TrainingSet,
 ) -> Result<(Vec<f64>, Vec<f64>)> {
+    let planner = validation_planner(model, training, validation)?;
+    planned_distances(&planner, validation)
+}
+
+/// The planner a validation measures: `model` retrieving from `training`.
+pub(crate) fn validation_planner(
+    model: Model,
+    training: &TrainingSet,
+    validation: &TrainingSet,
+) -> Result<DiffusionPlanner> {
     check_compatible(training, validation)?;
     let database = RetrievalDatabase::build(&model.weights, training, &model.config.retrieval)?;
-    let planner = DiffusionPlanner::new(model, database)?;
+    DiffusionPlanner::new(model, database)
+}
+
+/// [`plan_distances`] with a planner already built.
+pub(crate) fn planned_distances(
+    planner: &DiffusionPlanner,
+    validation: &TrainingSet,
+) -> Result<(Vec<f64>, Vec<f64>)> {
     let camera = *validation.camera();
     let (mut plans, mut retrievals) = (Vec::new(), Vec::new());
     let indices: Vec<usize> = (0..validation.len()).collect();
@@ -155,6 +216,7 @@ mod tests {
             plan_distance_median: plan_distance,
             retrieval_distance: 0.0,
             retrieval_distance_median: 0.0,
+            success: None,
         }
     }
 
@@ -164,6 +226,28 @@ mod tests {
         assert!(h.best().is_none());
         h.records = vec![record(10, 0.9), record(20, 0.5), record(30, 0.7), record(40, 0.5)];
         assert_eq!(h.best().unwrap().step, 20);
+    }
+
+    #[test]
+    fn the_best_success_is_the_highest_rate_then_the_lower_distance_then_the_first() {
+        let mut h = ValidationHistory {
+            records: vec![record(10, 0.9), record(20, 0.5)],
+            ..ValidationHistory::default()
+        };
+        assert!(h.best_success().is_none(), "no record was judged");
+        let judged = |step, d, s| ValidationRecord { success: Some(s), ..record(step, d) };
+        h.records = vec![
+            judged(10, 0.9, 0.4),
+            judged(20, 0.5, 0.6),
+            judged(30, 0.7, 0.8),
+            judged(40, 0.6, 0.8),
+            judged(50, 0.6, 0.8),
+            record(60, 0.1),
+        ];
+        assert_eq!(h.best_success().unwrap().step, 40);
+        assert_eq!(h.best_by(Selection::BestSuccess).unwrap().step, 40);
+        assert_eq!(h.best_by(Selection::BestValidation).unwrap().step, 60);
+        assert_eq!(h.best_by(Selection::Last).unwrap().step, 60);
     }
 
     #[test]

@@ -208,3 +208,61 @@ fn clean_starts_feed_the_retrieved_motion_itself_at_t_one() {
         assert_ne!(loss(0.5, 0.0), loss(1.5, 0.0), "{method}: the paper's objective must");
     }
 }
+
+/// A judge that answers a fixed success rate per call and counts its calls.
+struct Scripted {
+    rates: Vec<f64>,
+    calls: std::rc::Rc<std::cell::Cell<usize>>,
+}
+
+impl read_planner::ValidationJudge for Scripted {
+    fn success_rate(
+        &mut self,
+        planner: &read_planner::DiffusionPlanner,
+    ) -> Result<f64, read_planner::PlannerError> {
+        assert_eq!(planner.model().config.inference_steps, 2, "it judges the model's N");
+        let i = self.calls.get();
+        self.calls.set(i + 1);
+        Ok(self.rates[i])
+    }
+}
+
+#[test]
+fn best_success_chooses_the_validation_whose_plans_succeeded_most() {
+    let (set, val) = sets();
+    let config =
+        PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+    let schedule = TrainConfig { selection: Selection::BestSuccess, ..schedule() };
+    let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+    let judge = Scripted { rates: vec![0.2, 0.8, 0.5, 0.4], calls: calls.clone() };
+    let mut t = Trainer::new(&set, &config, &schedule)
+        .unwrap()
+        .with_validation(&val)
+        .unwrap()
+        .with_judge(Box::new(judge));
+    t.run(u64::MAX, None, Progress::Hidden).unwrap();
+    assert_eq!(calls.get(), 4, "one judgement per validation");
+    let (model, history) = t.finish_with_history().unwrap();
+    let successes: Vec<Option<f64>> = history.records.iter().map(|r| r.success).collect();
+    assert_eq!(successes, [Some(0.2), Some(0.8), Some(0.5), Some(0.4)]);
+    assert_eq!(history.criterion, read_planner::validation::SUCCESS_CRITERION);
+    let chosen = history.chosen.clone().unwrap();
+    assert_eq!((chosen.selection, chosen.step), (Selection::BestSuccess, 4));
+    assert!(chosen.reason.contains("highest validation success rate, 0.800"), "{}", chosen.reason);
+    // The model holds step 4's weights: validated again, it measures step 4's record.
+    let (plans, _) = read_planner::validation::plan_distances(model, &set, &val).unwrap();
+    let mean = plans.iter().sum::<f64>() / plans.len() as f64;
+    let step4 = history.records[1].plan_distance;
+    assert!((mean - step4).abs() < 1e-6, "{mean} vs {step4}");
+    assert_ne!(step4, history.records[3].plan_distance, "steps 4 and 8 must be told apart");
+}
+
+#[test]
+fn best_success_without_a_judge_is_an_error_naming_it() {
+    let (set, val) = sets();
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let schedule = TrainConfig { selection: Selection::BestSuccess, ..schedule() };
+    let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
+    let err = t.run(u64::MAX, None, Progress::Hidden).unwrap_err().to_string();
+    assert!(err.contains("validation judge"), "{err}");
+}

@@ -12,6 +12,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use read_dataset::Dataset;
 use read_nets::Preset;
+use read_eval::{SimulatedJudge, TestSplit};
 use read_planner::{
     LrSchedule, Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, RetrievalDatabase,
     ReverseSolver, Selection, StepLr, TrainConfig, Trainer, TrainingSet, ValidationHistory,
@@ -110,6 +111,9 @@ pub enum SelectArg {
     /// The weights of the validation with the lowest mean plan distance to the validation
     /// experts (needs --validation).
     Best,
+    /// The weights of the validation whose plans succeeded most often when executed on the
+    /// validation split in read-sim (needs --validation-success).
+    BestSuccess,
 }
 
 /// Train a planner: motion-VAE pretraining, then the reverse network (Alg. 2).
@@ -186,6 +190,11 @@ pub struct Args {
     /// test split) to validate on during training, without the simulator.
     #[arg(long)]
     validation: Option<PathBuf>,
+    /// Also execute each validation's plans on the validation split in read-sim and record
+    /// their success rate (about 60 ms per episode and validation; the split must be a
+    /// read-sim task's).
+    #[arg(long, requires = "validation")]
+    validation_success: bool,
     /// Reverse-network steps between validations [default: a tenth of --steps, with
     /// --validation].
     #[arg(long)]
@@ -304,6 +313,7 @@ impl Args {
         match self.select {
             Some(SelectArg::Last) => train.selection = Selection::Last,
             Some(SelectArg::Best) => train.selection = Selection::BestValidation,
+            Some(SelectArg::BestSuccess) => train.selection = Selection::BestSuccess,
             None => {}
         }
         (planner, train)
@@ -315,6 +325,9 @@ impl Args {
         let method = Method::from(self.method);
         if self.solver.is_some() && method != Method::ReadO {
             bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
+        }
+        if self.select == Some(SelectArg::BestSuccess) && !self.validation_success {
+            bail!("--select best-success needs --validation-success (and --validation DIR)");
         }
         Ok(())
     }
@@ -389,11 +402,15 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if schedule.validate_every > 0 && args.validation.is_none() {
         bail!("--validate-every and --select best need --validation DIR");
     }
-    let validation = match &args.validation {
+    let held_out = match &args.validation {
         None => None,
-        Some(dir) => {
-            let held_out = Dataset::open(dir)
-                .with_context(|| format!("cannot open validation dataset {}", dir.display()))?;
+        Some(dir) => Some(
+            Dataset::open(dir)
+                .with_context(|| format!("cannot open validation dataset {}", dir.display()))?,
+        ),
+    };
+    let validation = match (&args.validation, &held_out) {
+        (Some(dir), Some(held_out)) => {
             if held_out.manifest().task != manifest.task {
                 bail!(
                     "--validation {} is task `{}`, --data is `{}`",
@@ -413,10 +430,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 );
             }
             Some(
-                TrainingSet::from_dataset(&held_out)
+                TrainingSet::from_dataset(held_out)
                     .with_context(|| format!("cannot use {} for validation", dir.display()))?,
             )
         }
+        _ => None,
+    };
+    let judge = match (&held_out, args.validation_success) {
+        (Some(held_out), true) => {
+            let split = TestSplit::new(held_out, None).with_context(|| {
+                format!(
+                    "--validation-success executes plans in read-sim, and {} is not a read-sim \
+                     split",
+                    held_out.dir().display()
+                )
+            })?;
+            Some(SimulatedJudge::new(split))
+        }
+        _ => None,
     };
     eprintln!(
         "training {} ({} preset) on {} episodes of {} ({} split, {}x{}, {} poses)",
@@ -461,6 +492,9 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(held_out) = &validation {
         trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
     }
+    if let Some(judge) = judge {
+        trainer = trainer.with_judge(Box::new(judge));
+    }
     let progress = if args.quiet { Progress::Hidden } else { Progress::Bar };
     let (started, first_step) = (std::time::Instant::now(), trainer.step());
     trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
@@ -469,7 +503,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     // The model not chosen, kept beside the chosen one when validation ran.
     let other = match (validation.is_some(), schedule.selection) {
         (false, _) => None,
-        (true, Selection::BestValidation) => {
+        (true, Selection::BestValidation | Selection::BestSuccess) => {
             Some((LAST_MODEL_DIR, trainer.last_model().context("cannot copy the last model")?))
         }
         (true, Selection::Last) => trainer
@@ -484,7 +518,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         eprintln!("chosen weights: {}", chosen.reason);
     }
     // The other model is kept only when it is not the chosen one's step.
-    let best_step = history.best().map(|r| r.step);
+    let best_step = history.best_by(schedule.selection).map(|r| r.step);
     let last = other.filter(|_| best_step.is_some() && best_step != Some(schedule.steps));
 
     let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
