@@ -508,9 +508,16 @@ impl<'a> Trainer<'a> {
         };
         let (plan_distance, plan_distance_median) = mean_and_median(&plans);
         let (retrieval_distance, retrieval_distance_median) = mean_and_median(&retrievals);
+        let since = self.history.records.last().map_or(0, |r| r.step);
+        let recent = usize::try_from(denoiser_step - since).unwrap_or(usize::MAX);
+        let recent = &self.losses[self.losses.len().saturating_sub(recent)..];
+        let train_loss = (!recent.is_empty()).then(|| {
+            (recent.iter().map(|&l| f64::from(l)).sum::<f64>() / recent.len() as f64) as f32
+        });
         let record = ValidationRecord {
             step: denoiser_step,
             loss,
+            train_loss,
             plan_distance,
             plan_distance_median,
             retrieval_distance,

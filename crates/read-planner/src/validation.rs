@@ -52,6 +52,10 @@ pub struct ValidationRecord {
     /// The denoiser loss (Alg. 2's objective) on the validation split, paired with
     /// training-set neighbours as inference would be.
     pub loss: f32,
+    /// The mean training loss of the steps since the previous validation (the same
+    /// objective on the training batches): beside `loss`, the gap shows overfitting.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_loss: Option<f32>,
     /// Mean motion distance from the plans to the expert motions.
     pub plan_distance: f64,
     /// Median of the same.
@@ -212,6 +216,7 @@ mod tests {
         ValidationRecord {
             step,
             loss: 0.0,
+            train_loss: None,
             plan_distance,
             plan_distance_median: plan_distance,
             retrieval_distance: 0.0,

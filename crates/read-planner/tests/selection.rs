@@ -61,6 +61,13 @@ fn validation_records_every_k_steps_and_the_model_is_the_best_ones_weights() {
             assert!(r.loss.is_finite() && r.loss > 0.0, "{method}: {r:?}");
             assert!(r.plan_distance > 0.0 && r.retrieval_distance > 0.0, "{method}: {r:?}");
         }
+        // The training loss beside each validation is the mean of the two steps before it.
+        let losses = t.losses();
+        let denoiser = &losses[losses.len() - 8..];
+        for (r, pair) in history.records.iter().zip(denoiser.chunks(2)) {
+            let mean = (pair[0] + pair[1]) / 2.0;
+            assert!((r.train_loss.unwrap() - mean).abs() < 1e-6, "{method}: {r:?} vs {pair:?}");
+        }
         let best = *history.best().unwrap();
         let last = t.last_model().unwrap();
         let (model, history) = t.finish_with_history().unwrap();

@@ -612,12 +612,16 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
     }
 }
 
-/// READ's validation curves (mean plan distance against step) as a PNG, one series per
-/// task from the first seed's default READ model, and a CSV with every seed's.
+/// READ's validation curves as PNGs, one series per task from the first seed's default
+/// READ model (the mean plan distance, and the validation loss over the training loss,
+/// whose rise above 1 is overfitting), and a CSV with every seed's.
 fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
     let training = Training { method: Method::Read, variant: experiments::Variant::Default };
-    let mut curves = Vec::new();
-    let mut csv = String::from("task,seed,step,loss,plan_distance,retrieval_distance,chosen\n");
+    let (mut curves, mut gaps) = (Vec::new(), Vec::new());
+    let mut csv = String::from(
+        "task,seed,step,loss,train_loss,plan_distance,retrieval_distance,success,chosen\n",
+    );
+    let optional = |v: Option<f64>| v.map_or_else(String::new, |v| v.to_string());
     for &task in &s.tasks {
         for (i, &seed) in s.seeds.iter().enumerate() {
             let path = s.model_dir(task, training, seed).join("validation.json");
@@ -627,12 +631,14 @@ fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
             let chosen = history.chosen.as_ref().map(|c| c.step);
             for r in &history.records {
                 csv += &format!(
-                    "{},{seed},{},{},{},{},{}\n",
+                    "{},{seed},{},{},{},{},{},{},{}\n",
                     task.code(),
                     r.step,
                     r.loss,
+                    optional(r.train_loss.map(f64::from)),
                     r.plan_distance,
                     r.retrieval_distance,
+                    optional(r.success),
                     chosen == Some(r.step)
                 );
             }
@@ -641,6 +647,11 @@ fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
                     task.code().to_string(),
                     history.records.iter().map(|r| (r.step, r.plan_distance)).collect(),
                 ));
+                let gap = history.records.iter().filter_map(|r| {
+                    let train = f64::from(r.train_loss?);
+                    (train > 0.0).then(|| (r.step, f64::from(r.loss) / train))
+                });
+                gaps.push((task.code().to_string(), gap.collect::<Vec<_>>()));
             }
         }
     }
@@ -653,6 +664,14 @@ fn write_validation_curves(s: &Settings) -> anyhow::Result<()> {
         &curves,
     );
     plot::save(&img, &s.out.join("validation.png"))?;
+    if gaps.iter().any(|(_, g)| !g.is_empty()) {
+        let img = plot::metric_against_step(
+            &format!("READ: VALIDATION LOSS / TRAINING LOSS (SEED {})", s.seeds[0]),
+            "HELD-OUT OVER TRAINING DENOISER LOSS (1: NO GAP)",
+            &gaps,
+        );
+        plot::save(&img, &s.out.join("validation_gap.png"))?;
+    }
     runner::write_atomic(&s.out.join("validation.csv"), csv.as_bytes())
 }
 
