@@ -23,8 +23,6 @@ const ENCODE_S: f64 = 0.002;
 const CALL_S: f64 = 0.002;
 /// Seconds to execute one plan in the simulator.
 const EXECUTE_S: f64 = 0.06;
-/// Validations per training (the recipes validate ten times).
-const VALIDATIONS: f64 = 10.0;
 
 /// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`
 /// workers, in minutes (datasets, which take seconds, are left out).
@@ -43,7 +41,8 @@ pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
         if own_vae {
             cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
         }
-        cost += VALIDATIONS
+        let validations = (s.steps / s.validate_every.max(1)) as f64;
+        cost += validations
             * (s.train as f64 * ENCODE_S * area + s.validation as f64 * n * CALL_S * area);
         seconds += cost * seeds;
     }

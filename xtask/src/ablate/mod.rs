@@ -143,6 +143,10 @@ struct Settings {
     batch_size: usize,
     learning_rate: f64,
     extra_train_flags: Vec<String>,
+    /// Reverse-network steps between validations.
+    validate_every: u64,
+    /// The recipe's, which `read-cli train` uses unless told otherwise.
+    recipe_validate_every: u64,
     /// Training seeds, distinct, in the order given.
     seeds: Vec<u64>,
     jobs: usize,
@@ -212,6 +216,8 @@ impl Settings {
             preset: args.preset.clone(),
             recipe,
             steps: args.steps.unwrap_or(schedule.steps),
+            validate_every: (args.steps.unwrap_or(schedule.steps) / profile.validations).max(1),
+            recipe_validate_every: schedule.validate_every,
             vae_steps: args.vae_steps.unwrap_or(schedule.vae_steps),
             batch_size: args.batch_size.unwrap_or(schedule.batch_size),
             learning_rate: args.learning_rate.unwrap_or(schedule.learning_rate),
@@ -448,6 +454,9 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 "--seed".into(),
                 seed.to_string(),
             ];
+            if s.validate_every != s.recipe_validate_every {
+                args.extend(["--validate-every".into(), s.validate_every.to_string()]);
+            }
             args.extend(training.variant.train_flags());
             args.extend(s.extra_train_flags.iter().cloned());
             args.push("--quiet".into());
@@ -729,6 +738,9 @@ mod tests {
         assert_eq!(s.tables, BTreeSet::from([Table::T1, Table::T2b]));
         assert_eq!((s.train, s.validation, s.test), (200, 50, 50));
         assert_eq!(s.work, Path::new("targets/ablate/standard"));
+        assert_eq!((s.validate_every, s.recipe_validate_every), (240, 120), "five validations");
+        let quick = settings(&["--quick"]);
+        assert_eq!(quick.validate_every, quick.recipe_validate_every, "the recipe's ten");
     }
 
     #[test]

@@ -22,6 +22,8 @@ pub struct Profile {
     pub tables: &'static str,
     /// Comma-separated Table 3 sweeps.
     pub sweeps: &'static str,
+    /// Validations per training (each plans the whole validation split at the model's N).
+    pub validations: u64,
 }
 
 impl Profile {
@@ -37,6 +39,7 @@ impl Profile {
         seeds: "0",
         tables: "1,2a,2b,2c,3",
         sweeps: "n,clean-start",
+        validations: 10,
     };
 
     /// At most 2 hours (the default): the six tasks, three seeds, the main comparison
@@ -52,6 +55,9 @@ impl Profile {
         seeds: "0,1,2",
         tables: "1,2b",
         sweeps: "n",
+        // Five, not ten: READ-O's and READ-L's validations plan at N = 100 and would take a
+        // quarter of the two hours.
+        validations: 5,
     };
 
     /// For more compute than this machine has: the benchmark's 1000 demonstrations, the
@@ -66,5 +72,6 @@ impl Profile {
         seeds: "0,1,2",
         tables: "1,2a,2b,2c,3",
         sweeps: "n,k,lambda,theta-max,clean-start",
+        validations: 10,
     };
 }
