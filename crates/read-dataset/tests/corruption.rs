@@ -399,3 +399,30 @@ fn wrong_dtypes_and_missing_or_extra_tensors_are_named() {
     });
     assert!(matches!(error, DatasetError::TensorShape { tensor: "rgb", .. }), "{error}");
 }
+
+#[test]
+fn shards_read_into_memory_survive_being_truncated() {
+    // What `validate` relies on: a mapped shard truncated while open kills the process with
+    // SIGBUS (docs/dataset-format.md), bytes read into memory cannot change.
+    let dir = tempfile::tempdir().unwrap();
+    let (_, episodes) = small_dataset(dir.path());
+    let options = read_dataset::OpenOptions {
+        access: read_dataset::ShardAccess::Read,
+        ..read_dataset::OpenOptions::default()
+    };
+    let dataset = Dataset::open_with(dir.path(), options).unwrap();
+    let mut truncated = 0;
+    for entry in std::fs::read_dir(dir.path()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "safetensors") {
+            std::fs::OpenOptions::new().write(true).open(&path).unwrap().set_len(0).unwrap();
+            truncated += 1;
+        }
+    }
+    assert!(truncated > 1, "the fixture has several shards");
+    assert!(dataset.validate().is_empty());
+    for (view, episode) in dataset.episodes().zip(&episodes) {
+        assert_eq!(view.rgb, episode.rgb.view());
+        assert_eq!(view.depth, episode.depth.view());
+    }
+}
