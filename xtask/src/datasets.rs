@@ -48,7 +48,8 @@ pub struct Args {
     /// First validation seed (kept far from the training and test seeds).
     #[arg(long, default_value_t = VALIDATION_SEED)]
     pub validation_seed: u64,
-    /// Replace datasets already in the output directory.
+    /// Replace datasets already in the output directory: each new split is built beside
+    /// the old one and swapped in when complete, so an interrupted build keeps the old one.
     #[arg(long)]
     pub replace: bool,
 }
@@ -188,10 +189,17 @@ fn build_split(
     };
     let mut options = WriterOptions::with_shard_bytes(&header, 64 << 20);
     if args.replace {
+        // The writer builds beside the old split and swaps at `finish`: a build killed
+        // half-way leaves the old split complete.
         options.existing = ExistingFiles::Replace;
+    } else if std::fs::read_dir(&dir).is_ok_and(|mut entries| entries.next().is_some()) {
+        bail!(
+            "{} is not empty: pass --replace to rebuild it (the old dataset stays until the new one is complete)",
+            dir.display()
+        );
     }
     let mut writer = DatasetWriter::create(&dir, header, options)
-        .with_context(|| format!("creating {}", dir.display()))?;
+        .with_context(|| format!("cannot create {}", dir.display()))?;
     let progress = ProgressBar::new(count as u64);
     progress.set_style(
         ProgressStyle::with_template(

@@ -76,6 +76,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         data.join(TASK.code()).join("train").display().to_string(),
         "--out".into(),
         staged.display().to_string(),
+        // A killed earlier run's checkpoint is not resumed: the fixture is always made
+        // from scratch, so it stays the same given the seeds.
+        "--discard-checkpoint".into(),
     ];
     train.extend(TRAIN_FLAGS.iter().map(|s| s.to_string()));
     let status = Command::new(&read_cli)
@@ -158,22 +161,12 @@ where
 /// Copies the model files of `from` into `to`, through a staging directory renamed into
 /// place, so `to` is always either the old or the complete new model.
 fn replace_dir(from: &Path, to: &Path) -> anyhow::Result<()> {
-    let staging = to.with_extension("staging");
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging)?;
-    }
-    std::fs::create_dir_all(&staging)?;
-    for file in MODEL_FILES {
-        std::fs::copy(from.join(file), staging.join(file))
-            .with_context(|| format!("cannot copy {}", from.join(file).display()))?;
-    }
-    let old = to.with_extension("old");
-    if to.exists() {
-        std::fs::rename(to, &old)?;
-    }
-    std::fs::rename(&staging, to)?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old)?;
-    }
-    Ok(())
+    read_planner::ModelDir::check_replaceable(to, &[])?;
+    read_fs::replace_dir(to, |staging| -> anyhow::Result<()> {
+        for file in MODEL_FILES {
+            std::fs::copy(from.join(file), staging.join(file))
+                .with_context(|| format!("cannot copy {}", from.join(file).display()))?;
+        }
+        Ok(())
+    })
 }

@@ -42,9 +42,22 @@ enum Bench {
     Retrieval(bench_retrieval::Args),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     init_logging();
-    match Cli::parse().command {
+    // Errors are printed as one line with their causes (`{:#}`), not as `main`'s Debug
+    // output, which adds a stack trace when RUST_BACKTRACE is set.
+    match run(Cli::parse().command) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(error) => {
+            use std::io::Write;
+            let _ = writeln!(std::io::stderr(), "error: {error:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
         Command::Ablate(args) => ablate::run(*args),
         Command::Bench(Bench::Nets(args)) => bench_nets::run(args),
         Command::Bench(Bench::Retrieval(args)) => bench_retrieval::run(args),

@@ -26,21 +26,23 @@ const MODEL: [(&str, &[u8]); 6] = [
 const RGB: &[u8] = include_bytes!("../../../fixtures/default-observation/rgb.png");
 const DEPTH: &[u8] = include_bytes!("../../../fixtures/default-observation/depth.png");
 
+/// The name the unpacked directories' temporary names derive from.
+const UNPACKED_NAME: &str = "read-cli-default-model";
+
 /// The embedded files written out to a fresh temporary directory, removed on drop.
 pub struct Unpacked {
     root: PathBuf,
 }
 
 impl Unpacked {
-    /// Writes the model directory and the two images under the system's temporary directory.
+    /// Writes the model directory and the two images under the system's temporary
+    /// directory, after removing the directories that killed runs left there (a drop
+    /// does not run on `kill -9`; the name records the process, so only dead ones go).
     pub fn new() -> anyhow::Result<Unpacked> {
-        let root = std::env::temp_dir().join(format!(
-            "read-cli-default-{}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0, |d| d.as_nanos())
-        ));
+        let temp = std::env::temp_dir();
+        // Best effort: a directory that cannot be cleaned only takes space.
+        let _ = read_fs::remove_stale_temporaries(&temp, Some(UNPACKED_NAME));
+        let root = read_fs::temporary_sibling(&temp.join(UNPACKED_NAME), "tmp");
         let unpacked = Unpacked { root };
         let model = unpacked.model();
         std::fs::create_dir_all(&model)

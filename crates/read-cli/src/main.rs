@@ -12,6 +12,10 @@ use std::process::ExitCode;
 use clap::Parser;
 
 mod embedded;
+mod flags;
+mod outdir;
+mod output;
+mod warnings;
 
 /// Declares the modules under `src/cmd/`, the `Command` enum with one variant per
 /// module (its doc comment is the help text), and the dispatch to each `run`.
@@ -61,7 +65,8 @@ fn main() -> ExitCode {
     match Cli::parse().command.run() {
         Ok(code) => code,
         Err(error) => {
-            eprintln!("error: {error:#}");
+            // Nothing more can be reported when stderr itself fails; the status says it.
+            let _ = output::note_line(format_args!("error: {error:#}"));
             ExitCode::FAILURE
         }
     }
@@ -74,7 +79,9 @@ fn init_logging() {
     let filter = match std::env::var("RUST_LOG") {
         Err(_) => EnvFilter::new("warn"),
         Ok(spec) => EnvFilter::try_new(&spec).unwrap_or_else(|e| {
-            eprintln!("warning: RUST_LOG={spec:?} is not a log filter ({e}); logging warnings");
+            let _ = output::note_line(format_args!(
+                "warning: RUST_LOG={spec:?} is not a log filter ({e}); logging warnings"
+            ));
             EnvFilter::new("warn")
         }),
     };

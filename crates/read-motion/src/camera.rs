@@ -260,9 +260,17 @@ impl TryFrom<CameraRepr> for Camera {
         }
         let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into_owned();
         let orthonormality = (r.transpose() * r - Matrix3::identity()).abs().max();
-        if orthonormality > 1e-6 || r.determinant() < 0.0 {
+        if orthonormality > 1e-6 {
             return Err(MotionError::InvalidCamera(format!(
-                "world_from_camera's rotation is not a proper rotation (|R^T R - I| = {orthonormality:e})"
+                "world_from_camera's rotation is not a proper rotation: not orthonormal \
+                 (|R^T R - I| = {orthonormality:e})"
+            )));
+        }
+        let det = r.determinant();
+        if det < 0.0 {
+            return Err(MotionError::InvalidCamera(format!(
+                "world_from_camera's rotation is not a proper rotation: determinant {det:.3}, a \
+                 reflection (mirrored axes)"
             )));
         }
         let rotation = UnitQuaternion::from_matrix(&r);

@@ -114,20 +114,8 @@ struct ConfigFile<C> {
     config: C,
 }
 
-fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
-}
-
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> NetsError + '_ {
     move |source| NetsError::Io { path: path.to_path_buf(), source }
-}
-
-/// Writes `bytes` to a temporary file beside `path` and renames it into place.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = temp_path(path);
-    fs::write(&tmp, bytes).map_err(io(&tmp))?;
-    fs::rename(&tmp, path).map_err(io(path))
 }
 
 /// Saves the network's variables and config under `stem` (two files, each written to a
@@ -142,9 +130,10 @@ pub fn save_checkpoint<N: Network>(
         let data = varmap.data().lock().expect("VarMap lock poisoned");
         data.iter().map(|(k, v)| (k.clone(), v.as_tensor().clone())).collect()
     };
-    let tmp = temp_path(&paths.weights);
-    candle_core::safetensors::save(&tensors, &tmp)?;
-    fs::rename(&tmp, &paths.weights).map_err(io(&paths.weights))?;
+    read_fs::write_atomic_with(&paths.weights, |tmp| -> Result<()> {
+        candle_core::safetensors::save(&tensors, tmp)?;
+        Ok(())
+    })?;
     let file = ConfigFile {
         format_version: CHECKPOINT_FORMAT_VERSION,
         kind: N::KIND.to_string(),
@@ -152,7 +141,7 @@ pub fn save_checkpoint<N: Network>(
     };
     let json = serde_json::to_vec_pretty(&file)
         .map_err(|source| NetsError::Json { path: paths.config.clone(), source })?;
-    write_atomic(&paths.config, &json)?;
+    read_fs::write_atomic(&paths.config, &json)?;
     Ok(paths)
 }
 

@@ -107,9 +107,35 @@ pub trait Validate {
     fn validate(&self) -> Result<()>;
 }
 
+/// The largest width (channels, token width, hidden size) a config may ask for.
+pub const MAX_WIDTH: usize = 1 << 16;
+/// The largest count (layers, blocks per stage, poses, pixels per side) a config may ask for.
+pub const MAX_COUNT: usize = 1 << 16;
+/// The most parameters one network may have: 2^30 (4 GiB of f32), far above the paper's
+/// networks, so that a corrupt or mistyped config is an error before anything is allocated.
+pub const MAX_PARAMETERS: u128 = 1 << 30;
+
 fn positive(field: &str, value: usize) -> Result<()> {
     if value == 0 {
         return Err(invalid(field, "must be positive"));
+    }
+    if value > MAX_COUNT.max(MAX_WIDTH) {
+        return Err(invalid(
+            field,
+            format!("{value} is above the limit of {}", MAX_COUNT.max(MAX_WIDTH)),
+        ));
+    }
+    Ok(())
+}
+
+fn parameter_limit(field: &str, estimate: u128) -> Result<()> {
+    if estimate > MAX_PARAMETERS {
+        return Err(invalid(
+            field,
+            format!(
+                "these sizes give about {estimate} parameters, above the limit of {MAX_PARAMETERS} (4 GiB of f32)"
+            ),
+        ));
     }
     Ok(())
 }
@@ -187,7 +213,27 @@ impl Validate for ImageEncoderConfig {
                 format!("needs {} entries (one fewer than dims)", self.dims.len() - 1),
             ));
         }
+        if self.dims.len() > 16 {
+            return Err(invalid(
+                "image.dims",
+                format!("{} stages, above the limit of 16", self.dims.len()),
+            ));
+        }
+        for (i, &depth) in self.encoder_depths.iter().chain(&self.decoder_depths).enumerate() {
+            if depth > MAX_COUNT {
+                return Err(invalid(
+                    "image.encoder_depths/decoder_depths",
+                    format!("entry {i} is {depth}, above the limit of {MAX_COUNT}"),
+                ));
+            }
+        }
         for (i, &d) in self.dims.iter().enumerate() {
+            if d > MAX_WIDTH {
+                return Err(invalid(
+                    format!("image.dims[{i}]"),
+                    format!("{d} is above the limit of {MAX_WIDTH}"),
+                ));
+            }
             if d < 4 || !d.is_multiple_of(4) {
                 return Err(invalid(
                     format!("image.dims[{i}]"),
@@ -195,8 +241,21 @@ impl Validate for ImageEncoderConfig {
                 ));
             }
         }
+        // Each block holds a few dim x dim matrices (bottleneck, projections): 4 d^2 bounds it.
+        let blocks = self
+            .encoder_depths
+            .iter()
+            .zip(&self.dims)
+            .chain(self.decoder_depths.iter().zip(&self.dims));
+        parameter_limit("image", blocks.map(|(&n, &d)| 4 * n as u128 * (d as u128).pow(2)).sum())?;
         let stride = self.total_stride();
         for (axis, &n) in self.image_size.iter().enumerate() {
+            if n > MAX_COUNT {
+                return Err(invalid(
+                    format!("image.image_size[{axis}]"),
+                    format!("{n} is above the limit of {MAX_COUNT}"),
+                ));
+            }
             if n == 0 || !n.is_multiple_of(stride) {
                 return Err(invalid(
                     format!("image.image_size[{axis}]"),
@@ -228,6 +287,9 @@ impl TransformerConfig {
         positive(&format!("{prefix}.heads"), self.heads)?;
         positive(&format!("{prefix}.layers"), self.layers)?;
         positive(&format!("{prefix}.ff_dim"), self.ff_dim)?;
+        // Per layer: four d x d attention matrices and the two d x ff feed-forward ones.
+        let (d, ff) = (self.d_model as u128, self.ff_dim as u128);
+        parameter_limit(prefix, self.layers as u128 * (4 * d * d + 2 * d * ff))?;
         if !self.d_model.is_multiple_of(self.heads) {
             return Err(invalid(
                 format!("{prefix}.heads"),

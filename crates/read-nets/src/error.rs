@@ -6,8 +6,11 @@ use std::path::PathBuf;
 /// shape or with non-finite values, and checkpoints that do not match the network.
 #[derive(Debug, thiserror::Error)]
 pub enum NetsError {
+    /// A file-system operation failed (an atomic write).
+    #[error(transparent)]
+    Fs(#[from] read_fs::FsError),
     /// A tensor operation failed inside candle.
-    #[error("candle: {0}")]
+    #[error(transparent)]
     Candle(#[from] candle_core::Error),
     /// A configuration value is out of range or inconsistent with another one.
     #[error("invalid config `{field}`: {reason}")]
@@ -88,7 +91,7 @@ pub enum NetsError {
         found: String,
     },
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -96,7 +99,7 @@ pub enum NetsError {
         source: std::io::Error,
     },
     /// A config file is not valid JSON for the expected type.
-    #[error("{path}: {source}")]
+    #[error("{path}: not valid JSON for this file")]
     Json {
         /// The file.
         path: PathBuf,

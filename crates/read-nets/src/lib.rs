@@ -80,7 +80,7 @@ mod vae;
 
 pub use checkpoint::{
     CHECKPOINT_FORMAT_VERSION, CheckpointPaths, Network, Trainable, load_checkpoint,
-    load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint, write_atomic,
+    load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint,
 };
 pub use config::{
     ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,

@@ -157,8 +157,20 @@ impl PlannerConfig {
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
         self.sde.validate()?;
-        if self.neighbours == 0 {
-            return Err(invalid("neighbours", "K must be at least 1"));
+        if self.neighbours == 0 || self.neighbours > MAX_NEIGHBOURS {
+            return Err(invalid(
+                "neighbours",
+                format!("K = {} must be between 1 and {MAX_NEIGHBOURS}", self.neighbours),
+            ));
+        }
+        if self.inference_steps > MAX_INFERENCE_STEPS {
+            return Err(invalid(
+                "inference_steps",
+                format!(
+                    "N = {} is above the limit of {MAX_INFERENCE_STEPS} network calls per plan",
+                    self.inference_steps
+                ),
+            ));
         }
         if self.inference_steps > 0 {
             self.time_grid.times(self.inference_steps)?;
@@ -173,6 +185,14 @@ impl PlannerConfig {
         Ok(IrSde::new(self.sde)?)
     }
 }
+
+/// The most reverse-network calls per plan (`N`): the paper's Euler-Maruyama uses 100.
+pub const MAX_INFERENCE_STEPS: usize = 10_000;
+/// The most neighbours `K` a training motion is paired among.
+pub const MAX_NEIGHBOURS: usize = 1_000;
+/// The largest training batch, far above the presets': at 256 x 256 a batch of 1024
+/// images is 1 GiB of input before any activation.
+pub const MAX_BATCH_SIZE: usize = 1_024;
 
 /// The step learning-rate schedule of the authors' code: `lr * gamma^(step / step_size)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -350,8 +370,11 @@ impl TrainConfig {
 
     /// Checks every field, naming the first bad one.
     pub fn validate(&self) -> Result<()> {
-        if self.batch_size == 0 {
-            return Err(invalid("train.batch_size", "must be at least 1"));
+        if self.batch_size == 0 || self.batch_size > MAX_BATCH_SIZE {
+            return Err(invalid(
+                "train.batch_size",
+                format!("{} must be between 1 and {MAX_BATCH_SIZE}", self.batch_size),
+            ));
         }
         if !(self.learning_rate.is_finite() && self.learning_rate > 0.0) {
             return Err(invalid(

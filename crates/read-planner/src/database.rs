@@ -356,7 +356,7 @@ impl RetrievalDatabase {
         settings: &RetrievalSettings,
         index: Option<&Path>,
     ) -> Result<Self> {
-        let (tensors, metadata) = read_safetensors(path)?;
+        let (tensors, metadata, _) = read_safetensors(path)?;
         let json = metadata.get(META_KEY).ok_or_else(|| PlannerError::Inconsistent {
             path: path.to_path_buf(),
             reason: "not a read-planner retrieval database (no metadata)".into(),

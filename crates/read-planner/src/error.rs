@@ -61,7 +61,7 @@ pub enum PlannerError {
         reason: String,
     },
     /// Reading or writing a file failed.
-    #[error("I/O on {path}: {source}")]
+    #[error("I/O on {path}")]
     Io {
         /// The file or directory.
         path: PathBuf,
@@ -69,7 +69,7 @@ pub enum PlannerError {
         source: std::io::Error,
     },
     /// A JSON file could not be read or written.
-    #[error("JSON in {path}: {source}")]
+    #[error("JSON in {path}")]
     Json {
         /// The file.
         path: PathBuf,
@@ -102,23 +102,46 @@ pub enum PlannerError {
         /// Steps the configuration asks for.
         total: u64,
     },
+    /// A stored file's bytes differ from the checksum recorded when it was written.
+    #[error(
+        "{path}: CRC-32 is {found:08x}, but {expected:08x} was recorded when it was written: the file is corrupt or was changed"
+    )]
+    Checksum {
+        /// The file.
+        path: PathBuf,
+        /// The checksum recorded.
+        expected: u32,
+        /// The checksum of the bytes read.
+        found: u32,
+    },
+    /// A save would replace (and so delete) something that is not a model directory.
+    #[error("{path}: {reason}")]
+    WouldReplace {
+        /// The path given as the model directory.
+        path: PathBuf,
+        /// What is there, and why it is left alone.
+        reason: String,
+    },
+    /// A file-system operation failed (an atomic write, a directory swap, a lock).
+    #[error(transparent)]
+    Fs(#[from] read_fs::FsError),
     /// A tensor operation failed inside candle.
-    #[error("candle: {0}")]
+    #[error(transparent)]
     Candle(#[from] candle_core::Error),
     /// A network failed (bad shapes, bad checkpoint, ...).
-    #[error("network: {0}")]
+    #[error(transparent)]
     Nets(#[from] read_nets::NetsError),
     /// The SDE rejected a value.
-    #[error("SDE: {0}")]
+    #[error(transparent)]
     Sde(#[from] read_sde::SdeError),
     /// Retrieval failed.
-    #[error("retrieval: {0}")]
+    #[error(transparent)]
     Retrieval(#[from] read_retrieval::RetrievalError),
     /// The dataset could not be read.
-    #[error("dataset: {0}")]
+    #[error(transparent)]
     Dataset(#[from] read_dataset::DatasetError),
     /// A motion is invalid.
-    #[error("motion: {0}")]
+    #[error(transparent)]
     Motion(#[from] read_motion::MotionError),
 }
 

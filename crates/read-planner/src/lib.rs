@@ -95,8 +95,8 @@ pub mod validation;
 
 pub use adam::Adam;
 pub use config::{
-    LrSchedule, Method, NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, Selection,
-    StepLr, TrainConfig, WarmupCosine,
+    LrSchedule, MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method, NetworkConfigs,
+    PlannerConfig, RetrievalSettings, ReverseSolver, Selection, StepLr, TrainConfig, WarmupCosine,
 };
 pub use data::{IMAGE_CHANNELS, TrainingSet};
 pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};

@@ -3,29 +3,38 @@
 //! ```text
 //! MODEL/
 //!   config.json                 format version, method, preset, all hyper-parameters,
-//!                               network shapes, training-data fingerprint
+//!                               network shapes, training-data fingerprint, checksums
 //!   vae.safetensors + .json     the motion VAE (READ, READ-L)
 //!   reverse.safetensors + .json the task-space reverse network (READ, READ-O)
 //!   latent_reverse.safetensors + .json   the latent reverse network (READ-L)
 //!   database.safetensors        retrieval database: motions, trajectory features, embeddings
 //!   index.hnsw/                 the database's HNSW shortlist index, when it uses one
-//!                               (read-retrieval's saved index, checksummed)
+//!                               (read-retrieval's saved index, checksummed by it)
 //! ```
 //!
 //! `config.json` also records the input normalisation ([`ModelInput`]: the training data's
-//! depth range and camera), which turns a raw RGB-D image into the network input.
+//! depth range and camera), which turns a raw RGB-D image into the network input, and the
+//! CRC-32 of every other file, checked before anything is loaded, so a flipped byte in the
+//! weights is an error instead of a different plan. Weights go through read-nets'
+//! checkpoint functions, which check every tensor's name and shape against the network
+//! rebuilt from `config.json`, and the method must match the weights present.
 //!
-//! Weights go through read-nets' checkpoint functions, which check every tensor's name and
-//! shape against the network rebuilt from `config.json`.
+//! Saving replaces only what is a model directory: an absent path, an empty directory, or a
+//! directory whose `config.json` is a model manifest and that holds nothing but model files.
+//! Anything else ([`ModelDir::check_replaceable`]) is refused, since replacing it would
+//! delete it.
 
+use std::collections::BTreeMap;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use candle_core::Device;
 use read_dataset::{Dataset, DepthRange};
+use read_fs::{open_regular, read_bounded, replace_dir, write_atomic};
 use read_motion::Camera;
 use read_nets::{
     LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable, load_checkpoint,
-    save_checkpoint, write_atomic,
+    save_checkpoint,
 };
 use serde::{Deserialize, Serialize};
 
@@ -36,7 +45,7 @@ use crate::model::{Model, Weights};
 use crate::planner::DiffusionPlanner;
 
 /// Version of the model-directory layout.
-pub const MODEL_FORMAT_VERSION: u32 = 1;
+pub const MODEL_FORMAT_VERSION: u32 = 2;
 
 /// Name of the configuration file.
 pub const CONFIG_FILE: &str = "config.json";
@@ -44,9 +53,16 @@ pub const CONFIG_FILE: &str = "config.json";
 pub const DATABASE_FILE: &str = "database.safetensors";
 /// Name of the saved HNSW index (a directory), when the database uses one.
 pub const INDEX_DIR: &str = "index.hnsw";
+/// Where `read-cli` kept the input normalisation before the manifest recorded it; still a
+/// model file when an old model directory is replaced.
+const LEGACY_TRAINING_DATA_FILE: &str = "training_data.json";
 const VAE_STEM: &str = "vae";
 const REVERSE_STEM: &str = "reverse";
 const LATENT_STEM: &str = "latent_reverse";
+/// Every network stem a model directory may hold.
+const STEMS: [&str; 3] = [VAE_STEM, REVERSE_STEM, LATENT_STEM];
+/// The largest `config.json` read: a real one is a few kilobytes.
+pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
 /// The contents of `config.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -68,20 +84,25 @@ pub struct ModelManifest {
     pub database_entries: usize,
     /// Features per trajectory step in the database.
     pub database_feature_dim: usize,
-    /// How raw images become the network input; absent in model directories written
-    /// before it was recorded here (`read-cli` kept it in `training_data.json`).
+    /// How raw images become the network input; absent when the model was saved without
+    /// it ([`ModelDir::save`]).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub input: Option<ModelInput>,
     /// The saved HNSW index ([`INDEX_DIR`]), when the database uses one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hnsw_index: Option<String>,
+    /// CRC-32 of every other plain file of the directory, by file name.
+    pub crc32: BTreeMap<String, u32>,
 }
 
-/// The input normalisation of a model: what turns a raw RGB image and depth map into the
-/// network input it was trained on (`read_dataset::write_network_image`).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The input a model was trained on: its task, and the normalisation that turns a raw RGB
+/// image and depth map into the network input (`read_dataset::write_network_image`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelInput {
+    /// The training data's task (its manifest's), so that data of another task can be
+    /// pointed out.
+    pub task: String,
     /// Depth (metres) mapped to 0 and 1 in the network input.
     pub depth_range: DepthRange,
     /// The camera every training image was taken with.
@@ -91,8 +112,45 @@ pub struct ModelInput {
 impl ModelInput {
     /// The input normalisation of a dataset's images.
     pub fn of(dataset: &Dataset) -> Self {
-        ModelInput { depth_range: dataset.depth_range(), camera: *dataset.camera() }
+        ModelInput {
+            task: dataset.manifest().task.clone(),
+            depth_range: dataset.depth_range(),
+            camera: *dataset.camera(),
+        }
     }
+}
+
+/// The weight stems `method` uses.
+fn stems_of(method: Method) -> &'static [&'static str] {
+    match method {
+        Method::Read => &[VAE_STEM, REVERSE_STEM],
+        Method::ReadO => &[REVERSE_STEM],
+        Method::ReadL => &[VAE_STEM, LATENT_STEM],
+    }
+}
+
+/// CRC-32 of a whole file, read in blocks (weights can be large).
+fn file_crc32(path: &Path) -> Result<u32> {
+    let mut file = open_regular(path).map_err(|e| match e {
+        read_fs::FsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PlannerError::MissingFile { path: path.to_path_buf() }
+        }
+        other => other.into(),
+    })?;
+    let mut hasher = crc32fast::Hasher::new();
+    let mut block = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut block).map_err(io_error(path))?;
+        if n == 0 {
+            return Ok(hasher.finalize());
+        }
+        hasher.update(&block[..n]);
+    }
+}
+
+/// A name with no directory part that is not hidden.
+fn is_plain_name(name: &str) -> bool {
+    !name.is_empty() && !name.starts_with('.') && !name.contains(['/', '\\', '\0'])
 }
 
 /// Saving and loading model directories.
@@ -121,9 +179,11 @@ fn load_net<N: Network>(dir: &Path, stem: &str, cfg: &N::Config) -> Result<Train
 }
 
 impl ModelDir {
-    /// Writes `model` and `database` to `dir`. Everything is written into a temporary
-    /// directory beside `dir` and renamed into place, so `dir` is either the old model or
-    /// the complete new one.
+    /// Writes `model` and `database` to `dir`. Everything is written into a staging
+    /// directory beside `dir` and swapped into place, so `dir` is either the old model or
+    /// the complete new one. `dir` must be replaceable ([`check_replaceable`]).
+    ///
+    /// [`check_replaceable`]: Self::check_replaceable
     pub fn save(dir: &Path, model: &Model, database: &RetrievalDatabase) -> Result<()> {
         Self::save_with_input(dir, model, database, None)
     }
@@ -135,25 +195,103 @@ impl ModelDir {
         database: &RetrievalDatabase,
         input: Option<ModelInput>,
     ) -> Result<()> {
-        let name = dir
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "model".into());
-        let parent = dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        std::fs::create_dir_all(parent).map_err(io_error(parent))?;
-        let tmp = parent.join(format!(".{name}.tmp-{}", std::process::id()));
-        if tmp.exists() {
-            std::fs::remove_dir_all(&tmp).map_err(io_error(&tmp))?;
+        Self::check_replaceable(dir, &[])?;
+        replace_dir(dir, |staging| Self::write_into(staging, model, database, input, &[]))
+    }
+
+    /// Writes the model into the empty directory `dir`, with `extra` files (name, contents)
+    /// covered by its checksums. For a caller that adds more (a nested model directory)
+    /// and swaps the whole into place itself ([`read_fs::replace_dir`]).
+    pub fn write_into(
+        dir: &Path,
+        model: &Model,
+        database: &RetrievalDatabase,
+        input: Option<ModelInput>,
+        extra: &[(&str, &[u8])],
+    ) -> Result<()> {
+        for (name, _) in extra {
+            if !is_plain_name(name) || Self::is_model_file(name) {
+                return Err(PlannerError::InvalidInput {
+                    name: "extra file",
+                    reason: format!("{name:?} is not a free plain file name in a model directory"),
+                });
+            }
         }
-        std::fs::create_dir_all(&tmp).map_err(io_error(&tmp))?;
-        Self::write_contents(&tmp, model, database, input)?;
-        let old = parent.join(format!(".{name}.old-{}", std::process::id()));
-        if dir.exists() {
-            std::fs::rename(dir, &old).map_err(io_error(dir))?;
+        Self::write_contents(dir, model, database, input, extra)
+    }
+
+    /// Whether `name` is a file the model itself writes.
+    fn is_model_file(name: &str) -> bool {
+        name == CONFIG_FILE
+            || name == DATABASE_FILE
+            || name == LEGACY_TRAINING_DATA_FILE
+            || STEMS
+                .iter()
+                .any(|s| name == format!("{s}.safetensors") || name == format!("{s}.json"))
+    }
+
+    /// Fails unless saving a model at `dir` deletes nothing but a model: `dir` is absent,
+    /// an empty directory, or a model directory (its `config.json` says so) holding only
+    /// model files, the files its manifest lists, and what the caller itself writes there
+    /// (`also`: file names, or names of model directories nested inside, checked the same
+    /// way).
+    pub fn check_replaceable(dir: &Path, also: &[&str]) -> Result<()> {
+        let refuse =
+            |reason: String| PlannerError::WouldReplace { path: dir.to_path_buf(), reason };
+        let meta = match std::fs::symlink_metadata(dir) {
+            Ok(meta) => meta,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(()),
+            Err(source) => return Err(PlannerError::Io { path: dir.to_path_buf(), source }),
+        };
+        if !meta.is_dir() {
+            return Err(refuse(
+                "it exists and is not a directory: refusing to replace it with a model".into(),
+            ));
         }
-        std::fs::rename(&tmp, dir).map_err(io_error(dir))?;
-        if old.exists() {
-            std::fs::remove_dir_all(&old).map_err(io_error(&old))?;
+        let mut entries = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(io_error(dir))? {
+            let entry = entry.map_err(io_error(dir))?;
+            let kind = entry.file_type().map_err(io_error(dir))?;
+            entries.push((entry.file_name().to_string_lossy().into_owned(), kind));
+        }
+        if entries.is_empty() {
+            return Ok(());
+        }
+        let config = dir.join(CONFIG_FILE);
+        let listed: Option<serde_json::Value> = read_bounded(&config, MAX_CONFIG_BYTES)
+            .ok()
+            .and_then(|bytes| serde_json::from_slice(&bytes).ok())
+            .filter(|v: &serde_json::Value| {
+                v.get("format_version").is_some_and(serde_json::Value::is_u64)
+                    && v.get("method").is_some()
+                    && v.get("networks").is_some()
+            });
+        let Some(listed) = listed else {
+            return Err(refuse(
+                "it is a directory holding files but no read-rs model manifest (config.json): \
+                 refusing to replace (and so delete) it; choose another directory"
+                    .into(),
+            ));
+        };
+        let in_manifest = |name: &str| listed.get("crc32").and_then(|c| c.get(name)).is_some();
+        for (name, kind) in entries {
+            let known = if kind.is_file() {
+                Self::is_model_file(&name) || in_manifest(&name) || also.contains(&name.as_str())
+            } else if kind.is_dir() && name == INDEX_DIR {
+                true
+            } else if kind.is_dir() && also.contains(&name.as_str()) {
+                Self::check_replaceable(&dir.join(&name), &[])?;
+                true
+            } else {
+                false
+            };
+            if !known {
+                return Err(refuse(format!(
+                    "the model directory also holds `{name}`, which is not part of a model: \
+                     refusing to replace (and so delete) it; move it away or choose another \
+                     directory"
+                )));
+            }
         }
         Ok(())
     }
@@ -163,6 +301,7 @@ impl ModelDir {
         model: &Model,
         database: &RetrievalDatabase,
         input: Option<ModelInput>,
+        extra: &[(&str, &[u8])],
     ) -> Result<()> {
         match &model.weights {
             Weights::Read { vae, reverse } => {
@@ -200,6 +339,18 @@ impl ModelDir {
         database.save(&dir.join(DATABASE_FILE))?;
         // The shortlist index is saved beside the database, so loading does not rebuild it.
         let hnsw_index = database.save_index(&dir.join(INDEX_DIR))?.then(|| INDEX_DIR.to_string());
+        for (name, bytes) in extra {
+            write_atomic(&dir.join(name), bytes)?;
+        }
+        let mut crc32 = BTreeMap::new();
+        for entry in std::fs::read_dir(dir).map_err(io_error(dir))? {
+            let entry = entry.map_err(io_error(dir))?;
+            let name = entry.file_name().to_string_lossy().into_owned();
+            // The index directory is checked by read-retrieval's own checksums.
+            if name != CONFIG_FILE && is_plain_name(&name) && entry.path().is_file() {
+                crc32.insert(name, file_crc32(&entry.path())?);
+            }
+        }
         let manifest = ModelManifest {
             format_version: MODEL_FORMAT_VERSION,
             method: model.config.method,
@@ -211,6 +362,7 @@ impl ModelDir {
             database_feature_dim: database.feature_dim(),
             input,
             hnsw_index,
+            crc32,
         };
         let path = dir.join(CONFIG_FILE);
         let json = serde_json::to_vec_pretty(&manifest).map_err(json_error(&path))?;
@@ -221,7 +373,10 @@ impl ModelDir {
     /// Reads and checks `dir/config.json` alone.
     pub fn manifest(dir: &Path) -> Result<ModelManifest> {
         let path = dir.join(CONFIG_FILE);
-        let text = std::fs::read(&path).map_err(io_error(&path))?;
+        let text = read_bounded(&path, MAX_CONFIG_BYTES).map_err(|e| match e {
+            read_fs::FsError::Io { source, .. } => io_error(&path)(source),
+            other => other.into(),
+        })?;
         let value: serde_json::Value = serde_json::from_slice(&text).map_err(json_error(&path))?;
         let version = value.get("format_version").and_then(serde_json::Value::as_u64).unwrap_or(0);
         if version != u64::from(MODEL_FORMAT_VERSION) {
@@ -244,12 +399,77 @@ impl ModelDir {
                 ),
             });
         }
+        if let Some(name) = manifest.hnsw_index.as_deref().filter(|n| *n != INDEX_DIR) {
+            // Only the one name, so a manifest cannot point the loader outside the directory.
+            return Err(PlannerError::Inconsistent {
+                path,
+                reason: format!(
+                    "hnsw_index is {name:?}; a model directory's index is {INDEX_DIR:?}"
+                ),
+            });
+        }
         Ok(manifest)
     }
 
-    /// Loads the model and its database, checking versions, weight names and shapes.
+    /// Checks that the directory holds exactly the weights of the manifest's method and
+    /// that every file's CRC-32 is the one recorded.
+    pub fn verify_files(dir: &Path, manifest: &ModelManifest) -> Result<()> {
+        let config = dir.join(CONFIG_FILE);
+        let expected = stems_of(manifest.method);
+        for stem in STEMS {
+            let weights = format!("{stem}.safetensors");
+            let used = expected.contains(&stem);
+            let present = dir.join(&weights).exists();
+            // Both files of a network are read, so both must be checked.
+            for file in [weights.clone(), format!("{stem}.json")] {
+                if used && !manifest.crc32.contains_key(&file) {
+                    return Err(PlannerError::Inconsistent {
+                        path: config.clone(),
+                        reason: format!(
+                            "the method is {} but no checksum is listed for {file}",
+                            manifest.method
+                        ),
+                    });
+                }
+            }
+            if !used && (present || manifest.crc32.contains_key(&weights)) {
+                return Err(PlannerError::Inconsistent {
+                    path: config.clone(),
+                    reason: format!(
+                        "the method is {}, but the directory holds {weights}, the weights of another method \
+                         (was config.json edited or copied from another model?)",
+                        manifest.method
+                    ),
+                });
+            }
+        }
+        if !manifest.crc32.contains_key(DATABASE_FILE) {
+            return Err(PlannerError::Inconsistent {
+                path: config,
+                reason: format!("no checksum is listed for {DATABASE_FILE}"),
+            });
+        }
+        for (name, &expected) in &manifest.crc32 {
+            if !is_plain_name(name) || name == CONFIG_FILE {
+                return Err(PlannerError::Inconsistent {
+                    path: config,
+                    reason: format!("crc32 lists {name:?}, which is not a file of the directory"),
+                });
+            }
+            let path = dir.join(name);
+            let found = file_crc32(&path)?;
+            if found != expected {
+                return Err(PlannerError::Checksum { path, expected, found });
+            }
+        }
+        Ok(())
+    }
+
+    /// Loads the model and its database, checking versions, checksums, weight names and
+    /// shapes.
     pub fn load(dir: &Path) -> Result<(Model, RetrievalDatabase)> {
         let manifest = Self::manifest(dir)?;
+        Self::verify_files(dir, &manifest)?;
         let networks = &manifest.networks;
         let weights = match manifest.method {
             Method::Read => Weights::Read {
@@ -293,8 +513,8 @@ impl ModelDir {
         Ok((model, database))
     }
 
-    /// The input normalisation recorded in `dir/config.json` (`None` for a model directory
-    /// written before it was recorded).
+    /// The input normalisation recorded in `dir/config.json` (`None` for a model saved
+    /// without it).
     pub fn input(dir: &Path) -> Result<Option<ModelInput>> {
         Ok(Self::manifest(dir)?.input)
     }

@@ -8,7 +8,7 @@
 //! steps an uninterrupted run would have taken.
 
 use std::collections::HashMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 use candle_core::{Device, Tensor};
@@ -33,7 +33,7 @@ use crate::validation::{
 };
 
 /// Version of the training-checkpoint layout.
-pub const CHECKPOINT_VERSION: u32 = 1;
+pub const CHECKPOINT_VERSION: u32 = 2;
 
 /// The smallest diffusion time drawn in training (Alg. 2: `t ~ U(1e-5, 1)`).
 pub const MIN_TRAIN_TIME: f32 = 1e-5;
@@ -89,6 +89,9 @@ struct CheckpointMeta {
     /// The validations so far.
     #[serde(default)]
     history: ValidationHistory,
+    /// CRC-32 of the file's tensor data (everything after the header), so that a flipped
+    /// bit in the weights or Adam's moments is found before a resume uses it.
+    data_crc32: u32,
 }
 
 /// Named denoiser tensors (variable names without a prefix), sorted by name.
@@ -838,7 +841,7 @@ impl<'a> Trainer<'a> {
     /// the step and the configs.
     pub fn save_checkpoint(&self, path: &Path) -> Result<()> {
         let (adam_steps, adam_state) = self.adam.state();
-        let meta = CheckpointMeta {
+        let mut meta = CheckpointMeta {
             format_version: CHECKPOINT_VERSION,
             step: self.step,
             adam_phase: self.adam_phase,
@@ -849,6 +852,7 @@ impl<'a> Trainer<'a> {
             fingerprint: self.model.fingerprint.clone(),
             ema_updates: self.ema_updates,
             history: self.history.clone(),
+            data_crc32: 0,
         };
         let mut tensors = self.model.weights.named_tensors()?;
         tensors.extend(adam_state);
@@ -858,9 +862,18 @@ impl<'a> Trainer<'a> {
             }
         }
         tensors.push(("history.loss".into(), Tensor::new(self.losses.as_slice(), &self.device)?));
-        let json = serde_json::to_string(&meta)
-            .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
-        write_safetensors(path, &tensors, Some(HashMap::from([(META_KEY.to_string(), json)])))
+        let header = |meta: &CheckpointMeta| -> Result<Option<HashMap<String, String>>> {
+            let json = serde_json::to_string(meta)
+                .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
+            Ok(Some(HashMap::from([(META_KEY.to_string(), json)])))
+        };
+        // The data section does not depend on the header, so its checksum from a first
+        // serialisation holds for the second, which records it.
+        let draft = serialize_safetensors(path, &tensors, header(&meta)?)?;
+        meta.data_crc32 = data_crc32(path, &draft)?;
+        let bytes = serialize_safetensors(path, &tensors, header(&meta)?)?;
+        read_fs::write_atomic(path, &bytes)?;
+        Ok(())
     }
 
     /// The trained model; fails unless every step has run. Its denoiser weights are the
@@ -998,41 +1011,67 @@ pub fn pose_loss(predicted: &Tensor, target: &Tensor) -> Result<Tensor> {
     total.ok_or_else(|| PlannerError::InvalidData("no pose keys".into()))
 }
 
-/// Writes named tensors (and optional header metadata) to a temporary file beside `path`
-/// and renames it into place.
-pub(crate) fn write_safetensors(
+/// The safetensors bytes of named tensors with optional header metadata (`path` is for
+/// messages).
+pub(crate) fn serialize_safetensors(
     path: &Path,
     tensors: &[(String, Tensor)],
     metadata: Option<HashMap<String, String>>,
-) -> Result<()> {
+) -> Result<Vec<u8>> {
     let err = |reason: String| PlannerError::Safetensors { path: path.to_path_buf(), reason };
     let contiguous = tensors
         .iter()
         .map(|(k, t)| Ok((k.clone(), t.contiguous()?)))
         .collect::<Result<Vec<(String, Tensor)>>>()?;
-    let bytes = safetensors::serialize(contiguous.iter().map(|(k, t)| (k.as_str(), t)), metadata)
-        .map_err(|e| err(e.to_string()))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp: PathBuf = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(crate::error::io_error(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(crate::error::io_error(path))
+    safetensors::serialize(contiguous.iter().map(|(k, t)| (k.as_str(), t)), metadata)
+        .map_err(|e| err(e.to_string()))
 }
 
-/// Reads every tensor of a safetensors file and its header metadata.
-pub(crate) fn read_safetensors(
+/// Writes named tensors (and optional header metadata) to `path` atomically.
+pub(crate) fn write_safetensors(
     path: &Path,
-) -> Result<(HashMap<String, Tensor>, HashMap<String, String>)> {
-    let bytes = std::fs::read(path).map_err(crate::error::io_error(path))?;
+    tensors: &[(String, Tensor)],
+    metadata: Option<HashMap<String, String>>,
+) -> Result<()> {
+    let bytes = serialize_safetensors(path, tensors, metadata)?;
+    read_fs::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// CRC-32 of a safetensors file's data section (the bytes after the header).
+fn data_crc32(path: &Path, bytes: &[u8]) -> Result<u32> {
+    let (header_len, _) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| {
+        PlannerError::Safetensors { path: path.to_path_buf(), reason: e.to_string() }
+    })?;
+    let start = 8usize.saturating_add(header_len).min(bytes.len());
+    Ok(crc32fast::hash(&bytes[start..]))
+}
+
+/// The largest safetensors file read whole (checkpoints, databases): far above any
+/// preset's, and small enough that a corrupt length cannot exhaust memory.
+pub const MAX_SAFETENSORS_BYTES: u64 = 16 << 30;
+
+/// A safetensors file read whole: its tensors, its header metadata and its bytes.
+pub(crate) type SafetensorsContents = (HashMap<String, Tensor>, HashMap<String, String>, Vec<u8>);
+
+/// Reads every tensor of a safetensors file and its header metadata.
+pub(crate) fn read_safetensors(path: &Path) -> Result<SafetensorsContents> {
+    let bytes = read_fs::read_bounded(path, MAX_SAFETENSORS_BYTES).map_err(|e| match e {
+        read_fs::FsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PlannerError::MissingFile { path: path.to_path_buf() }
+        }
+        other => other.into(),
+    })?;
     let err = |reason: String| PlannerError::Safetensors { path: path.to_path_buf(), reason };
     let (_, header) =
         safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
     let metadata = header.metadata().clone().unwrap_or_default();
     let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
-    Ok((tensors, metadata))
+    Ok((tensors, metadata, bytes))
 }
 
 fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tensor>)> {
-    let (tensors, metadata) = read_safetensors(path)?;
+    let (tensors, metadata, bytes) = read_safetensors(path)?;
     let json = metadata.get(META_KEY).ok_or_else(|| PlannerError::Inconsistent {
         path: path.to_path_buf(),
         reason: "not a read-planner training checkpoint (no metadata)".into(),
@@ -1049,6 +1088,14 @@ fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tenso
     }
     let meta: CheckpointMeta = serde_json::from_value(value)
         .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
+    let found = data_crc32(path, &bytes)?;
+    if found != meta.data_crc32 {
+        return Err(PlannerError::Checksum {
+            path: path.to_path_buf(),
+            expected: meta.data_crc32,
+            found,
+        });
+    }
     Ok((meta, tensors))
 }
 

@@ -165,8 +165,8 @@ fn the_model_directory_round_trips_and_reports_what_is_wrong() {
     let config = path.join("config.json");
     let text = std::fs::read_to_string(&config).unwrap();
 
-    std::fs::write(&config, text.replace("\"format_version\": 1", "\"format_version\": 99"))
-        .unwrap();
+    let version = format!("\"format_version\": {}", read_planner::MODEL_FORMAT_VERSION);
+    std::fs::write(&config, text.replace(&version, "\"format_version\": 99")).unwrap();
     assert!(matches!(ModelDir::load(&path), Err(PlannerError::WrongVersion { found: 99, .. })));
 
     let mut value: serde_json::Value = serde_json::from_str(&text).unwrap();
@@ -185,6 +185,48 @@ fn the_model_directory_round_trips_and_reports_what_is_wrong() {
         ModelDir::load(&dir.path().join("absent")),
         Err(PlannerError::MissingFile { .. })
     ));
+
+    // A save never replaces (and so deletes) what is not a model.
+    let p = planner(Method::ReadO, &set);
+    let mine = dir.path().join("mine");
+    std::fs::create_dir(&mine).unwrap();
+    std::fs::write(mine.join("thesis.tex"), b"years of work").unwrap();
+    let e = ModelDir::save(&mine, p.model(), p.database()).unwrap_err();
+    assert!(matches!(e, PlannerError::WouldReplace { .. }), "{e}");
+    assert!(mine.join("thesis.tex").is_file());
+    let model = dir.path().join("read-o");
+    std::fs::write(model.join("thesis.tex"), b"years of work").unwrap();
+    let e = ModelDir::save(&model, p.model(), p.database()).unwrap_err();
+    assert!(e.to_string().contains("`thesis.tex`, which is not part of a model"), "{e}");
+}
+
+#[test]
+fn what_a_tool_adds_to_a_model_directory_is_checksummed_and_replaced_with_it() {
+    let set = set();
+    let p = planner(Method::ReadO, &set);
+    let dir = tempfile::tempdir().unwrap();
+
+    // Extra files written with the model are covered by its checksums.
+    let path = dir.path().join("m");
+    std::fs::create_dir(&path).unwrap();
+    let extra: [(&str, &[u8]); 1] = [("validation.json", b"[1]")];
+    ModelDir::write_into(&path, p.model(), p.database(), None, &extra).unwrap();
+    assert!(ModelDir::manifest(&path).unwrap().crc32.contains_key("validation.json"));
+    ModelDir::load(&path).unwrap();
+    std::fs::write(path.join("validation.json"), b"[2]").unwrap();
+    assert!(matches!(ModelDir::load(&path), Err(PlannerError::Checksum { .. })));
+    let e = ModelDir::write_into(&path, p.model(), p.database(), None, &[("vae.json", b"")]);
+    assert!(matches!(e, Err(PlannerError::InvalidInput { .. })), "{e:?}");
+
+    // A nested model directory is replaceable only when the caller names it, and only
+    // when it is a model directory itself.
+    ModelDir::save(&path.join("best"), p.model(), p.database()).unwrap();
+    let e = ModelDir::check_replaceable(&path, &[]).unwrap_err();
+    assert!(e.to_string().contains("`best`, which is not part of a model"), "{e}");
+    ModelDir::check_replaceable(&path, &["best"]).unwrap();
+    std::fs::write(path.join("best").join("notes.txt"), b"mine").unwrap();
+    let e = ModelDir::check_replaceable(&path, &["best"]).unwrap_err();
+    assert!(e.to_string().contains("`notes.txt`, which is not part of a model"), "{e}");
 }
 
 #[test]
@@ -225,10 +267,11 @@ fn a_model_directory_keeps_its_hnsw_index_and_its_input_normalisation() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("model");
     let input = ModelInput {
+        task: "reach_target".into(),
         depth_range: read_dataset::DepthRange { near: 0.2, far: 1.2 },
         camera: *set.camera(),
     };
-    ModelDir::save_with_input(&path, &model, &database, Some(input)).unwrap();
+    ModelDir::save_with_input(&path, &model, &database, Some(input.clone())).unwrap();
     let manifest = ModelDir::manifest(&path).unwrap();
     assert_eq!(manifest.hnsw_index.as_deref(), Some(INDEX_DIR));
     // The camera goes through JSON as a 4x4 matrix whose rotation round-trips through a
@@ -236,7 +279,7 @@ fn a_model_directory_keeps_its_hnsw_index_and_its_input_normalisation() {
     let same = |stored: Option<ModelInput>| {
         let stored = stored.expect("the manifest records the input normalisation");
         let (a, b) = (stored.camera, input.camera);
-        assert_eq!(stored.depth_range, input.depth_range);
+        assert_eq!((&stored.task, stored.depth_range), (&input.task, input.depth_range));
         assert_eq!(a.intrinsics, b.intrinsics);
         let (ma, mb) = (a.world_from_camera.to_homogeneous(), b.world_from_camera.to_homogeneous());
         assert!(ma.iter().zip(mb.iter()).all(|(x, y)| (x - y).abs() < 1e-12), "{ma} vs {mb}");

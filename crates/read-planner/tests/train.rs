@@ -124,6 +124,26 @@ fn resume_refuses_a_different_config_or_dataset() {
 }
 
 #[test]
+fn a_flipped_bit_in_a_checkpoint_is_found_before_resuming() {
+    let set = tiny_set();
+    let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
+    let schedule = tiny_train();
+    let dir = tempfile::tempdir().unwrap();
+    let checkpoint = dir.path().join("run.safetensors");
+    let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+    t.run(3, Some(&checkpoint), Progress::Hidden).unwrap();
+    assert!(Trainer::resume(&set, &config, &schedule, &checkpoint).is_ok());
+    // The last bytes hold tensor data (Adam's moments, weights or the loss history).
+    let mut bytes = std::fs::read(&checkpoint).unwrap();
+    let last = bytes.len() - 5;
+    bytes[last] ^= 0x01;
+    std::fs::write(&checkpoint, &bytes).unwrap();
+    let e = Trainer::resume(&set, &config, &schedule, &checkpoint).unwrap_err();
+    assert!(matches!(e, PlannerError::Checksum { .. }), "{e}");
+    assert!(e.to_string().contains("the file is corrupt or was changed"), "{e}");
+}
+
+#[test]
 fn too_few_episodes_for_k_neighbours_is_a_typed_error() {
     let set = synthetic::reaching_set(3, [16, 16], 8, 1).unwrap();
     let config = PlannerConfig::new(Method::Read, Preset::Tiny);

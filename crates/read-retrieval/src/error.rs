@@ -113,8 +113,11 @@ pub enum RetrievalError {
         /// What is required.
         reason: &'static str,
     },
+    /// An atomic directory swap failed.
+    #[error(transparent)]
+    Fs(#[from] read_fs::FsError),
     /// A file system operation failed.
-    #[error("{path}: {operation} failed: {source}")]
+    #[error("{path}: {operation} failed")]
     Io {
         /// What was being done.
         operation: &'static str,

@@ -31,10 +31,9 @@
 //!   thread timing, so two builds may differ slightly. [`Insertion::Sequential`] is
 //!   reproducible run to run (hnsw_rs seeds its level generator with a constant).
 
-use std::fs::{self, File};
+use std::fs::File;
 use std::io::{BufReader, Write};
-use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::path::Path;
 use std::time::Instant;
 
 use hnsw_rs::api::AnnT;
@@ -292,49 +291,20 @@ impl HnswIndex {
     /// replacing an index already saved there. A path holding anything else is left alone
     /// and reported as [`RetrievalError::WouldOverwrite`].
     pub fn save(&self, path: &Path) -> Result<()> {
-        let name = path.file_name().ok_or_else(|| RetrievalError::Io {
-            operation: "save index",
-            path: path.to_path_buf(),
-            source: std::io::Error::new(
-                std::io::ErrorKind::InvalidInput,
-                "path has no final component",
-            ),
-        })?;
-        let parent = match path.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        let exists = path.exists();
-        if exists && !path.join(HEADER_FILE).is_file() {
+        if path.file_name().is_none() {
+            return Err(RetrievalError::Io {
+                operation: "save index",
+                path: path.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidInput,
+                    "path has no final component",
+                ),
+            });
+        }
+        if path.exists() && !path.join(HEADER_FILE).is_file() {
             return Err(RetrievalError::WouldOverwrite { path: path.to_path_buf() });
         }
-        let staging = parent.join(unique_sibling_name(name, "tmp"));
-        fs::create_dir(&staging).map_err(io_error("create staging directory", &staging))?;
-        if let Err(e) = self.write_dump(&staging) {
-            let _ = fs::remove_dir_all(&staging);
-            return Err(e);
-        }
-        if exists {
-            let old = parent.join(unique_sibling_name(name, "old"));
-            if let Err(e) = fs::rename(path, &old) {
-                let _ = fs::remove_dir_all(&staging);
-                return Err(io_error("move the previous index aside", path)(e));
-            }
-            if let Err(e) = fs::rename(&staging, path) {
-                let _ = fs::rename(&old, path);
-                let _ = fs::remove_dir_all(&staging);
-                return Err(io_error("move the new index into place", path)(e));
-            }
-            if let Err(e) = fs::remove_dir_all(&old) {
-                tracing::warn!(path = %old.display(), error = %e, "could not remove the replaced index");
-            }
-        } else {
-            fs::rename(&staging, path).map_err(io_error("move the new index into place", path))?;
-        }
-        // Make the rename durable; a failure here does not undo a completed save.
-        if let Ok(dir) = File::open(&parent) {
-            let _ = dir.sync_all();
-        }
+        read_fs::replace_dir(path, |staging| self.write_dump(staging))?;
         Ok(())
     }
 
@@ -370,9 +340,14 @@ impl HnswIndex {
     /// checksums before hnsw_rs reads anything.
     pub fn load(path: &Path) -> Result<Self> {
         let header_path = path.join(HEADER_FILE);
-        let text = fs::read_to_string(&header_path)
-            .map_err(io_error("read index header", &header_path))?;
-        let header = Header::parse(&header_path, &text)?;
+        // A header is a few hundred bytes; the bound keeps a damaged one from being read whole.
+        let bytes = read_fs::read_bounded(&header_path, 1 << 20).map_err(|e| match e {
+            read_fs::FsError::Io { source, .. } => {
+                io_error("read index header", &header_path)(source)
+            }
+            other => other.into(),
+        })?;
+        let header = Header::parse(&header_path, &String::from_utf8_lossy(&bytes))?;
         for file in [&header.graph, &header.data] {
             file.verify(path)?;
         }
@@ -467,20 +442,6 @@ impl VectorSearch for HnswIndex {
 fn io_error(operation: &'static str, path: &Path) -> impl FnOnce(std::io::Error) -> RetrievalError {
     let path = path.to_path_buf();
     move |source| RetrievalError::Io { operation, path, source }
-}
-
-fn unique_sibling_name(name: &std::ffi::OsStr, purpose: &str) -> String {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let nanos = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos())
-        .unwrap_or(0);
-    format!(
-        ".{}.{purpose}-{}-{}-{nanos}",
-        name.to_string_lossy(),
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    )
 }
 
 #[derive(Debug, Serialize, Deserialize)]

@@ -23,7 +23,7 @@ pub enum SimError {
     #[error("invalid motion: {0}")]
     InvalidMotion(String),
     /// A camera/pose conversion failed in `read-motion`.
-    #[error("motion conversion failed: {0}")]
+    #[error("motion conversion failed")]
     Motion(#[from] read_motion::MotionError),
     /// The scripted expert could not produce a motion for this scene.
     #[error("expert failed for task {task} seed {seed}: {reason}")]

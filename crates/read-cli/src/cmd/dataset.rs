@@ -38,25 +38,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         DatasetCommand::Inspect { dir } => {
             let dataset = Dataset::open(&dir)
                 .with_context(|| format!("cannot open dataset {}", dir.display()))?;
-            print!("{}", inspect(&dataset));
+            crate::output::text(&inspect(&dataset))?;
             Ok(ExitCode::SUCCESS)
         }
         DatasetCommand::Validate { dir, max_problems } => {
             let report = validate_dir(&dir);
             if report.is_valid() {
-                println!(
+                crate::output::outln!(
                     "{}: valid ({} episodes checked)",
                     report.dir.display(),
                     report.episodes_checked
-                );
+                )?;
                 return Ok(ExitCode::SUCCESS);
             }
-            eprintln!("{}: INVALID, {} problem(s):", report.dir.display(), report.problems.len());
+            crate::output::note!("{}: INVALID, {} problem(s):", report.dir.display(), report.problems.len())?;
             for problem in report.problems.iter().take(max_problems) {
-                eprintln!("  {problem}");
+                crate::output::note!("  {}", crate::output::with_causes(problem))?;
             }
             if report.problems.len() > max_problems {
-                eprintln!("  ... and {} more", report.problems.len() - max_problems);
+                crate::output::note!("  ... and {} more", report.problems.len() - max_problems)?;
             }
             Ok(ExitCode::FAILURE)
         }

@@ -1,7 +1,6 @@
 //! `read-cli eval`: plan every test episode, execute the plans in read-sim, report
 //! (a front end to `read_eval`).
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -69,8 +68,8 @@ pub struct Args {
     /// The test dataset directory (a read-sim task, e.g. from `cargo xtask datasets`).
     #[arg(long)]
     data: PathBuf,
-    /// N: reverse-network calls per plan [default: the model's].
-    #[arg(long)]
+    /// N: reverse-network calls per plan, 0 to 10000 [default: the model's].
+    #[arg(long, value_parser = crate::flags::inference_steps, allow_hyphen_values = true)]
     steps: Option<usize>,
     /// Retrieve from this dataset's demonstrations instead of the model's own database.
     #[arg(long)]
@@ -122,14 +121,9 @@ struct Report {
     evaluation: Evaluation,
 }
 
-/// Writes `bytes` to a temporary name beside `path` and renames it into place.
+/// Writes `bytes` atomically, only onto a regular file or a new path.
 fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    std::fs::write(&tmp, bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    read_fs::write_atomic(path, bytes).with_context(|| format!("cannot write {}", path.display()))
 }
 
 /// Runs the evaluation.
@@ -152,15 +146,22 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     };
     let planner = &loaded.planner;
     check_size(planner.model(), split.image_size(), &args.data.display().to_string())?;
+    let what = format!("--data {}", args.data.display());
+    crate::warnings::other_data(
+        loaded.input.as_ref(),
+        &dataset.manifest().task,
+        dataset.camera(),
+        &what,
+    )?;
     if let Some(trained) = &loaded.input
         && trained.depth_range != dataset.depth_range()
     {
-        eprintln!(
+        crate::output::note!(
             "warning: the model was trained with depth range {:?}, {} uses {:?}",
             trained.depth_range,
             args.data.display(),
             dataset.depth_range()
-        );
+        )?;
     }
 
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(split.len() as u64) };
@@ -199,13 +200,12 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
 
 /// Prints the report and writes its JSON.
 fn finish(args: &Args, report: &Report) -> anyhow::Result<ExitCode> {
-    print!("{}", summary(report));
-    std::io::stdout().flush().context("cannot write to stdout")?;
+    crate::output::text(&summary(report))?;
     if let Some(path) = &args.json {
         let mut json = serde_json::to_vec_pretty(report)?;
         json.push(b'\n');
         write_atomic(path, &json)?;
-        eprintln!("report: {}", path.display());
+        crate::output::note!("report: {}", path.display())?;
     }
     Ok(ExitCode::SUCCESS)
 }
@@ -240,12 +240,12 @@ fn run_reference(
         );
     }
     if training.depth_range() != dataset.depth_range() {
-        eprintln!(
+        crate::output::note!(
             "warning: the training data has depth range {:?}, {} uses {:?}",
             training.depth_range(),
             args.data.display(),
             dataset.depth_range()
-        );
+        )?;
     }
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(split.len() as u64) };
     let options = EvalOptions { scene_check: args.scene_check, ..EvalOptions::default() };

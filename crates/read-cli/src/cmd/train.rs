@@ -1,23 +1,27 @@
 //! `read-cli train`: train READ, READ-O or READ-L on a dataset and write a model directory.
 //!
 //! The model directory is read-planner's ([`ModelDir`]), with the input normalisation of
-//! the data ([`ModelInput`]: the depth range and camera that `infer --image/--depth` needs
-//! to turn a raw depth map into the network's input) recorded in its manifest. Everything
-//! is written into a staging directory beside `--out` and renamed into place, so `--out` is
-//! either absent, the old model or the complete new one.
+//! the data ([`ModelInput`]: the task, and the depth range and camera that `infer
+//! --image/--depth` needs to turn a raw depth map into the network's input) recorded in its
+//! manifest. Everything is written into a staging directory beside `--out` and swapped into
+//! place, so `--out` is either absent, the old model or the complete new one. What `--out`
+//! may be, the locks and the checkpoint rules are in [`crate::outdir`].
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use read_dataset::Dataset;
-use read_nets::Preset;
 use read_eval::{SimulatedJudge, TestSplit};
+use read_nets::Preset;
 use read_planner::{
     LrSchedule, Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, RetrievalDatabase,
     ReverseSolver, Selection, StepLr, TrainConfig, Trainer, TrainingSet, ValidationHistory,
     WarmupCosine,
 };
+
+use crate::outdir::{CheckpointUse, sibling};
+use crate::output::{note, outln};
 
 /// The validation curve and the choice of weights, in a model directory trained with
 /// `--validation`.
@@ -28,6 +32,9 @@ pub const LAST_MODEL_DIR: &str = "last";
 /// The best validation's model, inside a model directory that holds the last step's
 /// weights, when the two differ (a complete model directory of its own).
 pub const BEST_MODEL_DIR: &str = "best";
+/// What `train` writes into a model directory besides read-planner's files, so replacing a
+/// previous model deletes them too ([`ModelDir::check_replaceable`]).
+const MODEL_EXTRAS: [&str; 3] = [VALIDATION_FILE, LAST_MODEL_DIR, BEST_MODEL_DIR];
 
 /// The candidate not chosen as the model: its subdirectory name, its weights and database.
 type OtherModel<'a> = (&'a str, &'a read_planner::Model, &'a RetrievalDatabase);
@@ -139,15 +146,20 @@ pub struct Args {
     /// with --validation (read_planner::Recipe); flags given explicitly override it.
     #[arg(long)]
     recipe: Option<Recipe>,
-    /// The model directory to write.
+    /// The model directory to write. A previous model there is replaced once the new one is
+    /// complete; a directory holding anything else, or one that is or contains an input
+    /// (--data, --validation, --vae-from, the checkpoint), is refused before training.
     #[arg(long)]
     out: PathBuf,
-    /// N: reverse-network calls per plan, stored in the model [default: 10 for read and
-    /// cold-diffusion read-o, 100 for Euler-Maruyama]. 0 plans by retrieval alone.
-    #[arg(long = "inference-steps", short = 'n')]
+    /// N: reverse-network calls per plan, stored in the model, 0 to 10000 [default: 10 for
+    /// read and cold-diffusion read-o, 100 for Euler-Maruyama]. 0 plans by retrieval alone.
+    #[arg(long = "inference-steps", short = 'n', allow_hyphen_values = true,
+          value_parser = crate::flags::inference_steps)]
     inference_steps: Option<usize>,
-    /// K: each training motion is paired with one of its K nearest other motions [default: 3].
-    #[arg(long = "neighbours", short = 'k')]
+    /// K: each training motion is paired with one of its K nearest other motions, 1 to 1000
+    /// [default: 3].
+    #[arg(long = "neighbours", short = 'k', allow_hyphen_values = true,
+          value_parser = crate::flags::neighbours)]
     neighbours: Option<usize>,
     /// lambda: the IR-SDE's stationary standard deviation [default: 0.5].
     #[arg(long)]
@@ -161,14 +173,14 @@ pub struct Args {
     /// READ-O's reverse solver [default: euler-maruyama].
     #[arg(long, value_enum)]
     solver: Option<SolverArg>,
-    /// Reverse-network training steps [default: the preset's].
-    #[arg(long)]
+    /// Reverse-network training steps, 0 or more [default: the preset's].
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::training_steps)]
     steps: Option<u64>,
-    /// Motion-VAE pretraining steps (read, read-l) [default: the preset's].
-    #[arg(long)]
+    /// Motion-VAE pretraining steps (read, read-l), 0 or more [default: the preset's].
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::training_steps)]
     vae_steps: Option<u64>,
-    /// Episodes per step [default: the preset's].
-    #[arg(long)]
+    /// Episodes per step, 1 to 1024 [default: the preset's].
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::batch_size)]
     batch_size: Option<usize>,
     /// Adam's base learning rate [default: 1e-4].
     #[arg(long)]
@@ -223,8 +235,12 @@ pub struct Args {
     #[arg(long)]
     checkpoint: Option<PathBuf>,
     /// Continue the interrupted run saved in the checkpoint (same data and flags).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "discard_checkpoint")]
     resume: bool,
+    /// Delete an interrupted run's checkpoint and start afresh (without it, a new run
+    /// refuses to overwrite one).
+    #[arg(long)]
+    discard_checkpoint: bool,
     /// No progress bar.
     #[arg(long, short = 'q')]
     quiet: bool,
@@ -337,52 +353,37 @@ impl Args {
     }
 }
 
-/// `.<name of path>.<suffix>` in the directory of `path`.
-fn sibling(path: &Path, suffix: &str) -> PathBuf {
-    let name = path.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy());
-    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    parent.join(format!(".{name}.{suffix}"))
-}
-
-/// Writes `model` with `database` and the input normalisation `input` to `out`: into a
-/// staging directory beside it first, then renamed into place (an existing `out` is
-/// replaced only once the new model is complete).
+/// Writes `model` with `database` and the input normalisation `input` to `out`, with the
+/// validation curve and the other model when validation ran: built in a staging directory
+/// beside `out` and swapped into place ([`read_fs::replace_dir`]) only when complete.
 fn save_model(
     out: &Path,
     model: &read_planner::Model,
     database: &RetrievalDatabase,
-    input: ModelInput,
+    input: &ModelInput,
     validation: Option<(&ValidationHistory, Option<OtherModel<'_>>)>,
 ) -> anyhow::Result<()> {
-    let staging = sibling(out, &format!("staging-{}", std::process::id()));
-    if staging.exists() {
-        std::fs::remove_dir_all(&staging)
-            .with_context(|| format!("cannot remove {}", staging.display()))?;
-    }
-    ModelDir::save_with_input(&staging, model, database, Some(input))
-        .with_context(|| format!("cannot write the model to {}", staging.display()))?;
-    if let Some((history, last)) = validation {
-        let json = serde_json::to_vec_pretty(history).context("cannot serialise the validations")?;
-        let path = staging.join(VALIDATION_FILE);
-        std::fs::write(&path, json).with_context(|| format!("cannot write {}", path.display()))?;
-        if let Some((other, last, last_database)) = last {
-            let dir = staging.join(other);
-            ModelDir::save_with_input(&dir, last, last_database, Some(input))
-                .with_context(|| format!("cannot write the last model to {}", dir.display()))?;
+    // Checked again: the directory may have changed during the training.
+    ModelDir::check_replaceable(out, &MODEL_EXTRAS)
+        .with_context(|| format!("--out {}", out.display()))?;
+    let history = match validation {
+        Some((history, _)) => {
+            Some(serde_json::to_vec_pretty(history).context("cannot serialise the validations")?)
         }
-    }
-    let old = sibling(out, &format!("old-{}", std::process::id()));
-    if out.exists() {
-        std::fs::rename(out, &old)
-            .with_context(|| format!("cannot move the old {} aside", out.display()))?;
-    }
-    std::fs::rename(&staging, out)
-        .with_context(|| format!("cannot rename {} to {}", staging.display(), out.display()))?;
-    if old.exists() {
-        std::fs::remove_dir_all(&old)
-            .with_context(|| format!("cannot remove {}", old.display()))?;
-    }
-    Ok(())
+        None => None,
+    };
+    let extra: Vec<(&str, &[u8])> =
+        history.as_deref().map(|json| (VALIDATION_FILE, json)).into_iter().collect();
+    read_fs::replace_dir(out, |staging| -> anyhow::Result<()> {
+        ModelDir::write_into(staging, model, database, Some(input.clone()), &extra)
+            .with_context(|| format!("cannot write the model to {}", out.display()))?;
+        if let Some((_, Some((name, other, other_database)))) = validation {
+            let dir = staging.join(name);
+            ModelDir::save_with_input(&dir, other, other_database, Some(input.clone()))
+                .with_context(|| format!("cannot write the {name} model to {}", out.display()))?;
+        }
+        Ok(())
+    })
 }
 
 /// Trains and writes the model.
@@ -391,9 +392,25 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (config, schedule) = args.configs();
     config.validate().context("invalid planner settings")?;
     schedule.validate().context("invalid training settings")?;
-    if args.out.is_file() {
-        bail!("--out {} is a file, not a model directory", args.out.display());
+    if schedule.steps == 0 && (schedule.vae_steps == 0 || config.method == Method::ReadO) {
+        bail!(
+            "--steps 0{}: nothing would be trained (the model would be its random \
+             initialisation); give at least one training step",
+            if config.method == Method::ReadO { "" } else { " and --vae-steps 0" }
+        );
     }
+    let checkpoint = args.checkpoint_path();
+    let checkpoint_use = match (args.resume, args.discard_checkpoint) {
+        (true, _) => CheckpointUse::Resume,
+        (false, true) => CheckpointUse::Discard,
+        (false, false) => CheckpointUse::Fresh,
+    };
+    let mut inputs: Vec<(&str, &Path)> = vec![("--data", &args.data)];
+    inputs.extend(args.validation.as_deref().map(|p| ("--validation", p)));
+    inputs.extend(args.vae_from.as_deref().map(|p| ("--vae-from", p)));
+    // Held until the model is saved: the locks on --out and the checkpoint.
+    let _guard =
+        crate::outdir::prepare(&args.out, &checkpoint, &inputs, &MODEL_EXTRAS, checkpoint_use)?;
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
     let set = TrainingSet::from_dataset(&dataset)
@@ -449,7 +466,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         }
         _ => None,
     };
-    eprintln!(
+    note!(
         "training {} ({} preset) on {} episodes of {} ({} split, {}x{}, {} poses)",
         config.method,
         config.preset,
@@ -459,24 +476,17 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         set.image_size()[0],
         set.image_size()[1],
         set.horizon()
-    );
+    )?;
 
-    let checkpoint = args.checkpoint_path();
     let mut trainer = if args.resume {
-        if !checkpoint.exists() {
-            bail!(
-                "--resume: there is no checkpoint at {} (train without --resume to start)",
-                checkpoint.display()
-            );
-        }
         let trainer = Trainer::resume(&set, &config, &schedule, &checkpoint)
             .with_context(|| format!("cannot resume from {}", checkpoint.display()))?;
-        eprintln!(
+        note!(
             "resuming at step {} of {} from {}",
             trainer.step(),
             trainer.total_steps(),
             checkpoint.display()
-        );
+        )?;
         trainer
     } else {
         Trainer::new(&set, &config, &schedule).context("cannot set up training")?
@@ -487,7 +497,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         let (source, _) = ModelDir::load(dir)
             .with_context(|| format!("cannot load --vae-from {}", dir.display()))?;
         trainer.adopt_vae(&source).with_context(|| format!("--vae-from {}", dir.display()))?;
-        eprintln!("motion VAE adopted from {}", dir.display());
+        note!("motion VAE adopted from {}", dir.display())?;
     }
     if let Some(held_out) = &validation {
         trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
@@ -515,7 +525,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(chosen) = &history.chosen
         && validation.is_some()
     {
-        eprintln!("chosen weights: {}", chosen.reason);
+        note!("chosen weights: {}", chosen.reason)?;
     }
     // The other model is kept only when it is not the chosen one's step.
     let best_step = history.best_by(schedule.selection).map(|r| r.step);
@@ -535,7 +545,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         &args.out,
         &model,
         &database,
-        ModelInput::of(&dataset),
+        &ModelInput::of(&dataset),
         validation.as_ref().map(|_| (&history, last.as_ref().map(|(n, m, d)| (*n, m, d)))),
     )?;
     // The run is complete and saved: its checkpoint can no longer be resumed from.
@@ -544,7 +554,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("cannot remove {}", checkpoint.display()))?;
     }
     let loss = last_loss.map_or_else(|| "-".into(), |l| format!("{l:.5}"));
-    println!(
+    outln!(
         "{}: {} model, {} database entries, N = {}, final loss {loss}, {steps} steps in {seconds:.0} s \
          ({:.2} steps/s)",
         args.out.display(),
@@ -552,7 +562,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         database.len(),
         config.inference_steps,
         steps as f64 / seconds.max(1e-9)
-    );
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -108,12 +108,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
             disc(&mut img, px + offset, py, radius, time_colour(t));
         }
     }
-    let tmp = args.out.with_extension("png.tmp");
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, &args.out)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), args.out.display()))?;
-    println!(
+    super::infer::save_png(&img, &args.out)?;
+    crate::output::outln!(
         "{}: episode {} (seed {}) of {} {}, {} poses -> {}",
         args.dir.display(),
         args.episode,
@@ -122,7 +118,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         header.split,
         poses,
         args.out.display()
-    );
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 

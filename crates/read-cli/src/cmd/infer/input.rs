@@ -26,9 +26,16 @@ pub enum Source {
     Image { image: PathBuf, depth: PathBuf, depth_near: f32, depth_far: f32 },
 }
 
-pub fn dataset_input(model: &Model, dir: &Path, episode: usize) -> anyhow::Result<Input> {
+pub fn dataset_input(
+    model: &Model,
+    trained: Option<&ModelInput>,
+    dir: &Path,
+    episode: usize,
+) -> anyhow::Result<Input> {
     let dataset =
         Dataset::open(dir).with_context(|| format!("cannot open dataset {}", dir.display()))?;
+    let what = format!("--dataset {}", dir.display());
+    crate::warnings::other_data(trained, &dataset.manifest().task, dataset.camera(), &what)?;
     if episode >= dataset.len() {
         bail!(
             "--episode {episode} does not exist: {} has {} episodes (0..{})",
@@ -99,6 +106,9 @@ pub fn image_input(
     let size = [rgb.height() as usize, rgb.width() as usize];
     check_size(model, size, &format!("--image {}", image_path.display()))?;
     let (depth, depth_size) = read_depth_png(depth_path)?;
+    if let Some(why) = crate::warnings::implausible_depth(&depth) {
+        crate::output::note!("warning: --depth {}: {why}", depth_path.display())?;
+    }
     if depth_size != size {
         bail!(
             "--depth {} is {}x{} but --image is {}x{} (width x height)",

@@ -1,14 +1,14 @@
 //! `read-cli infer`: plan one motion with a trained model and print it.
 //!
 //! [`load`] opens the model directory, [`input`] turns a dataset episode or a PNG pair into
-//! the network input, [`output`] prints the motions (JSON or CSV) and [`overlay`] draws them.
+//! the network input, [`output`] prints the motions (JSON or CSV) and
+//! [`overlay`](mod@overlay) draws them.
 
 mod input;
 mod load;
 mod output;
 mod overlay;
 
-use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -18,7 +18,8 @@ use read_planner::{Plan, Planner};
 pub use load::{check_size, load_model};
 use input::{dataset_input, image_input};
 use output::{BothFrames, CAMERA_FIELDS, Fields, Report, RetrievedJson, TimingJson, WORLD_FIELDS, csv, millis};
-use overlay::{overlay, save_png};
+use overlay::overlay;
+pub use overlay::save_png;
 
 /// How the motion is printed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -80,8 +81,9 @@ pub struct Args {
     /// Integer upscaling of the overlay image.
     #[arg(long, default_value_t = 4)]
     scale: u32,
-    /// N: reverse-network calls (0: the retrieved motion alone) [default: the model's].
-    #[arg(long)]
+    /// N: reverse-network calls, 0 (the retrieved motion alone) to 10000 [default: the
+    /// model's].
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::inference_steps)]
     steps: Option<usize>,
     /// Retrieve from this dataset's demonstrations instead of the model's own database
     /// (a different task's demonstrations switch the task; the paper's section 4.3).
@@ -105,7 +107,10 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         (None, true) => bail!("--model is needed with --dataset or --image"),
         (None, false) => {
             let unpacked = crate::embedded::Unpacked::new()?;
-            eprintln!("no model or observation given: planning with {}", crate::embedded::DESCRIPTION);
+            crate::output::note!(
+                "no model or observation given: planning with {}",
+                crate::embedded::DESCRIPTION
+            )?;
             args.image = Some(unpacked.image());
             args.depth = Some(unpacked.depth());
             let dir = unpacked.model();
@@ -121,7 +126,9 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let loaded = load_model(&model_dir, args.retrieve_from.as_deref(), args.steps)?;
     let planner = &loaded.planner;
     let input = match (&args.dataset, &args.image, &args.depth) {
-        (Some(dir), _, _) => dataset_input(planner.model(), dir, args.episode)?,
+        (Some(dir), _, _) => {
+            dataset_input(planner.model(), loaded.input.as_ref(), dir, args.episode)?
+        }
         (None, Some(image), Some(depth)) => {
             image_input(planner.model(), loaded.input.as_ref(), &args, image, depth)?
         }
@@ -134,14 +141,15 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let retrieved_frames = BothFrames::new(&retrieved.motion, &camera);
     let unconvertible = refined.world.iter().filter(|w| w.is_none()).count();
     if unconvertible > 0 {
-        eprintln!(
-            "warning: {unconvertible} refined pose(s) have no world pose (degenerate rotation or behind the camera)"
-        );
+        crate::output::note!(
+            "warning: {unconvertible} refined pose(s) have no world pose (degenerate rotation or \
+             behind the camera)"
+        )?;
     }
     if let Some(path) = &args.overlay {
         let img = overlay(&input.rgb, &camera, &retrieved.motion, &motion, args.scale);
         save_png(&img, path)?;
-        eprintln!("overlay: {} (rings: retrieved, dots: refined)", path.display());
+        crate::output::note!("overlay: {} (rings: retrieved, dots: refined)", path.display())?;
     }
     let model = planner.model();
     let text = match args.format {
@@ -175,7 +183,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         }
         Format::Csv => csv(&retrieved_frames, &refined),
     };
-    std::io::stdout().lock().write_all(text.as_bytes()).context("cannot write to stdout")?;
+    crate::output::text(&text)?;
     Ok(ExitCode::SUCCESS)
 }
 

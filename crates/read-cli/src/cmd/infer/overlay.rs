@@ -1,6 +1,6 @@
 //! The overlay PNG: the retrieved and refined motions drawn on the image.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::Context;
 use image::{Rgb, RgbImage};
@@ -61,17 +61,14 @@ pub fn overlay(
     img
 }
 
-/// Writes a PNG through a temporary name in the same directory.
+/// Writes a PNG atomically ([`read_fs::write_atomic`]: only onto a regular file or a new
+/// path, never onto a device or a directory).
 pub fn save_png(img: &RgbImage, path: &Path) -> anyhow::Result<()> {
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(".tmp");
-    let tmp = PathBuf::from(tmp);
-    img.save_with_format(&tmp, image::ImageFormat::Png)
-        .with_context(|| format!("cannot write {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("cannot rename {} to {}", tmp.display(), path.display()))
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .context("cannot encode the PNG")?;
+    read_fs::write_atomic(path, &bytes).with_context(|| format!("cannot write {}", path.display()))
 }
-
 
 #[cfg(test)]
 mod tests {
