@@ -459,6 +459,9 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             }
             args.extend(training.variant.train_flags());
             args.extend(s.extra_train_flags.iter().cloned());
+            // A job killed half-way is run again from scratch (the runner's rule), so its
+            // checkpoint is not resumed; read-cli refuses to overwrite one without this.
+            args.push("--discard-checkpoint".into());
             args.push("--quiet".into());
             // READ-L pretrains exactly READ's motion VAE (same data, seed and schedule):
             // reuse it rather than train it twice (bit-identical, a test checks it).
