@@ -426,3 +426,34 @@ fn shards_read_into_memory_survive_being_truncated() {
         assert_eq!(view.depth, episode.depth.view());
     }
 }
+
+#[test]
+fn a_tensor_named_twice_in_a_shard_header_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    small_dataset(dir.path());
+    let manifest_path = dir.path().join("manifest.json");
+    let mut manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&manifest_path).unwrap()).unwrap();
+    let path = dir.path().join(manifest["shards"][0]["file"].as_str().unwrap());
+    let bytes = std::fs::read(&path).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header = std::str::from_utf8(&bytes[8..8 + n]).unwrap();
+    // The same entry twice: a last-wins parser reads the same tensor, but the header is not
+    // one the writer makes. Padded with spaces so the data stays 8-byte aligned.
+    let value: serde_json::Value = serde_json::from_str(header).unwrap();
+    let entry = serde_json::to_string(&value[read_dataset::RGB]).unwrap();
+    let mut doubled = header.replacen('{', &format!("{{\"{}\":{entry},", read_dataset::RGB), 1);
+    while doubled.len() % 8 != n % 8 {
+        doubled.push(' ');
+    }
+    let mut damaged = (doubled.len() as u64).to_le_bytes().to_vec();
+    damaged.extend_from_slice(doubled.as_bytes());
+    damaged.extend_from_slice(&bytes[8 + n..]);
+    std::fs::write(&path, &damaged).unwrap();
+    // The manifest agrees with the new file, so only the header can be refused.
+    manifest["shards"][0]["bytes"] = damaged.len().into();
+    manifest["shards"][0]["crc32"] = crc32fast::hash(&damaged).into();
+    std::fs::write(&manifest_path, serde_json::to_vec_pretty(&manifest).unwrap()).unwrap();
+    let e = open_error(dir.path());
+    assert!(full(&e).contains(&format!("key \"{}\" appears twice", read_dataset::RGB)), "{e}");
+}
