@@ -31,7 +31,10 @@ pub enum PlannerError {
         path: PathBuf,
     },
     /// A stored file has a format version this build does not read.
-    #[error("{path}: format version {found}, this build reads version {supported}")]
+    #[error(
+        "{path}: format version {found}, this build reads version {supported} (a model or \
+         checkpoint of another version of read-rs: retrain it, or use the build that wrote it)"
+    )]
     WrongVersion {
         /// The file.
         path: PathBuf,
