@@ -21,8 +21,8 @@ use read_sim::{ExpertConfig, RenderConfig, Scene, Task, demonstrate, render_scen
 /// Options of `cargo xtask datasets`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Comma-separated task codes (RT, PB, PC, PR, RW, OD).
-    #[arg(long, default_value = "RT,PB,PC,PR,RW,OD")]
+    /// Comma-separated task codes (RT, PB, PC, PR, RW, OD, SB, SL, CB, TT, PK, IP).
+    #[arg(long, default_value = "RT,PB,PC,PR,RW,OD,SB,SL,CB,TT,PK,IP")]
     pub tasks: String,
     /// Training episodes per task.
     #[arg(long, default_value_t = 1000)]

@@ -17,7 +17,7 @@ pub enum SimError {
         reason: String,
     },
     /// A task code that is not one of the implemented tasks.
-    #[error("unknown task `{0}` (known: RT, PB, PC, PR, RW, OD)")]
+    #[error("unknown task `{0}` (known: RT, PB, PC, PR, RW, OD, SB, SL, CB, TT, PK, IP)")]
     UnknownTask(String),
     /// A motion that cannot be executed at all (too short, wrong shape, non-finite).
     #[error("invalid motion: {0}")]

@@ -14,6 +14,8 @@ use crate::robot::Panda;
 use crate::scene::{Dynamics, Scene};
 use crate::task::{BUTTON_CAP_HALF_HEIGHT, HANDLE_HEIGHT, HANDLE_STANDOFF, Task};
 
+mod part2;
+
 /// A target of the scripted motion: where the TCP goes, how it is turned, the grip on the
 /// way, and how long the segment towards it takes (relative units).
 #[derive(Debug, Clone, Copy)]
@@ -98,7 +100,8 @@ pub struct Demonstration {
     pub outcome: Outcome,
     /// Which expert attempt produced it (0-based).
     pub attempt: u32,
-    /// The homotopy chosen ("left"/"right" for RW, "" otherwise).
+    /// The homotopy chosen ("left"/"right" for RW, "clockwise"/"counter-clockwise" for TT,
+    /// "" otherwise).
     pub variant: &'static str,
 }
 
@@ -449,6 +452,11 @@ pub fn propose(
                     duration: jitter(rng, 0.5),
                 },
             ]
+        }
+        Task::SB | Task::SL | Task::CB | Task::TT | Task::PK | Task::IP => {
+            let (waypoints, homotopy) = part2::propose(scene, rng)?;
+            variant = homotopy;
+            waypoints
         }
     };
     Ok((min_jerk_motion(&start, &waypoints, horizon)?, variant))

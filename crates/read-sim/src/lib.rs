@@ -21,16 +21,19 @@
 //!   The arm is drawn in its start posture.
 //! - [`physics`]: a rapier3d world per episode. Arm links are kinematic bodies following
 //!   the executed joint trajectory (so they push things), pushable objects never sleep,
-//!   drawers and button caps slide on prismatic joints with limits, damping and springs,
-//!   and a grasp is a fixed joint made when the fingers close on an object's grasp region.
+//!   drawers and button caps slide on prismatic joints, lids and tap levers turn on
+//!   revolute joints (both with limits, damping and springs), and a grasp is a fixed joint
+//!   made when the fingers close on an object's grasp region (across it, for bars). A held
+//!   object pulled more than 1 cm or 0.3 rad out of place slips out of the fingers, and
+//!   an object is at rest (the settle rule) below 2 cm/s and 0.3 rad/s.
 //! - [`execute()`]: a camera-frame [`read_motion::Motion`] is turned into world poses, each
 //!   solved by IK; poses that miss (1 cm / 5 deg) or would break a joint velocity limit
 //!   are skipped, more than 10 of them is "out of control", any touch of a static obstacle
 //!   is a collision, and success is tested at every pose boundary and after a 1 s settle.
 //!   The [`Outcome`] always names its reason.
-//! - [`task`] and [`expert`]: six tasks (RT, PB, PC, PR, RW, OD) with seeded samplers,
-//!   success conditions and scripted, randomised experts whose demonstrations are kept
-//!   only when their own execution succeeds.
+//! - [`task`] and [`expert`]: twelve tasks (RT, PB, PC, PR, RW, OD, then SB, SL, CB, TT,
+//!   PK, IP) with seeded samplers, success conditions and scripted, randomised experts
+//!   whose demonstrations are kept only when their own execution succeeds.
 //!
 //! ## Example
 //!

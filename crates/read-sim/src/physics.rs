@@ -7,13 +7,13 @@ use parry3d::shape::SharedShape;
 use rapier3d::prelude::{
     ActiveCollisionTypes, ColliderBuilder, ColliderHandle, FixedJointBuilder, Group,
     ImpulseJointHandle, InteractionGroups, InteractionTestMode, MotorModel, PhysicsWorld,
-    PrismaticJointBuilder, RigidBodyBuilder, RigidBodyHandle,
+    PrismaticJointBuilder, RevoluteJointBuilder, RigidBodyBuilder, RigidBodyHandle,
 };
 
 use crate::robot::{ArmGeometry, ArmPart, Joints, LinkFrames, Panda};
 use crate::scene::{
-    Dynamics, Scene, Shape, TABLE_CENTRE, TABLE_HALF_EXTENTS, from_parry_pose, to_parry_pose,
-    world_parts,
+    Dynamics, Scene, SceneObject, Shape, TABLE_CENTRE, TABLE_HALF_EXTENTS, from_parry_pose,
+    to_parry_pose, world_parts,
 };
 use crate::task::WorldState;
 
@@ -28,6 +28,71 @@ fn groups(member: Group, filter: Group) -> InteractionGroups {
 
 fn v3(v: &Vector3<f64>) -> rapier3d::math::Vector {
     rapier3d::math::Vector::new(v.x as f32, v.y as f32, v.z as f32)
+}
+
+/// Friction of static obstacles (walls, bins, boards, hole blocks).
+const STATIC_FRICTION: f32 = 0.6;
+/// Friction of articulated parts (drawers, lids, levers).
+const ARTICULATED_FRICTION: f32 = 0.5;
+
+/// The settle rule: an object counts as at rest when its centre moves slower than this
+/// (m/s) ...
+pub const REST_LINEAR_SPEED: f64 = 0.02;
+/// ... and it turns slower than this (rad/s).
+pub const REST_ANGULAR_SPEED: f64 = 0.3;
+
+/// The joint of an articulated object, as the success conditions read it.
+#[derive(Debug, Clone, Copy)]
+enum JointKind {
+    /// Travel along a world axis.
+    Prismatic { axis: Vector3<f64> },
+    /// Rotation about an axis fixed in the object's frame.
+    Revolute { local_axis: Vector3<f64> },
+}
+
+/// Colliders for every part of an object on `body`, the mass (if given) shared equally.
+fn insert_part_colliders(
+    world: &mut PhysicsWorld,
+    body: RigidBodyHandle,
+    object: &SceneObject,
+    mass: Option<f64>,
+    friction: f32,
+    interaction: InteractionGroups,
+) {
+    let per_part = mass.map(|m| m / object.parts.len() as f64);
+    for part in &object.parts {
+        let (shape, fix) = part.shape.to_parry();
+        let mut collider = ColliderBuilder::new(shape)
+            .position(to_parry_pose(&(part.local * fix)))
+            .friction(friction)
+            .collision_groups(interaction);
+        if let Some(m) = per_part {
+            collider = collider.mass(m as f32);
+        }
+        world.insert_collider(collider, Some(body));
+    }
+}
+
+/// The moving body of a prismatic or revolute object. Its joint's spring and damper carry
+/// the load (a part-1 decision kept: gravity would only sag a button's spring), and it
+/// touches the arm and free objects but not the static furniture it is mounted in.
+fn insert_articulated_body(
+    world: &mut PhysicsWorld,
+    object: &SceneObject,
+    mass: f64,
+) -> RigidBodyHandle {
+    let pose = to_parry_pose(&object.pose);
+    let body = world
+        .insert_body(RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).gravity_scale(0.0));
+    insert_part_colliders(
+        world,
+        body,
+        object,
+        Some(mass),
+        ARTICULATED_FRICTION,
+        groups(GROUP_ARTICULATED, GROUP_DYNAMIC | GROUP_ARM),
+    );
+    body
 }
 
 /// What the arm touched: which part and which obstacle.
@@ -52,7 +117,7 @@ pub struct Simulation {
     world: PhysicsWorld,
     names: Vec<String>,
     object_bodies: Vec<Option<RigidBodyHandle>>,
-    prismatic_axes: Vec<Option<Vector3<f64>>>,
+    joints: Vec<Option<JointKind>>,
     grasp_regions: Vec<Option<crate::scene::GraspRegion>>,
     start_poses: Vec<Isometry3<f64>>,
     link_bodies: Vec<RigidBodyHandle>,
@@ -60,8 +125,25 @@ pub struct Simulation {
     finger_colliders: [ColliderHandle; 2],
     obstacles: Vec<Obstacle>,
     geometry: ArmGeometry,
-    grasp: Option<(usize, ImpulseJointHandle)>,
+    grasp: Option<Grasp>,
+    /// Set when a held object slipped out; the fingers hold nothing until they open again.
+    slipped: bool,
 }
+
+/// A held object: its fixed joint to the hand and where it sat in the hand when grasped.
+struct Grasp {
+    object: usize,
+    joint: ImpulseJointHandle,
+    hand_from_object: Isometry3<f64>,
+}
+
+/// The grip's limit: a held object pulled this far (metres) from where it sat in the hand
+/// ...
+pub const SLIP_DISTANCE: f64 = 0.01;
+/// ... or turned this much (radians) slips out of the fingers. A part jammed against a
+/// wall, a lever or drawer dragged off its joint's path, lose the grasp rather than pass
+/// through what blocks them.
+pub const SLIP_ANGLE: f64 = 0.3;
 
 impl Simulation {
     /// Builds the world of a scene with the arm at `joints` and the gripper at `opening`,
@@ -88,24 +170,22 @@ impl Simulation {
         });
 
         let mut object_bodies = Vec::new();
-        let mut prismatic_axes = Vec::new();
+        let mut object_joints = Vec::new();
         for (index, object) in scene.objects.iter().enumerate() {
             let pose = to_parry_pose(&object.pose);
-            let mut axis_out = None;
+            let mut joint_kind = None;
             let body = match object.dynamics {
                 Dynamics::Marker => None,
                 Dynamics::Static => {
                     let body = world.insert_body(RigidBodyBuilder::fixed().pose(pose));
-                    for part in &object.parts {
-                        let (shape, fix) = part.shape.to_parry();
-                        world.insert_collider(
-                            ColliderBuilder::new(shape)
-                                .position(to_parry_pose(&(part.local * fix)))
-                                .friction(0.6)
-                                .collision_groups(groups(GROUP_STATIC, GROUP_DYNAMIC)),
-                            Some(body),
-                        );
-                    }
+                    insert_part_colliders(
+                        &mut world,
+                        body,
+                        object,
+                        None,
+                        STATIC_FRICTION,
+                        groups(GROUP_STATIC, GROUP_DYNAMIC),
+                    );
                     for (shape, world_pose, _) in world_parts(&object.pose, &object.parts) {
                         obstacles.push(Obstacle {
                             shape,
@@ -120,42 +200,20 @@ impl Simulation {
                     let body = world.insert_body(
                         RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).ccd_enabled(true),
                     );
-                    let per_part = mass / object.parts.len() as f64;
-                    for part in &object.parts {
-                        let (shape, fix) = part.shape.to_parry();
-                        world.insert_collider(
-                            ColliderBuilder::new(shape)
-                                .position(to_parry_pose(&(part.local * fix)))
-                                .mass(per_part as f32)
-                                .friction(friction as f32)
-                                .collision_groups(groups(GROUP_DYNAMIC, Group::ALL)),
-                            Some(body),
-                        );
-                    }
+                    insert_part_colliders(
+                        &mut world,
+                        body,
+                        object,
+                        Some(mass),
+                        friction as f32,
+                        groups(GROUP_DYNAMIC, Group::ALL),
+                    );
                     Some(body)
                 }
                 Dynamics::Prismatic { axis, lower, upper, mass, damping, stiffness } => {
                     let axis_world = Vector3::from(axis).normalize();
-                    axis_out = Some(axis_world);
-                    // Springs and dampers carry the load; gravity would only sag the spring.
-                    let body = world.insert_body(
-                        RigidBodyBuilder::dynamic().pose(pose).can_sleep(false).gravity_scale(0.0),
-                    );
-                    let per_part = mass / object.parts.len() as f64;
-                    for part in &object.parts {
-                        let (shape, fix) = part.shape.to_parry();
-                        world.insert_collider(
-                            ColliderBuilder::new(shape)
-                                .position(to_parry_pose(&(part.local * fix)))
-                                .mass(per_part as f32)
-                                .friction(0.5)
-                                .collision_groups(groups(
-                                    GROUP_ARTICULATED,
-                                    GROUP_DYNAMIC | GROUP_ARM,
-                                )),
-                            Some(body),
-                        );
-                    }
+                    joint_kind = Some(JointKind::Prismatic { axis: axis_world });
+                    let body = insert_articulated_body(&mut world, object, mass);
                     // The anchor sits where the object starts, with the same orientation, so
                     // both joint frames coincide at travel 0.
                     let anchor = world.insert_body(RigidBodyBuilder::fixed().pose(pose));
@@ -168,9 +226,30 @@ impl Simulation {
                     world.impulse_joints.insert(anchor, body, joint, true);
                     Some(body)
                 }
+                Dynamics::Revolute { hinge, axis, lower, upper, mass, damping, stiffness } => {
+                    let local_axis = object.pose.rotation.inverse() * Vector3::from(axis);
+                    let local_axis = local_axis.normalize();
+                    joint_kind = Some(JointKind::Revolute { local_axis });
+                    let body = insert_articulated_body(&mut world, object, mass);
+                    // As for prismatic joints: an anchor at the object's start pose, the hinge
+                    // point expressed in that shared frame, so the angle is 0 at the start.
+                    let anchor = world.insert_body(RigidBodyBuilder::fixed().pose(pose));
+                    let local_hinge = object
+                        .pose
+                        .inverse_transform_point(&nalgebra::Point3::from(Vector3::from(hinge)));
+                    let joint = RevoluteJointBuilder::new(v3(&local_axis))
+                        .local_anchor1(v3(&local_hinge.coords))
+                        .local_anchor2(v3(&local_hinge.coords))
+                        .limits([lower as f32, upper as f32])
+                        .motor_model(MotorModel::ForceBased)
+                        .motor_position(0.0, stiffness as f32, damping as f32)
+                        .contacts_enabled(false);
+                    world.impulse_joints.insert(anchor, body, joint, true);
+                    Some(body)
+                }
             };
             object_bodies.push(body);
-            prismatic_axes.push(axis_out);
+            object_joints.push(joint_kind);
         }
 
         let geometry = ArmGeometry::new();
@@ -219,7 +298,7 @@ impl Simulation {
             world,
             names: scene.objects.iter().map(|o| o.name.clone()).collect(),
             object_bodies,
-            prismatic_axes,
+            joints: object_joints,
             grasp_regions: scene.objects.iter().map(|o| o.grasp).collect(),
             start_poses: scene.objects.iter().map(|o| o.pose).collect(),
             link_bodies,
@@ -228,6 +307,7 @@ impl Simulation {
             obstacles,
             geometry,
             grasp: None,
+            slipped: false,
         }
     }
 
@@ -251,9 +331,30 @@ impl Simulation {
         }
     }
 
-    /// Advances the world by one time step.
+    /// Advances the world by one time step; a held object pulled out of place by more
+    /// than the grip's limit ([`SLIP_DISTANCE`], [`SLIP_ANGLE`]) slips out of the fingers.
     pub fn step(&mut self) {
         self.world.step();
+        let Some(grasp) = &self.grasp else { return };
+        let Some(hand) = self.world.bodies.get(self.hand_body) else { return };
+        let hand_from_object =
+            from_parry_pose(hand.position()).inverse() * self.object_pose(grasp.object);
+        let error = grasp.hand_from_object.inverse() * hand_from_object;
+        if error.translation.vector.norm() > SLIP_DISTANCE || error.rotation.angle() > SLIP_ANGLE {
+            self.detach();
+            self.slipped = true;
+        }
+    }
+
+    /// Whether the last held object slipped out since the fingers last opened.
+    pub fn slipped(&self) -> bool {
+        self.slipped
+    }
+
+    fn detach(&mut self) {
+        if let Some(grasp) = self.grasp.take() {
+            self.world.impulse_joints.remove(grasp.joint, true);
+        }
     }
 
     /// The current world pose of object `index` (its start pose for markers).
@@ -266,16 +367,24 @@ impl Simulation {
 
     /// The object held by the gripper, if any.
     pub fn grasped(&self) -> Option<usize> {
-        self.grasp.map(|(i, _)| i)
+        self.grasp.as_ref().map(|g| g.object)
     }
 
-    /// The grasp width of the object whose grasp region contains the TCP, if any.
+    /// The grasp width of the object whose grasp region contains the TCP and accepts the
+    /// fingers' closing direction (the TCP's y axis), if any; none after a slip until the
+    /// fingers open.
     pub fn graspable_at(&self, tcp: &Isometry3<f64>) -> Option<(usize, f64)> {
+        if self.slipped {
+            return None;
+        }
         let p = nalgebra::Point3::from(tcp.translation.vector);
+        let closing = tcp.rotation * Vector3::y();
         (0..self.names.len()).find_map(|i| {
             let region = self.grasp_regions[i]?;
             self.object_bodies[i]?;
-            region.contains(&self.object_pose(i), &p).then_some((i, region.width))
+            let pose = self.object_pose(i);
+            (region.contains(&pose, &p) && region.accepts_closing(&pose, &closing))
+                .then_some((i, region.width))
         })
     }
 
@@ -292,14 +401,13 @@ impl Simulation {
             .local_frame2(rapier3d::math::Pose::IDENTITY)
             .contacts_enabled(false);
         let handle = self.world.impulse_joints.insert(self.hand_body, body, joint, true);
-        self.grasp = Some((index, handle));
+        self.grasp = Some(Grasp { object: index, joint: handle, hand_from_object });
     }
 
-    /// Releases the held object, if any.
+    /// Opens the grip: releases the held object, if any, and ends a slip.
     pub fn release(&mut self) {
-        if let Some((_, handle)) = self.grasp.take() {
-            self.world.impulse_joints.remove(handle, true);
-        }
+        self.detach();
+        self.slipped = false;
     }
 
     /// The first contact between the arm (at `frames`, gripper at `opening`) and a static
@@ -332,22 +440,46 @@ impl Simulation {
         None
     }
 
+    /// Whether object `index` is at rest by the settle rule (markers and static objects
+    /// always are).
+    pub fn at_rest(&self, index: usize) -> bool {
+        match self.object_bodies[index].and_then(|h| self.world.bodies.get(h)) {
+            Some(body) => {
+                let v = body.linvel();
+                let w = body.angvel();
+                (v.length() as f64) < REST_LINEAR_SPEED && (w.length() as f64) < REST_ANGULAR_SPEED
+            }
+            None => true,
+        }
+    }
+
+    /// The joint position of object `index`: travel along a prismatic axis (metres), angle
+    /// about a revolute axis (radians, right-hand rule), 0 for objects without a joint.
+    pub fn joint_position(&self, index: usize) -> f64 {
+        match self.joints[index] {
+            Some(JointKind::Prismatic { axis }) => (self.object_pose(index).translation.vector
+                - self.start_poses[index].translation.vector)
+                .dot(&axis),
+            Some(JointKind::Revolute { local_axis }) => {
+                let relative =
+                    self.start_poses[index].rotation.inverse() * self.object_pose(index).rotation;
+                let q = relative.quaternion();
+                let along = q.imag().dot(&local_axis);
+                2.0 * along.atan2(q.w)
+            }
+            None => 0.0,
+        }
+    }
+
     /// The state a success condition needs, with the TCP at `tcp`.
     pub fn state(&self, tcp: &Isometry3<f64>) -> WorldState {
-        let object_poses: Vec<_> = (0..self.names.len()).map(|i| self.object_pose(i)).collect();
-        let joint_travel = (0..self.names.len())
-            .map(|i| match self.prismatic_axes[i] {
-                Some(axis) => (object_poses[i].translation.vector
-                    - self.start_poses[i].translation.vector)
-                    .dot(&axis),
-                None => 0.0,
-            })
-            .collect();
+        let count = self.names.len();
         WorldState {
             tcp: *tcp,
-            object_poses,
+            object_poses: (0..count).map(|i| self.object_pose(i)).collect(),
             start_poses: self.start_poses.clone(),
-            joint_travel,
+            joint_position: (0..count).map(|i| self.joint_position(i)).collect(),
+            at_rest: (0..count).map(|i| self.at_rest(i)).collect(),
             grasped: self.grasped(),
         }
     }

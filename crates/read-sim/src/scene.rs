@@ -100,10 +100,39 @@ pub enum Dynamics {
         /// Spring stiffness towards the start position (N / m); 0 for none.
         stiffness: f64,
     },
+    /// A body on a revolute joint to the world (box lids, tap levers): it turns about the
+    /// line through `hinge` along `axis` (world frame; positive angles by the right-hand
+    /// rule) between `lower` and `upper` radians from where it starts, with viscous
+    /// damping, and a spring pulling it back to 0 when `stiffness` > 0.
+    Revolute {
+        /// A point on the joint axis, world frame.
+        hinge: [f64; 3],
+        /// The joint axis, world frame.
+        axis: [f64; 3],
+        /// Lower angle limit (radians).
+        lower: f64,
+        /// Upper angle limit (radians).
+        upper: f64,
+        /// Mass (kg).
+        mass: f64,
+        /// Viscous damping of the joint (N m s / rad).
+        damping: f64,
+        /// Spring stiffness towards the start angle (N m / rad); 0 for none.
+        stiffness: f64,
+    },
+}
+
+impl Dynamics {
+    /// Whether the object moves on a joint to the world (prismatic or revolute).
+    pub fn is_articulated(&self) -> bool {
+        matches!(self, Dynamics::Prismatic { .. } | Dynamics::Revolute { .. })
+    }
 }
 
 /// Where an object can be grasped: a box in the object's frame that must contain the TCP
-/// when the gripper closes, and the finger opening that holds it.
+/// when the gripper closes, the finger opening that holds it, and, for objects that only
+/// fit between the fingers one way (a bar, a lever), the direction the fingers must close
+/// along.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GraspRegion {
     /// Object-from-region transform.
@@ -112,13 +141,30 @@ pub struct GraspRegion {
     pub half_extents: [f64; 3],
     /// Finger opening while holding the object (metres).
     pub width: f64,
+    /// The direction (region frame, either sign) the fingers must close along, within
+    /// [`GRASP_AXIS_TOLERANCE`]; `None` when any direction holds the object.
+    #[serde(default)]
+    pub closing_axis: Option<[f64; 3]>,
 }
+
+/// How far (radians) the fingers' closing direction may be from a grasp region's closing
+/// axis: beyond it the fingers close on the bar's ends or across its length and miss.
+pub const GRASP_AXIS_TOLERANCE: f64 = 0.35;
 
 impl GraspRegion {
     /// Whether a world point lies in the region of an object at `object_pose`.
     pub fn contains(&self, object_pose: &Isometry3<f64>, point: &Point3<f64>) -> bool {
         let p = (object_pose * self.local).inverse_transform_point(point);
         (0..3).all(|i| p[i].abs() <= self.half_extents[i])
+    }
+
+    /// Whether fingers closing along the world direction `closing` can hold the object at
+    /// `object_pose` (always, for regions without a closing axis).
+    pub fn accepts_closing(&self, object_pose: &Isometry3<f64>, closing: &Vector3<f64>) -> bool {
+        let Some(axis) = self.closing_axis else { return true };
+        let world = (object_pose * self.local).rotation * Vector3::from(axis);
+        let cos = world.normalize().dot(&closing.normalize()).abs();
+        cos >= GRASP_AXIS_TOLERANCE.cos()
     }
 }
 
@@ -276,6 +322,7 @@ mod tests {
             local: Isometry3::translation(0.0, 0.0, 0.05),
             half_extents: [0.01, 0.02, 0.03],
             width: 0.04,
+            closing_axis: None,
         };
         let pose = Isometry3::translation(1.0, 0.0, 0.0);
         assert!(region.contains(&pose, &Point3::new(1.0, 0.0, 0.05)));

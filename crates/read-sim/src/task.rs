@@ -10,6 +10,9 @@ use std::str::FromStr;
 use crate::error::SimError;
 use crate::scene::{Dynamics, GraspRegion, Part, SceneObject, Shape};
 
+mod part2;
+pub use part2::*;
+
 /// The implemented tasks of BENCHMARK.md.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum Task {
@@ -25,11 +28,39 @@ pub enum Task {
     RW,
     /// open_drawer: grasp the handle and pull the drawer out 12 cm.
     OD,
+    /// stack_blocks: put the red block on the green one (distractor blocks around).
+    SB,
+    /// slide_block: push a block into a target square marked on the table.
+    SL,
+    /// close_box: push a hinged lid shut (under 10 degrees from closed).
+    CB,
+    /// turn_tap: grasp a tap's lever and turn it 80 degrees either way.
+    TT,
+    /// put_knife_on_board: grasp a thin bar across its axis and lay it along a board.
+    PK,
+    /// insert_peg: pick up a peg and insert it 3 cm into a hole with 2 mm clearance.
+    IP,
 }
 
 impl Task {
     /// Every implemented task, in table order.
-    pub const ALL: [Task; 6] = [Task::RT, Task::PB, Task::PC, Task::PR, Task::RW, Task::OD];
+    pub const ALL: [Task; 12] = [
+        Task::RT,
+        Task::PB,
+        Task::PC,
+        Task::PR,
+        Task::RW,
+        Task::OD,
+        Task::SB,
+        Task::SL,
+        Task::CB,
+        Task::TT,
+        Task::PK,
+        Task::IP,
+    ];
+
+    /// The first six tasks (part 1 of the benchmark), whose average is Avg6.
+    pub const FIRST_SIX: [Task; 6] = [Task::RT, Task::PB, Task::PC, Task::PR, Task::RW, Task::OD];
 
     /// The two-letter code.
     pub fn code(&self) -> &'static str {
@@ -40,6 +71,12 @@ impl Task {
             Task::PR => "PR",
             Task::RW => "RW",
             Task::OD => "OD",
+            Task::SB => "SB",
+            Task::SL => "SL",
+            Task::CB => "CB",
+            Task::TT => "TT",
+            Task::PK => "PK",
+            Task::IP => "IP",
         }
     }
 
@@ -52,6 +89,12 @@ impl Task {
             Task::PR => "put_in_bin",
             Task::RW => "reach_around_wall",
             Task::OD => "open_drawer",
+            Task::SB => "stack_blocks",
+            Task::SL => "slide_block",
+            Task::CB => "close_box",
+            Task::TT => "turn_tap",
+            Task::PK => "put_knife_on_board",
+            Task::IP => "insert_peg",
         }
     }
 
@@ -64,6 +107,12 @@ impl Task {
             Task::PR => 0x5052_0000_0000_0004,
             Task::RW => 0x5257_0000_0000_0005,
             Task::OD => 0x4f44_0000_0000_0006,
+            Task::SB => 0x5342_0000_0000_0007,
+            Task::SL => 0x534c_0000_0000_0008,
+            Task::CB => 0x4342_0000_0000_0009,
+            Task::TT => 0x5454_0000_0000_000a,
+            Task::PK => 0x504b_0000_0000_000b,
+            Task::IP => 0x4950_0000_0000_000c,
         }
     }
 
@@ -82,6 +131,12 @@ impl Task {
             Task::PR => sample_put_in_bin(&mut rng),
             Task::RW => sample_reach_around_wall(&mut rng),
             Task::OD => sample_open_drawer(&mut rng),
+            Task::SB => sample_stack_blocks(&mut rng),
+            Task::SL => sample_slide_block(&mut rng),
+            Task::CB => sample_close_box(&mut rng),
+            Task::TT => sample_turn_tap(&mut rng),
+            Task::PK => sample_put_knife_on_board(&mut rng),
+            Task::IP => sample_insert_peg(&mut rng),
         }
     }
 }
@@ -115,12 +170,20 @@ pub enum TaskGoal {
         /// Distance threshold (metres).
         radius: f64,
     },
-    /// The prismatic object has moved at least `distance` along its axis.
+    /// The articulated object's joint position has reached at least `distance`: travel
+    /// along a prismatic axis (metres) or rotation about a revolute one (radians).
     Displace {
         /// Object index.
         object: usize,
-        /// Travel threshold (metres).
+        /// Joint position threshold (metres or radians).
         distance: f64,
+    },
+    /// The revolute object has turned at least `angle` radians either way.
+    Turn {
+        /// Object index.
+        object: usize,
+        /// Angle threshold (radians).
+        angle: f64,
     },
     /// The object's centre is at least `height` above its start.
     Lift {
@@ -138,6 +201,29 @@ pub enum TaskGoal {
         /// Box half extents (world axes).
         half_extents: [f64; 3],
     },
+    /// The object rests on a support after the settle rule: neither moves, the gripper does
+    /// not hold it, and it lies over the support's top face (see [`Support`]).
+    RestsOn {
+        /// Object index.
+        object: usize,
+        /// What it must rest on.
+        support: Support,
+    },
+}
+
+/// What "resting on" means for [`TaskGoal::RestsOn`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Support {
+    /// Index of the supporting object.
+    pub object: usize,
+    /// Half extents of the support's top box in its own frame (its top face is at local
+    /// z = `half_extents[2]`).
+    pub half_extents: [f64; 3],
+    /// The points at +-`reach` along the resting object's local x axis (its length) must
+    /// both lie over the top face (0: its centre only).
+    pub reach: f64,
+    /// Highest the resting object's centre may be above the top face (metres).
+    pub height: f64,
 }
 
 /// The state a success condition looks at.
@@ -149,8 +235,11 @@ pub struct WorldState {
     pub object_poses: Vec<Isometry3<f64>>,
     /// Start world pose of every scene object.
     pub start_poses: Vec<Isometry3<f64>>,
-    /// Travel along the joint axis of every prismatic object (0 for others).
-    pub joint_travel: Vec<f64>,
+    /// Joint position of every articulated object: travel along a prismatic axis (metres),
+    /// angle about a revolute one (radians); 0 for others.
+    pub joint_position: Vec<f64>,
+    /// Whether every object is at rest by the physics' settle rule.
+    pub at_rest: Vec<bool>,
     /// The object the gripper holds, if any.
     pub grasped: Option<usize>,
 }
@@ -164,7 +253,8 @@ impl TaskGoal {
                     .norm()
                     <= radius
             }
-            TaskGoal::Displace { object, distance } => state.joint_travel[object] >= distance,
+            TaskGoal::Displace { object, distance } => state.joint_position[object] >= distance,
+            TaskGoal::Turn { object, angle } => state.joint_position[object].abs() >= angle,
             TaskGoal::Lift { object, height } => {
                 state.object_poses[object].translation.z - state.start_poses[object].translation.z
                     >= height
@@ -173,6 +263,23 @@ impl TaskGoal {
                 let p = state.object_poses[object].translation.vector;
                 state.grasped != Some(object)
                     && (0..3).all(|i| (p[i] - centre[i]).abs() <= half_extents[i])
+            }
+            TaskGoal::RestsOn { object, support } => {
+                let pose = &state.object_poses[object];
+                let top = state.object_poses[support.object];
+                let h = support.half_extents;
+                let over = |point: Point3<f64>| {
+                    let local = top.inverse_transform_point(&point);
+                    local.x.abs() <= h[0] && local.y.abs() <= h[1]
+                };
+                let ends = [-support.reach, support.reach].map(|r| pose * Point3::new(r, 0.0, 0.0));
+                let centre = top.inverse_transform_point(&Point3::from(pose.translation.vector));
+                let above = centre.z - h[2];
+                state.grasped != Some(object)
+                    && state.at_rest[object]
+                    && state.at_rest[support.object]
+                    && ends.into_iter().all(over)
+                    && (0.0..=support.height).contains(&above)
             }
         }
     }
@@ -199,6 +306,20 @@ pub mod colours {
     pub const DRAWER: [f32; 3] = [0.7, 0.52, 0.32];
     /// Handle colour.
     pub const HANDLE: [f32; 3] = [0.15, 0.15, 0.15];
+    /// The green of stack_blocks' base block and slide_block's target square.
+    pub const GREEN: [f32; 3] = [0.1, 0.65, 0.15];
+    /// close_box's box.
+    pub const BOX: [f32; 3] = [0.3, 0.35, 0.6];
+    /// close_box's lid (lighter than the box, so the open lid stands out).
+    pub const LID: [f32; 3] = [0.55, 0.7, 0.95];
+    /// turn_tap's hub.
+    pub const LEVER: [f32; 3] = [0.7, 0.7, 0.72];
+    /// The knife's blade.
+    pub const BLADE: [f32; 3] = [0.85, 0.85, 0.9];
+    /// The cutting board (green-grey, unlike the table's wood).
+    pub const BOARD: [f32; 3] = [0.3, 0.5, 0.35];
+    /// insert_peg's block.
+    pub const HOLE_BLOCK: [f32; 3] = [0.2, 0.35, 0.75];
 }
 
 fn single(shape: Shape, colour: [f32; 3]) -> Vec<Part> {
@@ -303,6 +424,7 @@ fn cup(name: &str, x: f64, y: f64, colour: [f32; 3]) -> SceneObject {
             local: Isometry3::translation(0.0, 0.0, 0.015),
             half_extents: [0.015, 0.015, 0.035],
             width: 2.0 * CUP_RADIUS,
+            closing_axis: None,
         }),
     }
 }
@@ -347,6 +469,7 @@ fn sample_put_in_bin(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
             local: Isometry3::identity(),
             half_extents: [0.012, 0.012, 0.018],
             width: 2.0 * CUBE_HALF,
+            closing_axis: None,
         }),
     };
     let h = BIN_WALL_HEIGHT / 2.0;
@@ -488,6 +611,7 @@ fn sample_open_drawer(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
             local: Isometry3::translation(HANDLE_STANDOFF, 0.0, 0.0),
             half_extents: [0.01, 0.04, 0.012],
             width: 0.016,
+            closing_axis: None,
         }),
     };
     (vec![cabinet, drawer], TaskGoal::Displace { object: 1, distance: DRAWER_OPEN_DISTANCE })
@@ -547,7 +671,8 @@ mod tests {
             tcp: Isometry3::translation(0.5, 0.0, 0.08),
             object_poses: start.clone(),
             start_poses: start,
-            joint_travel: vec![0.0],
+            joint_position: vec![0.0],
+            at_rest: vec![true],
             grasped: None,
         };
         assert!(TaskGoal::Touch { object: 0, radius: 0.035 }.is_met(&state));
@@ -555,7 +680,7 @@ mod tests {
         assert!(!TaskGoal::Lift { object: 0, height: 0.1 }.is_met(&state));
         state.object_poses[0] = Isometry3::translation(0.5, 0.0, 0.16);
         assert!(TaskGoal::Lift { object: 0, height: 0.1 }.is_met(&state));
-        state.joint_travel[0] = 0.009;
+        state.joint_position[0] = 0.009;
         assert!(TaskGoal::Displace { object: 0, distance: 0.008 }.is_met(&state));
         let region =
             TaskGoal::InRegion { object: 0, centre: [0.5, 0.0, 0.15], half_extents: [0.05; 3] };
