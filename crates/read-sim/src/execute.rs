@@ -96,7 +96,8 @@ pub enum Verdict {
         /// Pose index, or `None` for after the settle.
         pose: Option<usize>,
     },
-    /// The arm touched a static obstacle while moving towards pose `pose`.
+    /// The arm touched a static obstacle, or forced a part on a joint more than
+    /// [`crate::physics::PRESS_LIMIT`] against it, while moving towards pose `pose`.
     Collision {
         /// Pose index being executed.
         pose: usize,
@@ -299,8 +300,11 @@ fn execute_poses(
             opening = update_gripper(&mut sim, &frames, opening, closed, dt, cfg);
             sim.set_arm(&frames, opening);
             sim.step();
-            // 3. Contact with a static obstacle fails the episode.
-            if let Some(contact) = sim.static_contact(&frames, opening) {
+            // 3. Contact with a static obstacle, or forcing a part against its joint,
+            // fails the episode.
+            if let Some(contact) =
+                sim.static_contact(&frames, opening).or_else(|| sim.press_contact(&frames, opening))
+            {
                 return Ok(finish(
                     Verdict::Collision {
                         pose: index,

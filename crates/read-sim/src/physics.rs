@@ -35,6 +35,17 @@ const STATIC_FRICTION: f32 = 0.6;
 /// Friction of articulated parts (drawers, lids, levers).
 const ARTICULATED_FRICTION: f32 = 0.5;
 
+/// How close (metres) two shapes come before the solver adds a speculative contact
+/// between them. Rapier's default (2 cm) is wider than insert_peg's 2 mm clearance: its
+/// speculative contacts with the hole's rim hold a centred peg on top of the hole. Half the
+/// clearance lets it in; dynamic bodies keep CCD against tunnelling.
+pub const CONTACT_PREDICTION: f64 = 0.001;
+
+/// How deep (metres) the arm may overlap a part on a joint before it counts as a collision
+/// with it (see [`Simulation::press_contact`]); the experts' pushes, presses and pulls stay
+/// under 1.5 mm.
+pub const PRESS_LIMIT: f64 = 0.005;
+
 /// The settle rule: an object counts as at rest when its centre moves slower than this
 /// (m/s) ...
 pub const REST_LINEAR_SPEED: f64 = 0.02;
@@ -124,6 +135,8 @@ pub struct Simulation {
     hand_body: RigidBodyHandle,
     finger_colliders: [ColliderHandle; 2],
     obstacles: Vec<Obstacle>,
+    /// Every object's parts as (shape, object-from-shape), for overlap tests.
+    parts: Vec<Vec<(SharedShape, Isometry3<f64>)>>,
     geometry: ArmGeometry,
     grasp: Option<Grasp>,
     /// Set when a held object slipped out; the fingers hold nothing until they open again.
@@ -152,6 +165,7 @@ impl Simulation {
         let mut world = PhysicsWorld::new();
         world.gravity = rapier3d::math::Vector::new(0.0, 0.0, -9.81);
         world.integration_parameters.dt = dt as f32;
+        world.integration_parameters.normalized_prediction_distance = CONTACT_PREDICTION as f32;
         let mut obstacles = Vec::new();
 
         let table_pose = Isometry3::translation(TABLE_CENTRE[0], TABLE_CENTRE[1], TABLE_CENTRE[2]);
@@ -305,6 +319,12 @@ impl Simulation {
             hand_body,
             finger_colliders,
             obstacles,
+            parts: scene
+                .objects
+                .iter()
+                .map(|o| world_parts(&Isometry3::identity(), &o.parts))
+                .map(|parts| parts.into_iter().map(|(shape, local, _)| (shape, local)).collect())
+                .collect(),
             geometry,
             grasp: None,
             slipped: false,
@@ -440,6 +460,43 @@ impl Simulation {
         None
     }
 
+    /// The first overlap deeper than [`PRESS_LIMIT`] of the arm at `frames` with a part on a
+    /// joint (drawer, button cap, lid, lever) that the arm does not hold. The arm's bodies
+    /// are kinematic, so the solver makes such a part give way however it is pushed; an
+    /// overlap this deep means the arm forces it along a direction its joint blocks, where
+    /// a real arm would be stopped.
+    pub fn press_contact(&self, frames: &LinkFrames, opening: f64) -> Option<Contact> {
+        let poses = ArmGeometry::world_poses(frames, opening);
+        for (index, parts) in self.parts.iter().enumerate() {
+            if self.joints[index].is_none() || self.grasped() == Some(index) {
+                continue;
+            }
+            let pose = self.object_pose(index);
+            for (shape, local) in parts {
+                let object_pose = to_parry_pose(&(pose * local));
+                for ((part, arm_shape), arm_pose) in self.geometry.shapes.iter().zip(&poses) {
+                    let deep = parry3d::query::contact(
+                        &to_parry_pose(arm_pose),
+                        arm_shape.as_ref(),
+                        &object_pose,
+                        shape.as_ref(),
+                        0.0,
+                    )
+                    .ok()
+                    .flatten()
+                    .is_some_and(|c| -(c.dist as f64) > PRESS_LIMIT);
+                    if deep {
+                        return Some(Contact {
+                            part: part.name(),
+                            obstacle: self.names[index].clone(),
+                        });
+                    }
+                }
+            }
+        }
+        None
+    }
+
     /// Whether object `index` is at rest by the settle rule (markers and static objects
     /// always are).
     pub fn at_rest(&self, index: usize) -> bool {
@@ -484,3 +541,4 @@ impl Simulation {
         }
     }
 }
+
