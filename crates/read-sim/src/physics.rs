@@ -542,3 +542,76 @@ impl Simulation {
     }
 }
 
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::robot::{GRIPPER_MAX_OPENING, IkConfig};
+    use crate::task::{PEG_HALF_LENGTH, Task};
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn a_square_peg_dropped_over_its_hole_falls_in() {
+        // With rapier's default 2 cm contact prediction the peg stays on the rim (2 mm
+        // clearance), however well it is centred.
+        for seed in 0..4 {
+            let mut scene = Scene::sample(Task::IP, seed, 64).unwrap();
+            let hole = scene.objects[1].pose;
+            let offset = if seed % 2 == 0 { 0.0008 } else { -0.0008 };
+            scene.objects[0].pose = Isometry3::from_parts(
+                Translation3::new(
+                    hole.translation.x + offset,
+                    hole.translation.y,
+                    0.05 + PEG_HALF_LENGTH,
+                ),
+                hole.rotation * UnitQuaternion::from_euler_angles(0.0, 0.0, 0.03),
+            );
+            let mut sim = Simulation::new(&scene, &scene.start_joints, GRIPPER_MAX_OPENING, 0.01);
+            let frames = Panda.forward(&scene.start_joints);
+            for _ in 0..100 {
+                sim.set_arm(&frames, GRIPPER_MAX_OPENING);
+                sim.step();
+            }
+            let peg = sim.object_pose(0).translation.z;
+            assert!(scene.goal.is_met(&sim.state(&frames.tcp)), "seed {seed}: peg at z {peg:.4}");
+        }
+    }
+
+    #[test]
+    fn pressing_into_a_part_on_a_joint_is_a_contact_and_touching_it_is_not() {
+        let scene = Scene::sample(Task::TT, 3, 64).unwrap();
+        let sim = Simulation::new(&scene, &scene.start_joints, GRIPPER_MAX_OPENING, 0.01);
+        let lever = scene.objects[1].pose;
+        let down = Panda.tcp(&scene.start_joints).rotation;
+        // Fingers along the bar (which is longer than they open), tips 5 mm past the TCP.
+        let along =
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2);
+        let across = closing_yaw_rotation(&lever, &down);
+        let at = |dz: f64, turn: UnitQuaternion<f64>| {
+            let target = Isometry3::from_parts(
+                Translation3::from(lever.translation.vector + Vector3::new(0.0, 0.0, dz)),
+                turn * across,
+            );
+            let sol = Panda.inverse(&target, &scene.start_joints, &IkConfig::standard());
+            assert!(sol.within(1e-3, 1e-2), "IK missed by {}", sol.position_error);
+            Panda.forward(&sol.joints)
+        };
+        // Holding it: fingers either side of the bar, nothing pressed.
+        assert_eq!(sim.press_contact(&at(0.0, UnitQuaternion::identity()), 0.016), None);
+        // Just above it: tips 3 mm over the bar.
+        assert_eq!(sim.press_contact(&at(0.018, along), 0.0), None);
+        // Pushing down 1 cm into it.
+        let pressed = sim.press_contact(&at(0.005, along), 0.0).expect("a press");
+        assert_eq!(pressed.obstacle, "lever");
+    }
+
+    /// The top-down rotation whose fingers close across a lever at `lever`.
+    fn closing_yaw_rotation(
+        lever: &Isometry3<f64>,
+        down: &UnitQuaternion<f64>,
+    ) -> UnitQuaternion<f64> {
+        let closing = down * Vector3::y();
+        let want = lever.rotation * Vector3::y();
+        let turn = want.y.atan2(want.x) - closing.y.atan2(closing.x);
+        UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn) * down
+    }
+}

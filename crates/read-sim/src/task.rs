@@ -310,9 +310,10 @@ pub mod colours {
     pub const GREEN: [f32; 3] = [0.1, 0.65, 0.15];
     /// close_box's box.
     pub const BOX: [f32; 3] = [0.3, 0.35, 0.6];
-    /// close_box's lid (lighter than the box, so the open lid stands out).
-    pub const LID: [f32; 3] = [0.55, 0.7, 0.95];
-    /// turn_tap's hub.
+    /// close_box's lid (yellow on the blue box: the open lid faces away from the light, and
+    /// a lighter blue was lost in the box at 64 x 64).
+    pub const LID: [f32; 3] = [0.95, 0.8, 0.25];
+    /// The end caps of turn_tap's lever.
     pub const LEVER: [f32; 3] = [0.7, 0.7, 0.72];
     /// The knife's blade.
     pub const BLADE: [f32; 3] = [0.85, 0.85, 0.9];

@@ -8,11 +8,11 @@ use std::f64::consts::{FRAC_PI_2, PI};
 
 use super::{Waypoint, down, jitter, start_pose};
 use crate::error::SimError;
-use crate::robot::{FINGER_HALF_EXTENTS, wrap_angle};
+use crate::robot::{FINGER_HALF_EXTENTS, IkConfig, Panda, Q_MAX, Q_MIN, wrap_angle};
 use crate::scene::{Dynamics, Scene, SceneObject};
 use crate::task::{
-    BASE_BLOCK_HALF, BLOCK_HALF, BOARD_HALF_EXTENTS, HOLE_DEPTH, KNIFE_HALF_THICKNESS, LEVER_GRASP,
-    LID_HALF_THICKNESS, PEG_HALF_LENGTH, SLIDE_BLOCK_HALF, Task,
+    BASE_BLOCK_HALF, BLOCK_HALF, BOARD_HALF_EXTENTS, HOLE_DEPTH, KNIFE_HALF_THICKNESS,
+    LEVER_GRASP_HALF, LID_HALF_THICKNESS, PEG_HALF_LENGTH, SLIDE_BLOCK_HALF, Task,
 };
 
 /// How far the fingertips reach past the TCP along the hand's z axis.
@@ -51,6 +51,40 @@ fn face_grasp_yaw(scene: &Scene, rotation: &UnitQuaternion<f64>, rng: &mut ChaCh
     if rng.random_bool(0.5) { base } else { other }
 }
 
+/// How far (radians) inside its limits joint 7 must stay at a planned hand yaw: at the
+/// limit the IK can only follow a turning hand by swinging the other joints, too fast.
+const WRIST_MARGIN: f64 = 0.3;
+
+/// Whether the top-down hand turned by `yaw` at `position` is reachable with joint 7 at
+/// least [`WRIST_MARGIN`] inside its limits (joint 7's angle for a top-down hand is fixed
+/// by the yaw and joint 1, so one IK solve from the start posture tells).
+fn wrist_fits(scene: &Scene, position: &Point3<f64>, yaw: f64) -> bool {
+    let target = nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::from(position.coords),
+        UnitQuaternion::from_rotation_matrix(&down(scene, yaw)),
+    );
+    let sol = Panda.inverse(&target, &scene.start_joints, &IkConfig::standard());
+    let q7 = sol.joints[6];
+    sol.within(0.005, 0.05) && q7 > Q_MIN[6] + WRIST_MARGIN && q7 < Q_MAX[6] - WRIST_MARGIN
+}
+
+/// Whether the wrist stays in range (see [`wrist_fits`]) along a straight move from
+/// `from` to `to` while the hand turns from yaw `a` to yaw `b` (checked at five points).
+fn turn_fits(scene: &Scene, from: &Point3<f64>, a: f64, to: &Point3<f64>, b: f64) -> bool {
+    (0..=4).map(|k| k as f64 / 4.0).all(|f| wrist_fits(scene, &from.lerp(to, f), a + (b - a) * f))
+}
+
+/// The angle among `base + k * period` (k = -4..=4) nearest `near`.
+fn nearest_equivalent(base: f64, period: f64, near: f64) -> f64 {
+    (-4..=4)
+        .map(|k| base + k as f64 * period)
+        .min_by(|a, b| (a - near).abs().total_cmp(&(b - near).abs()))
+        .unwrap_or(base)
+}
+
+/// The largest turn (radians) of the hand while carrying the knife.
+const MAX_CARRY_TURN: f64 = 2.6;
+
 fn noise3(rng: &mut ChaCha8Rng, xy: f64, z: f64) -> Vector3<f64> {
     Vector3::new(rng.random_range(-xy..xy), rng.random_range(-xy..xy), rng.random_range(-z..z))
 }
@@ -74,24 +108,43 @@ pub(super) fn propose(
         Task::SB => {
             let red = object("red block")?;
             let green = object("green block")?;
-            let r_grasp = down(
-                scene,
-                face_grasp_yaw(scene, &red.pose.rotation, rng) + rng.random_range(-0.06..0.06),
-            );
-            let r_place = down(
-                scene,
-                face_grasp_yaw(scene, &green.pose.rotation, rng) + rng.random_range(-0.1..0.1),
-            );
             let grasp = centre(red) + Vector3::new(0.0, 0.0, rng.random_range(-0.003..0.004));
-            let held = grasp - centre(red);
-            let carry = rng.random_range(0.16..0.22);
             let top = centre(green).z + BASE_BLOCK_HALF;
             let place_centre = Point3::new(
                 green.pose.translation.x + rng.random_range(-0.004..0.004),
                 green.pose.translation.y + rng.random_range(-0.004..0.004),
                 top + BLOCK_HALF + rng.random_range(0.003..0.008),
             );
-            let place = place_centre + held;
+            // Either pair of the red block's faces; the red block is set down square on the
+            // green one, the hand turning by at most 45 deg, and both yaws in the wrist's
+            // range.
+            let first = face_grasp_yaw(scene, &red.pose.rotation, rng);
+            let second = if first > 0.0 { first - FRAC_PI_2 } else { first + FRAC_PI_2 };
+            let green_faces = closing_yaw(scene, &(green.pose.rotation * Vector3::x()));
+            let (grasp_noise, place_noise) =
+                (rng.random_range(-0.06..0.06), rng.random_range(-0.1..0.1));
+            let place = place_centre + (grasp - centre(red));
+            let carry = rng.random_range(0.16..0.22);
+            let (yaw_grasp, yaw_place) = [first, second]
+                .into_iter()
+                .map(|g| {
+                    let g = g + grasp_noise;
+                    (g, nearest_equivalent(green_faces, FRAC_PI_2, g) + place_noise)
+                })
+                .find(|(g, p)| {
+                    wrist_fits(scene, &grasp, *g)
+                        && turn_fits(
+                            scene,
+                            &Point3::new(grasp.x, grasp.y, carry),
+                            *g,
+                            &Point3::new(place.x, place.y, carry),
+                            *p,
+                        )
+                        && wrist_fits(scene, &place, *p)
+                })
+                .ok_or_else(|| fail("no grasp keeps the wrist within its range"))?;
+            let r_grasp = down(scene, yaw_grasp);
+            let r_place = down(scene, yaw_place);
             let over = Point3::new(place.x, place.y, carry);
             Ok((
                 vec![
@@ -206,7 +259,7 @@ pub(super) fn propose(
             };
             let hinge = Point3::from(Vector3::from(hinge));
             let (_, _, heading) = lever.pose.rotation.euler_angles();
-            let along = LEVER_GRASP + rng.random_range(-0.01..0.01);
+            let along = rng.random_range(-0.5..0.5) * LEVER_GRASP_HALF;
             let dz = rng.random_range(-0.002..0.002);
             let at = |beta: f64| {
                 let dir = Vector3::new((heading + beta).cos(), (heading + beta).sin(), 0.0);
@@ -220,8 +273,11 @@ pub(super) fn propose(
             let mut sense: f64 = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
             let sweep = rng.random_range(85f64..95.0).to_radians();
             let flipped = base - PI * base.signum();
-            let limit = 2.2;
-            let fits = |yaw: f64, s: f64| yaw.abs() <= limit && (yaw + s * sweep).abs() <= limit;
+            let fits = |yaw: f64, s: f64| {
+                (0..=4)
+                    .map(|k| s * sweep * k as f64 / 4.0)
+                    .all(|beta| wrist_fits(scene, &at(beta), yaw + beta))
+            };
             let order = if rng.random_bool(0.5) { [base, flipped] } else { [flipped, base] };
             let yaw = match order.iter().find(|y| fits(**y, sense)) {
                 Some(y) => *y,
@@ -258,42 +314,58 @@ pub(super) fn propose(
         Task::PK => {
             let knife = object("knife")?;
             let board = object("board")?;
-            let yaw_grasp = closing_yaw(scene, &(knife.pose.rotation * Vector3::y()))
+            let across = closing_yaw(scene, &(knife.pose.rotation * Vector3::y()))
                 + rng.random_range(-0.05..0.05);
             let (_, _, knife_heading) = knife.pose.rotation.euler_angles();
             let (_, _, board_heading) = board.pose.rotation.euler_angles();
-            // Turn the knife onto the board's long axis, either end first, keeping the
-            // wrist's last joint within range.
             let delta =
                 fold_half_turn(board_heading - knife_heading) + rng.random_range(-0.05..0.05);
-            let candidates: Vec<f64> = [delta, delta - PI, delta + PI]
-                .into_iter()
-                .filter(|d| (yaw_grasp + d).abs() <= 2.0)
-                .collect();
-            if candidates.is_empty() {
-                return Err(fail("no placing turn keeps the wrist within its range"));
-            }
-            let delta = candidates[rng.random_range(0..candidates.len())];
-            let r_grasp = down(scene, yaw_grasp);
-            let r_place = down(scene, yaw_grasp + delta);
             let knife_axis = knife.pose.rotation * Vector3::x();
             let grasp = centre(knife)
                 + knife_axis * rng.random_range(-0.02..0.02)
                 + Vector3::new(0.0, 0.0, rng.random_range(-0.001..0.002));
-            let held =
-                Rotation3::from_axis_angle(&Vector3::z_axis(), delta) * (grasp - centre(knife));
             let board_x = board.pose.rotation * Vector3::x();
             let board_y = board.pose.rotation * Vector3::y();
             let place_centre = centre(board)
-                + board_x * rng.random_range(-0.02..0.02)
-                + board_y * rng.random_range(-0.005..0.005)
+                + board_x * rng.random_range(-0.01..0.01)
+                + board_y * rng.random_range(-0.003..0.003)
                 + Vector3::new(
                     0.0,
                     0.0,
                     BOARD_HALF_EXTENTS[2] + KNIFE_HALF_THICKNESS + rng.random_range(0.004..0.01),
                 );
-            let place = place_centre + held;
             let carry = rng.random_range(0.12..0.18);
+            let place_for = |turn: f64| {
+                place_centre
+                    + Rotation3::from_axis_angle(&Vector3::z_axis(), turn) * (grasp - centre(knife))
+            };
+            // Fingers either way round the bar, the knife turned onto the board's long axis
+            // either end first: every pair the wrist reaches at both ends, turning by at
+            // most 150 deg on the way.
+            let pairs: Vec<(f64, f64)> = [across, across - PI, across + PI]
+                .into_iter()
+                .flat_map(|g| [delta, delta - PI, delta + PI].map(|d| (g, d)))
+                .filter(|(_, d)| d.abs() <= MAX_CARRY_TURN)
+                .filter(|(g, d)| {
+                    let place = place_for(*d);
+                    wrist_fits(scene, &grasp, *g)
+                        && turn_fits(
+                            scene,
+                            &Point3::new(grasp.x, grasp.y, carry),
+                            *g,
+                            &Point3::new(place.x, place.y, carry),
+                            g + d,
+                        )
+                        && wrist_fits(scene, &place, g + d)
+                })
+                .collect();
+            if pairs.is_empty() {
+                return Err(fail("no grasp and placing turn keep the wrist within its range"));
+            }
+            let (yaw_grasp, delta) = pairs[rng.random_range(0..pairs.len())];
+            let r_grasp = down(scene, yaw_grasp);
+            let r_place = down(scene, yaw_grasp + delta);
+            let place = place_for(delta);
             Ok((
                 vec![
                     wp(
@@ -310,11 +382,12 @@ pub(super) fn propose(
                         GRIP_CLOSED,
                         jitter(rng, 1.2),
                     ),
+                    // A longer carry for a larger turn keeps joint 7 under its speed limit.
                     wp(
                         Point3::new(place.x, place.y, carry),
                         r_place,
                         GRIP_CLOSED,
-                        jitter(rng, 2.2),
+                        jitter(rng, 2.2) * (delta.abs() / 1.6).max(1.0),
                     ),
                     wp(place, r_place, GRIP_CLOSED, jitter(rng, 1.2)),
                     wp(place, r_place, GRIP_OPEN, jitter(rng, 0.6)),
@@ -324,19 +397,44 @@ pub(super) fn propose(
             ))
         }
         Task::IP => {
-            let peg = centre(object("peg")?);
-            let hole = centre(object("hole block")?);
-            let r = down(scene, rng.random_range(-FRAC_PI_2..FRAC_PI_2));
+            let peg_object = object("peg")?;
+            let block = object("hole block")?;
+            let (peg, hole) = (centre(peg_object), centre(block));
             // Off the peg's axis by at most 1.5 mm: the fingers close without pushing it,
             // so the peg sits in the hand where the expert planned it.
             let grasp =
                 peg + Vector3::new(0.0, 0.0, PEG_HALF_LENGTH - 0.02) + noise3(rng, 0.0015, 0.004);
-            let held = grasp - peg;
-            let at_centre = |x: f64, y: f64, z: f64| Point3::new(x, y, z) + held;
             let carry = rng.random_range(0.2..0.24);
             let hover = HOLE_DEPTH + PEG_HALF_LENGTH + rng.random_range(0.02..0.04);
             let inserted = PEG_HALF_LENGTH + rng.random_range(0.001..0.004);
-            let end = at_centre(hole.x, hole.y, inserted);
+            // Fingers on either pair of the peg's faces; the hand turns the peg square to
+            // the hole's sides (the nearest of them, within 2 deg), the wrist in range.
+            let first = face_grasp_yaw(scene, &peg_object.pose.rotation, rng);
+            let second = if first > 0.0 { first - FRAC_PI_2 } else { first + FRAC_PI_2 };
+            let hole_faces = closing_yaw(scene, &(block.pose.rotation * Vector3::x()));
+            let noise = rng.random_range(-0.035..0.035);
+            // The TCP that puts the peg's centre at `c` after the hand turned by `turn`.
+            let tcp_for = |c: Point3<f64>, turn: f64| {
+                c + Rotation3::from_axis_angle(&Vector3::z_axis(), turn) * (grasp - peg)
+            };
+            let (yaw_grasp, yaw_insert) = [first, second]
+                .into_iter()
+                .map(|g| (g, nearest_equivalent(hole_faces, FRAC_PI_2, g) + noise))
+                .find(|(g, i)| {
+                    let over = tcp_for(Point3::new(hole.x, hole.y, carry), i - g);
+                    wrist_fits(scene, &grasp, *g)
+                        && turn_fits(scene, &Point3::new(grasp.x, grasp.y, carry), *g, &over, *i)
+                        && wrist_fits(
+                            scene,
+                            &tcp_for(Point3::new(hole.x, hole.y, inserted), i - g),
+                            *i,
+                        )
+                })
+                .ok_or_else(|| fail("no grasp keeps the wrist within its range"))?;
+            let turn = yaw_insert - yaw_grasp;
+            let (r, r_insert) = (down(scene, yaw_grasp), down(scene, yaw_insert));
+            let lift = Point3::new(grasp.x, grasp.y, carry);
+            let end = tcp_for(Point3::new(hole.x, hole.y, inserted), turn);
             Ok((
                 vec![
                     wp(
@@ -347,12 +445,22 @@ pub(super) fn propose(
                     ),
                     wp(grasp, r, GRIP_OPEN, jitter(rng, 1.2)),
                     wp(grasp, r, GRIP_CLOSED, jitter(rng, 0.7)),
-                    wp(at_centre(peg.x, peg.y, carry), r, GRIP_CLOSED, jitter(rng, 1.5)),
-                    wp(at_centre(hole.x, hole.y, carry), r, GRIP_CLOSED, jitter(rng, 2.0)),
-                    wp(at_centre(hole.x, hole.y, hover), r, GRIP_CLOSED, jitter(rng, 1.2)),
-                    wp(end, r, GRIP_CLOSED, jitter(rng, 1.5)),
-                    wp(end, r, GRIP_OPEN, jitter(rng, 0.6)),
-                    wp(end + Vector3::new(0.0, 0.0, 0.1), r, GRIP_OPEN, jitter(rng, 0.8)),
+                    wp(lift, r, GRIP_CLOSED, jitter(rng, 1.5)),
+                    wp(
+                        tcp_for(Point3::new(hole.x, hole.y, carry), turn),
+                        r_insert,
+                        GRIP_CLOSED,
+                        jitter(rng, 2.0),
+                    ),
+                    wp(
+                        tcp_for(Point3::new(hole.x, hole.y, hover), turn),
+                        r_insert,
+                        GRIP_CLOSED,
+                        jitter(rng, 1.2),
+                    ),
+                    wp(end, r_insert, GRIP_CLOSED, jitter(rng, 1.5)),
+                    wp(end, r_insert, GRIP_OPEN, jitter(rng, 0.6)),
+                    wp(end + Vector3::new(0.0, 0.0, 0.1), r_insert, GRIP_OPEN, jitter(rng, 0.8)),
                 ],
                 "",
             ))

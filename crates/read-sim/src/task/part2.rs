@@ -104,7 +104,7 @@ pub(super) fn sample_stack_blocks(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, Ta
 /// Half edge of the block of slide_block.
 pub const SLIDE_BLOCK_HALF: f64 = 0.025;
 /// Half side of the target square it must end in (its centre must lie over the square).
-pub const SLIDE_TARGET_HALF: f64 = 0.04;
+pub const SLIDE_TARGET_HALF: f64 = 0.03;
 
 pub(super) fn sample_slide_block(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
     // The block and the square 13-22 cm apart in any direction the arm can push along.
@@ -217,14 +217,14 @@ pub(super) fn sample_close_box(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskG
 
 /// How far the tap's lever must turn (either way).
 pub const TAP_TURN: f64 = 80.0 * PI / 180.0;
-/// Radius of the tap's body.
-pub const TAP_RADIUS: f64 = 0.025;
-/// Length of the lever from the tap's axis.
-pub const LEVER_LENGTH: f64 = 0.11;
-/// Where along the lever (from the axis) its grasp region is centred.
-pub const LEVER_GRASP: f64 = 0.075;
+/// Half side of the tap's body.
+pub const TAP_HALF_SIDE: f64 = 0.025;
+/// Half length of the lever: a bar across the tap's axis, like a two-armed tap handle.
+pub const LEVER_HALF_LENGTH: f64 = 0.08;
 /// Half thickness of the lever bar.
-pub const LEVER_HALF: f64 = 0.008;
+pub const LEVER_HALF: f64 = 0.01;
+/// Half length (along the bar) of the lever's grasp region, centred on the tap's axis.
+pub const LEVER_GRASP_HALF: f64 = 0.012;
 
 pub(super) fn sample_turn_tap(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
     let x = rng.random_range(0.42..0.56);
@@ -232,30 +232,46 @@ pub(super) fn sample_turn_tap(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGo
     let height = rng.random_range(0.1..0.15);
     let tap = SceneObject {
         name: "tap".into(),
-        pose: Isometry3::translation(x, y, height / 2.0),
+        pose: Isometry3::from_parts(
+            Translation3::new(x, y, height / 2.0),
+            yaw(rng.random_range(-FRAC_PI_2..FRAC_PI_2)),
+        ),
+        // A square pillar: parry's cylinder-box queries report contact millimetres early,
+        // which the fingers passing over the tap would count as a collision.
         parts: single(
-            Shape::Cylinder { half_height: height / 2.0, radius: TAP_RADIUS },
+            Shape::Cuboid { half_extents: [TAP_HALF_SIDE, TAP_HALF_SIDE, height / 2.0] },
             colours::GREY,
         ),
         dynamics: Dynamics::Static,
         grasp: None,
     };
-    // The lever's frame: on the tap's axis at the bar's height, local x along the bar.
-    let lever_z = height + LEVER_HALF + 0.002;
-    let heading = rng.random_range(-PI..PI);
+    // The lever's frame: on the tap's axis at the bar's height, local x along the bar. It is
+    // held at the axis, so only turning the hand turns it: moving the hand does not.
+    let lever_z = height + LEVER_HALF + 0.004;
+    let heading = rng.random_range(-FRAC_PI_2..FRAC_PI_2);
     let lever = SceneObject {
         name: "lever".into(),
         pose: Isometry3::from_parts(Translation3::new(x, y, lever_z), yaw(heading)),
         parts: vec![
             Part {
-                shape: Shape::Cylinder { half_height: LEVER_HALF, radius: 0.018 },
+                shape: Shape::Cuboid { half_extents: [LEVER_HALF_LENGTH, LEVER_HALF, LEVER_HALF] },
                 local: Isometry3::identity(),
+                colour: colours::RED,
+            },
+            // Light caps on the bar's ends show its heading from any side.
+            Part {
+                shape: Shape::Cuboid {
+                    half_extents: [0.01, LEVER_HALF + 0.001, LEVER_HALF + 0.001],
+                },
+                local: Isometry3::translation(LEVER_HALF_LENGTH - 0.01, 0.0, 0.0),
                 colour: colours::LEVER,
             },
             Part {
-                shape: Shape::Cuboid { half_extents: [LEVER_LENGTH / 2.0, LEVER_HALF, LEVER_HALF] },
-                local: Isometry3::translation(LEVER_LENGTH / 2.0, 0.0, 0.0),
-                colour: colours::RED,
+                shape: Shape::Cuboid {
+                    half_extents: [0.01, LEVER_HALF + 0.001, LEVER_HALF + 0.001],
+                },
+                local: Isometry3::translation(-LEVER_HALF_LENGTH + 0.01, 0.0, 0.0),
+                colour: colours::LEVER,
             },
         ],
         dynamics: Dynamics::Revolute {
@@ -268,8 +284,8 @@ pub(super) fn sample_turn_tap(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGo
             stiffness: 0.0,
         },
         grasp: Some(GraspRegion {
-            local: Isometry3::translation(LEVER_GRASP, 0.0, 0.0),
-            half_extents: [0.025, 0.006, 0.01],
+            local: Isometry3::identity(),
+            half_extents: [LEVER_GRASP_HALF, 0.006, 0.01],
             width: 2.0 * LEVER_HALF,
             closing_axis: Some([0.0, 1.0, 0.0]),
         }),
@@ -283,8 +299,8 @@ pub const KNIFE_HALF_LENGTH: f64 = 0.1;
 pub const KNIFE_HALF_WIDTH: f64 = 0.012;
 /// Half thickness of the knife.
 pub const KNIFE_HALF_THICKNESS: f64 = 0.008;
-/// Half extents of the board: 32 cm long, 10 cm wide, 1.2 cm thick.
-pub const BOARD_HALF_EXTENTS: [f64; 3] = [0.16, 0.05, 0.006];
+/// Half extents of the board: 24 cm long, 7 cm wide, 1.2 cm thick.
+pub const BOARD_HALF_EXTENTS: [f64; 3] = [0.12, 0.035, 0.006];
 /// How much of the knife (from its centre, either way) must lie over the board.
 pub const KNIFE_REACH: f64 = 0.09;
 
@@ -345,11 +361,12 @@ pub(super) fn sample_put_knife_on_board(rng: &mut ChaCha8Rng) -> (Vec<SceneObjec
     (vec![knife, board], TaskGoal::RestsOn { object: 0, support })
 }
 
-/// Radius of the peg.
-pub const PEG_RADIUS: f64 = 0.014;
+/// Half side of the square peg.
+pub const PEG_HALF_SIDE: f64 = 0.012;
 /// Half length of the peg.
 pub const PEG_HALF_LENGTH: f64 = 0.045;
-/// Radial clearance between the peg and the hole's walls.
+/// Clearance between each of the peg's faces and the hole's walls (so a centred peg may
+/// be turned by at most about 9 deg from the hole's sides).
 pub const PEG_CLEARANCE: f64 = 0.002;
 /// Depth of the hole (the block's height; the table is its floor).
 pub const HOLE_DEPTH: f64 = 0.04;
@@ -362,23 +379,31 @@ pub(super) fn sample_insert_peg(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, Task
     let side = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
     let peg_xy = [rng.random_range(0.38..0.58), side * rng.random_range(0.06..0.2)];
     let hole_xy = [rng.random_range(0.42..0.58), -side * rng.random_range(0.08..0.2)];
+    // The peg stands square to the hole: at 64 x 64 the peg is under two pixels wide, so
+    // its own yaw could not be read from the image, while the hole block's can.
+    let turn = rng.random_range(-FRAC_PI_2..FRAC_PI_2);
     let peg = SceneObject {
         name: "peg".into(),
-        pose: Isometry3::translation(peg_xy[0], peg_xy[1], PEG_HALF_LENGTH),
+        pose: Isometry3::from_parts(
+            Translation3::new(peg_xy[0], peg_xy[1], PEG_HALF_LENGTH),
+            yaw(turn),
+        ),
+        // Square, like RLBench's peg: a flat-ended cylinder in parry catches on the rim of
+        // a hole even when centred, and a rounded one centres itself from a centimetre off.
         parts: single(
-            Shape::Cylinder { half_height: PEG_HALF_LENGTH, radius: PEG_RADIUS },
+            Shape::Cuboid { half_extents: [PEG_HALF_SIDE, PEG_HALF_SIDE, PEG_HALF_LENGTH] },
             colours::RED,
         ),
         dynamics: Dynamics::Dynamic { mass: 0.05, friction: 0.6 },
         grasp: Some(GraspRegion {
             local: Isometry3::translation(0.0, 0.0, PEG_HALF_LENGTH - 0.02),
             half_extents: [0.005, 0.005, 0.012],
-            width: 2.0 * PEG_RADIUS,
+            width: 2.0 * PEG_HALF_SIDE,
             closing_axis: None,
         }),
     };
-    // A square hole of half side radius + clearance through a block, built from four walls.
-    let (outer, inner, h) = (HOLE_BLOCK_HALF, PEG_RADIUS + PEG_CLEARANCE, HOLE_DEPTH / 2.0);
+    // A square hole of the peg's half side + clearance through a block, of four walls.
+    let (outer, inner, h) = (HOLE_BLOCK_HALF, PEG_HALF_SIDE + PEG_CLEARANCE, HOLE_DEPTH / 2.0);
     let rim = (outer - inner) / 2.0;
     let wall = |x: f64, y: f64, half: [f64; 3]| Part {
         shape: Shape::Cuboid { half_extents: half },
@@ -387,10 +412,7 @@ pub(super) fn sample_insert_peg(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, Task
     };
     let block = SceneObject {
         name: "hole block".into(),
-        pose: Isometry3::from_parts(
-            Translation3::new(hole_xy[0], hole_xy[1], h),
-            yaw(rng.random_range(-FRAC_PI_2..FRAC_PI_2)),
-        ),
+        pose: Isometry3::from_parts(Translation3::new(hole_xy[0], hole_xy[1], h), yaw(turn)),
         parts: vec![
             wall(0.0, inner + rim, [outer, rim, h]),
             wall(0.0, -inner - rim, [outer, rim, h]),
@@ -400,9 +422,11 @@ pub(super) fn sample_insert_peg(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, Task
         dynamics: Dynamics::Static,
         grasp: None,
     };
-    // Inserted: the peg's axis within the clearance (plus half a millimetre) of the hole's
-    // and its bottom at least INSERT_DEPTH below the top face, released.
-    let lateral = PEG_CLEARANCE + 0.0005;
+    // Inserted: the peg's axis where the hole's walls let it be (within the clearance of the
+    // hole's axis along the hole's sides, so within a world-axis box of sqrt 2 times that,
+    // plus half a millimetre, at any yaw) and its bottom at least INSERT_DEPTH below the
+    // top face, released.
+    let lateral = PEG_CLEARANCE * std::f64::consts::SQRT_2 + 0.0005;
     let top_centre = HOLE_DEPTH - INSERT_DEPTH + PEG_HALF_LENGTH;
     let goal = TaskGoal::InRegion {
         object: 0,
