@@ -25,7 +25,17 @@ fn main() {
             let scene = Scene::sample(task, seed, 64).expect("scene");
             let mut rng = expert_rng(&scene);
             // First attempt only: the raw success rate of one scripted try.
-            let (poses, variant) = propose(&scene, &mut rng, cfg.horizon).expect("propose");
+            // A scene the expert finds no plan for counts as a failure of the first attempt.
+            let (poses, variant) = match propose(&scene, &mut rng, cfg.horizon) {
+                Ok(proposal) => proposal,
+                Err(e) => {
+                    *reasons.entry("no plan".into()).or_default() += 1;
+                    if seeds <= 30 {
+                        println!("  {task} seed {seed}: {e}");
+                    }
+                    continue;
+                }
+            };
             let outcome = execute_world(&scene, &poses, &cfg.execute).expect("execute");
             if outcome.is_success() {
                 ok += 1;

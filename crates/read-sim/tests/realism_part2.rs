@@ -45,11 +45,19 @@ fn shifted_after_grasp(poses: &[WorldPose], offset: Vector3<f64>, blend: usize) 
         .collect()
 }
 
-/// The motion with every pose's orientation turned by `angle` about the tool's own axis
-/// (the hand's z axis), positions kept.
+/// The motion with its orientation turned by `angle` about the tool's own axis (the hand's
+/// z axis), blended in over the first 20 poses (a jump at the start would only break the
+/// joint speed limit), positions kept.
 fn turned_about_tool_axis(poses: &[WorldPose], angle: f64) -> Vec<WorldPose> {
-    let turn = Rotation3::from_axis_angle(&Vector3::z_axis(), angle);
-    poses.iter().map(|p| WorldPose { rotation: p.rotation * turn, ..*p }).collect()
+    poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let turn =
+                Rotation3::from_axis_angle(&Vector3::z_axis(), angle * (i as f64 / 20.0).min(1.0));
+            WorldPose { rotation: p.rotation * turn, ..*p }
+        })
+        .collect()
 }
 
 fn assert_fails(task: Task, seed: u64, what: &str, outcome: &read_sim::Outcome) {
@@ -73,7 +81,10 @@ fn placing_four_centimetres_off_fails_stack_blocks_and_the_knife() {
     for task in [Task::SB, Task::PK] {
         for seed in [1, 2, 3] {
             let (scene, d) = demo(task, seed);
-            for offset in [Vector3::new(0.04, 0.0, 0.0), Vector3::new(0.0, -0.04, 0.0)] {
+            // Along the support's own axes: the board is longer than it is wide.
+            let support = scene.objects[1].pose.rotation;
+            for axis in [Vector3::x(), -Vector3::y()] {
+                let offset = support * axis * 0.04;
                 let moved = shifted_after_grasp(d.motion.poses(), offset, 10);
                 assert_fails(
                     task,
@@ -83,7 +94,7 @@ fn placing_four_centimetres_off_fails_stack_blocks_and_the_knife() {
                 );
             }
             let whole = shifted(d.motion.poses(), Vector3::new(0.03, 0.03, 0.0));
-            assert_fails(task, seed, "the whole motion moved 3 cm", &run(&scene, &whole));
+            assert_fails(task, seed, "the whole motion moved 4 cm", &run(&scene, &whole));
         }
     }
 }
@@ -119,17 +130,34 @@ fn inserting_a_centimetre_off_the_hole_fails() {
     }
 }
 
-#[test]
-fn grasping_a_bar_along_its_length_fails() {
-    // Turned a quarter turn about the tool axis, the fingers close on the knife's or the
-    // lever's length instead of across it: nothing is held.
-    for task in [Task::TT, Task::PK] {
-        for seed in [1, 2, 3] {
-            let (scene, d) = demo(task, seed);
-            let turned = turned_about_tool_axis(d.motion.poses(), std::f64::consts::FRAC_PI_2);
-            assert_fails(task, seed, "a quarter-turned grasp", &run(&scene, &turned));
+/// Both senses of a turn by `degrees` about the tool axis fail; at least one keeps the
+/// wrist in range, so the physics, not the IK, decides.
+fn assert_turned_grasps_fail(task: Task, degrees: f64) {
+    for seed in [1, 2, 3] {
+        let (scene, d) = demo(task, seed);
+        let mut physical = 0;
+        for angle in [degrees.to_radians(), -degrees.to_radians()] {
+            let outcome = run(&scene, &turned_about_tool_axis(d.motion.poses(), angle));
+            assert_fails(task, seed, &format!("a grasp turned {angle:.2} rad"), &outcome);
+            if !matches!(outcome.verdict, Verdict::OutOfControl { .. }) {
+                physical += 1;
+            }
         }
+        assert!(physical > 0, "{task} seed {seed}: both turned grasps were out of control");
     }
+}
+
+#[test]
+fn grasping_the_knife_turned_thirty_degrees_fails() {
+    // Beyond the 20 deg a bar tolerates, the fingers close on the knife askew.
+    assert_turned_grasps_fail(Task::PK, 30.0);
+}
+
+#[test]
+fn grasping_the_lever_along_its_length_fails() {
+    // A quarter turn puts the fingers along the bar, which is longer than they open. (A
+    // smaller turn can still work the lever like a spanner, as it would a real one.)
+    assert_turned_grasps_fail(Task::TT, 90.0);
 }
 
 #[test]
@@ -153,23 +181,55 @@ fn turning_the_tap_without_turning_the_hand_fails() {
 }
 
 #[test]
-fn pushing_the_lid_off_its_arc_fails_close_box() {
+fn passing_over_the_lid_or_stopping_half_way_fails_close_box() {
+    // The lid closes from a push anywhere on it, so sideways shifts of a few centimetres
+    // still close it (as they would a real lid); raised 4 cm the fingers pass over it, and
+    // a push that stops half-way along the arc leaves it open.
     for seed in [1, 2, 3] {
         let (scene, d) = demo(Task::CB, seed);
-        let towards_robot = scene.objects[0].pose.rotation * Vector3::x();
-        for (what, offset) in
-            [("towards the robot", towards_robot * 0.05), ("above", Vector3::new(0.0, 0.0, 0.06))]
-        {
-            let outcome = run(&scene, &shifted(d.motion.poses(), offset));
-            assert_fails(Task::CB, seed, what, &outcome);
-        }
+        let raised = shifted(d.motion.poses(), Vector3::new(0.0, 0.0, 0.04));
+        assert_fails(Task::CB, seed, "raised 4 cm", &run(&scene, &raised));
+
+        let read_sim::Dynamics::Revolute { hinge, axis, upper: open, .. } =
+            scene.objects[1].dynamics
+        else {
+            panic!("the lid is not revolute");
+        };
+        let (hinge, axis) = (Point3::from(Vector3::from(hinge)), Vector3::from(axis));
+        let closed_direction = -(scene.objects[0].pose.rotation * Vector3::x());
+        // The TCP's angle about the hinge from the closed lid's direction.
+        let angle = |p: &WorldPose| {
+            let r = p.position - hinge;
+            let r = r - axis * r.dot(&axis);
+            r.angle(&closed_direction)
+        };
+        let poses = d.motion.poses();
+        let contact = poses.iter().position(|p| angle(p) < open + 0.1).expect("reaches the lid");
+        let half = contact
+            + poses[contact..].iter().position(|p| angle(p) < open / 2.0).expect("pushes on");
+        let stopped: Vec<WorldPose> = poses
+            .iter()
+            .enumerate()
+            .map(|(i, p)| if i > half { poses[half] } else { *p })
+            .collect();
+        assert_fails(Task::CB, seed, "a push stopped half-way", &run(&scene, &stopped));
     }
 }
 
-/// A straight, slow descent from the start posture to `point` (gripper closed).
-fn descent_to(scene: &Scene, point: Point3<f64>) -> Vec<WorldPose> {
+#[test]
+fn turning_the_tap_from_two_centimetres_above_fails() {
+    for seed in [1, 2, 3] {
+        let (scene, d) = demo(Task::TT, seed);
+        let raised = shifted(d.motion.poses(), Vector3::new(0.0, 0.0, 0.02));
+        assert_fails(Task::TT, seed, "raised 2 cm", &run(&scene, &raised));
+    }
+}
+
+/// A straight, slow descent from the start posture to `point` from `height` above it
+/// (gripper closed).
+fn descent_to(scene: &Scene, point: Point3<f64>, height: f64) -> Vec<WorldPose> {
     let start = start_pose(scene);
-    let above = Point3::new(point.x, point.y, point.z + 0.15);
+    let above = Point3::new(point.x, point.y, point.z + height);
     let waypoints = [
         Waypoint { position: above, rotation: start.rotation, grip: 0.0, duration: 3.0 },
         Waypoint { position: point, rotation: start.rotation, grip: 0.0, duration: 3.0 },
@@ -185,7 +245,7 @@ fn a_motion_into_an_obstacle_is_a_collision_naming_it() {
             (Task::SB, "table"),
             (Task::SL, "table"),
             (Task::CB, "box"),
-            (Task::TT, "tap"),
+            (Task::TT, "lever"),
             (Task::PK, "board"),
             (Task::IP, "hole block"),
         ] {
@@ -197,11 +257,14 @@ fn a_motion_into_an_obstacle_is_a_collision_naming_it() {
                     let q = scene.objects[1].pose.translation.vector;
                     Point3::new((p.x + q.x) / 2.0, (p.y + q.y) / 2.0, -0.02)
                 }
-                // Onto a side wall of the box (the lid stands over the near one).
+                // Onto the far half of a side wall of the box (the lid stands over the near
+                // wall), from above the open lid's top, so the arm does not meet the lid.
                 "box" => {
                     scene.objects[0].pose
-                        * Point3::new(0.0, read_sim::task::BOX_HALF_WIDTH - 0.005, 0.04)
+                        * Point3::new(-0.04, read_sim::task::BOX_HALF_WIDTH - 0.005, 0.04)
                 }
+                // Down onto the lever, pressing it against its joint (the tap below).
+                "lever" => Point3::from(scene.objects[1].pose.translation.vector),
                 // Onto a wall of the hole block, beside the hole.
                 "hole block" => scene.objects[1].pose * Point3::new(0.04, 0.0, 0.0),
                 name => {
@@ -209,15 +272,45 @@ fn a_motion_into_an_obstacle_is_a_collision_naming_it() {
                     Point3::from(scene.objects[i].pose.translation.vector)
                 }
             };
-            let outcome = run(&scene, &descent_to(&scene, point));
+            let height = if task == Task::CB { 0.3 } else { 0.15 };
+            let outcome = run(&scene, &descent_to(&scene, point, height));
             match &outcome.verdict {
                 Verdict::Collision { obstacle: hit, .. } => {
-                    assert_eq!(hit, obstacle, "{task} seed {seed}")
+                    assert_eq!(hit, obstacle, "{task} seed {seed}: {:?}", outcome.verdict)
                 }
                 other => panic!(
                     "{task} seed {seed}: expected a collision with {obstacle}, got {other:?}"
                 ),
             }
+        }
+    }
+}
+
+#[test]
+fn a_sideways_motion_into_the_tap_is_a_collision_naming_it() {
+    for seed in [0, 1] {
+        let scene = Scene::sample(Task::TT, seed, 64).unwrap();
+        // Low, and across the lever, so the tap's body is what the fingers meet first.
+        let centre = scene.objects[0].pose.translation.vector;
+        let tap = Point3::new(centre.x, centre.y, 0.03);
+        let across = scene.objects[1].pose.rotation * Vector3::y();
+        let across = if across.x > 0.0 { across } else { -across };
+        let start = start_pose(&scene);
+        let beside = tap - across * 0.12;
+        let waypoints = [
+            Waypoint {
+                position: beside + Vector3::z() * 0.15,
+                rotation: start.rotation,
+                grip: 0.0,
+                duration: 3.0,
+            },
+            Waypoint { position: beside, rotation: start.rotation, grip: 0.0, duration: 2.0 },
+            Waypoint { position: tap, rotation: start.rotation, grip: 0.0, duration: 3.0 },
+        ];
+        let outcome = run(&scene, &min_jerk_motion(&start, &waypoints, 101).unwrap());
+        match &outcome.verdict {
+            Verdict::Collision { obstacle, .. } => assert_eq!(obstacle, "tap", "seed {seed}"),
+            other => panic!("seed {seed}: expected a collision with the tap, got {other:?}"),
         }
     }
 }
