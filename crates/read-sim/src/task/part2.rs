@@ -152,20 +152,20 @@ pub(super) fn sample_slide_block(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, Tas
 /// Height of the box of close_box (its walls' top).
 pub const BOX_HEIGHT: f64 = 0.08;
 /// Half depth of the box (along the lid's length, from hinge to free edge).
-pub const BOX_HALF_DEPTH: f64 = 0.07;
+pub const BOX_HALF_DEPTH: f64 = 0.06;
 /// Half width of the box (along the hinge).
-pub const BOX_HALF_WIDTH: f64 = 0.09;
+pub const BOX_HALF_WIDTH: f64 = 0.06;
 /// Half thickness of the lid.
 pub const LID_HALF_THICKNESS: f64 = 0.005;
 /// The lid counts as shut within this angle of closed.
 pub const LID_SHUT_ANGLE: f64 = 10.0 * PI / 180.0;
 
 pub(super) fn sample_close_box(rng: &mut ChaCha8Rng) -> (Vec<SceneObject>, TaskGoal) {
-    // Box frame: origin at the bottom centre, x towards the robot (turned by up to 35 deg),
+    // Box frame: origin at the bottom centre, x towards the robot (turned by up to 50 deg),
     // z up. The hinge runs along the top of the wall nearest the robot, so the open lid
     // stands between the box and the robot and is pushed away over the box.
-    let centre = [rng.random_range(0.46..0.56), rng.random_range(-0.15..0.15)];
-    let turn = PI + rng.random_range(-35f64..35.0).to_radians();
+    let centre = [rng.random_range(0.44..0.58), rng.random_range(-0.22..0.22)];
+    let turn = PI + rng.random_range(-50f64..50.0).to_radians();
     let frame = Isometry3::from_parts(Translation3::new(centre[0], centre[1], 0.0), yaw(turn));
     let (hx, hy, h, t) = (BOX_HALF_DEPTH, BOX_HALF_WIDTH, BOX_HEIGHT / 2.0, 0.005);
     let wall = |x: f64, y: f64, z: f64, half: [f64; 3]| Part {
