@@ -25,11 +25,14 @@
 //!   revolute joints (both with limits, damping and springs), and a grasp is a fixed joint
 //!   made when the fingers close on an object's grasp region (across it, for bars). A held
 //!   object pulled more than 1 cm or 0.3 rad out of place slips out of the fingers, and
-//!   an object is at rest (the settle rule) below 2 cm/s and 0.3 rad/s.
+//!   an object is at rest (the settle rule) below 2 cm/s and 0.3 rad/s. Speculative
+//!   contacts start 1 mm apart (rapier's 2 cm would close insert_peg's 2 mm clearance).
 //! - [`execute()`]: a camera-frame [`read_motion::Motion`] is turned into world poses, each
 //!   solved by IK; poses that miss (1 cm / 5 deg) or would break a joint velocity limit
 //!   are skipped, more than 10 of them is "out of control", any touch of a static obstacle
-//!   is a collision, and success is tested at every pose boundary and after a 1 s settle.
+//!   or an overlap deeper than 5 mm with a part on a joint (forcing it where its joint
+//!   does not let it go) is a collision, and success is tested at every pose boundary and
+//!   after a 1 s settle.
 //!   The [`Outcome`] always names its reason.
 //! - [`task`] and [`expert`]: twelve tasks (RT, PB, PC, PR, RW, OD, then SB, SL, CB, TT,
 //!   PK, IP) with seeded samplers, success conditions and scripted, randomised experts
