@@ -167,18 +167,20 @@ impl Grid {
         let mut out = format!("## Table {}: {}\n\n{}\n\n", self.id, self.title, self.note);
         let mut header: Vec<String> = self.labels.iter().map(|s| s.to_string()).collect();
         header.extend(tasks.iter().map(|t| t.code().to_string()));
-        header.push(format!("Avg{}", tasks.len()));
+        header.extend(averages(tasks).into_iter().map(|(name, _)| name));
         let _ = writeln!(out, "| {} |", header.join(" | "));
         let _ = writeln!(out, "|{}", "---|".repeat(header.len()));
         for (labels, cells) in &self.rows {
             let mut line: Vec<String> = labels.clone();
             line.extend(cells.iter().map(show));
-            let average = average(cells);
-            line.push(if average.is_empty() {
-                "-".into()
-            } else {
-                format!("**{}**", show(&average))
-            });
+            for (_, members) in averages(tasks) {
+                let average = average(&pick(cells, &members));
+                line.push(if average.is_empty() {
+                    "-".into()
+                } else {
+                    format!("**{}**", show(&average))
+                });
+            }
             let _ = writeln!(out, "| {} |", line.join(" | "));
         }
         out.push('\n');
@@ -205,8 +207,10 @@ impl Grid {
         for (labels, cells) in &self.rows {
             let labels = labels.iter().map(|l| l.replace(',', ";")).collect::<Vec<_>>().join(",");
             let named = tasks.iter().map(|t| t.code().to_string()).zip(cells.iter().cloned());
-            let avg = (format!("Avg{}", tasks.len()), average(cells));
-            for (task, runs) in named.chain(std::iter::once(avg)) {
+            let avgs = averages(tasks)
+                .into_iter()
+                .map(|(name, members)| (name, average(&pick(cells, &members))));
+            for (task, runs) in named.chain(avgs) {
                 let line = |seed: &str, r: &SuccessRate, spread: &str| {
                     let [lo, hi] = r.wilson95();
                     let (k, n, rate) = (r.successes, r.trials, r.rate());
@@ -226,6 +230,29 @@ impl Grid {
         }
         out
     }
+}
+
+/// The averages a table reports, by name, with the positions of the tasks each pools:
+/// Avg<n> over every task, and Avg6 over the benchmark's first six as well when the run
+/// has them and more (the paper's Avg12 beside our part-1 average).
+fn averages(tasks: &[Task]) -> Vec<(String, Vec<usize>)> {
+    let all = (format!("Avg{}", tasks.len()), (0..tasks.len()).collect());
+    let first: Vec<usize> = tasks
+        .iter()
+        .enumerate()
+        .filter(|(_, t)| Task::FIRST_SIX.contains(t))
+        .map(|(i, _)| i)
+        .collect();
+    if first.len() == Task::FIRST_SIX.len() && tasks.len() > first.len() {
+        vec![(format!("Avg{}", first.len()), first), all]
+    } else {
+        vec![all]
+    }
+}
+
+/// The cells at `positions`.
+fn pick(cells: &[Runs], positions: &[usize]) -> Vec<Runs> {
+    positions.iter().map(|&i| cells[i].clone()).collect()
 }
 
 /// The pooled average over tasks of each seed that every task has (none when a task has
@@ -550,6 +577,29 @@ mod tests {
             commit: "abc1234".into(),
             lines: vec!["seeds: training 0".into()],
         }
+    }
+
+    #[test]
+    fn with_more_than_the_first_six_tasks_the_tables_add_avg6_beside_the_whole_average() {
+        let mut tasks = Task::FIRST_SIX.to_vec();
+        tasks.push(Task::SB);
+        let mut results = Results { tasks: tasks.clone(), ..Results::default() };
+        let read = EvalSpec::standard(Method::Read);
+        // Each of the first six 6/10, SB 0/10: Avg6 pools 36/60 = 60 %, Avg7 36/70 = 51.4 %.
+        for &t in &tasks {
+            let k = if t == Task::SB { 0 } else { 6 };
+            results.insert(t, read.slug(), Some(0), report(k, 10));
+        }
+        let tables = BTreeSet::from([Table::T1]);
+        let (md, csvs) =
+            render(&results, &tables, &[Method::Read], &BTreeSet::new(), &provenance());
+        assert!(md.contains("| SB | Avg6 | Avg7 |"), "{md}");
+        assert!(md.contains("| 0.0 (0.0-27.8) | **60.0 ("), "{md}");
+        assert!(md.contains("| **51.4 ("), "{md}");
+        assert!(csvs[0].1.contains("READ,10,Avg6,0,36,60,0.6000,"), "{}", csvs[0].1);
+        assert!(csvs[0].1.contains("READ,10,Avg7,0,36,70,"), "{}", csvs[0].1);
+        // The first six alone: one average.
+        assert_eq!(averages(&Task::FIRST_SIX).len(), 1);
     }
 
     #[test]
