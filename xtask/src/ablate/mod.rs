@@ -250,6 +250,26 @@ impl Settings {
         Ok(settings)
     }
 
+    /// The `read-cli train` flags for the schedule values given on ablate's command line
+    /// that differ from the recipe's: the recipe is the one definition of the rest.
+    fn schedule_overrides(&self) -> Vec<String> {
+        let recipe = self.recipe.train_config();
+        let mut flags = Vec::new();
+        if self.steps != recipe.steps {
+            flags.extend(["--steps".into(), self.steps.to_string()]);
+        }
+        if self.vae_steps != recipe.vae_steps {
+            flags.extend(["--vae-steps".into(), self.vae_steps.to_string()]);
+        }
+        if self.batch_size != recipe.batch_size {
+            flags.extend(["--batch-size".into(), self.batch_size.to_string()]);
+        }
+        if self.learning_rate != recipe.learning_rate {
+            flags.extend(["--learning-rate".into(), self.learning_rate.to_string()]);
+        }
+        flags
+    }
+
     fn data_dir(&self, task: Task, split: Split) -> PathBuf {
         self.work.join("data").join(task.code()).join(split.to_string())
     }
@@ -443,17 +463,10 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 s.data_dir(task, Split::Validation).display().to_string(),
                 "--out".into(),
                 out.display().to_string(),
-                "--steps".into(),
-                s.steps.to_string(),
-                "--vae-steps".into(),
-                s.vae_steps.to_string(),
-                "--batch-size".into(),
-                s.batch_size.to_string(),
-                "--learning-rate".into(),
-                s.learning_rate.to_string(),
                 "--seed".into(),
                 seed.to_string(),
             ];
+            args.extend(s.schedule_overrides());
             if s.validate_every != s.recipe_validate_every {
                 args.extend(["--validate-every".into(), s.validate_every.to_string()]);
             }
@@ -744,6 +757,7 @@ mod tests {
         assert_eq!((s.validate_every, s.recipe_validate_every), (240, 120), "five validations");
         let quick = settings(&["--quick"]);
         assert_eq!(quick.validate_every, quick.recipe_validate_every, "the recipe's ten");
+        assert!(quick.schedule_overrides().is_empty(), "the recipe says it all");
     }
 
     #[test]
@@ -751,6 +765,8 @@ mod tests {
         let s = settings(&["--quick", "--seed", "3", "--tables", "1", "--train", "40"]);
         assert_eq!((s.profile, s.seeds.as_slice(), s.train), ("quick", [3].as_slice(), 40));
         assert_eq!(s.tables, BTreeSet::from([Table::T1]));
+        let s = settings(&["--quick", "--steps", "50", "--learning-rate", "0.001"]);
+        assert_eq!(s.schedule_overrides(), ["--steps", "50"], "1e-3 is the recipe's rate");
         let s = settings(&["--full", "--seeds", "4,5"]);
         assert_eq!(
             (s.train, s.seeds.as_slice(), s.recipe),
