@@ -1,7 +1,41 @@
 //! Parsers for numeric flags that say why a value is refused (clap's own message for
 //! `--steps -1` is "unexpected argument"), with the limits the libraries enforce.
 
-use read_planner::{MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS};
+use std::str::FromStr;
+
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
+use read_nets::Preset;
+use read_planner::{MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method, ReverseSolver};
+
+/// A flag whose values are a library enum's names, each with its summary as help: the
+/// library is the one definition of the names.
+fn named<T>(
+    all: &[T],
+    name: fn(T) -> &'static str,
+    summary: fn(T) -> &'static str,
+) -> impl TypedValueParser<Value = T>
+where
+    T: FromStr + Copy + Send + Sync + 'static,
+    T::Err: std::fmt::Display,
+{
+    let values = all.iter().map(|&v| PossibleValue::new(name(v)).help(summary(v)));
+    PossibleValuesParser::new(values).try_map(|s| s.parse::<T>().map_err(|e| e.to_string()))
+}
+
+/// `--method`: read_planner's [`Method`] names.
+pub fn method() -> impl TypedValueParser<Value = Method> {
+    named(&Method::ALL, Method::name, Method::summary)
+}
+
+/// `--preset`: read_nets' [`Preset`] names.
+pub fn preset() -> impl TypedValueParser<Value = Preset> {
+    named(&Preset::ALL, Preset::name, Preset::summary)
+}
+
+/// `--solver`: read_planner's [`ReverseSolver`] names.
+pub fn solver() -> impl TypedValueParser<Value = ReverseSolver> {
+    named(&ReverseSolver::ALL, ReverseSolver::name, ReverseSolver::summary)
+}
 
 fn whole(s: &str, min: u64, max: u64, meaning: &str) -> Result<u64, String> {
     let n: u64 = s.trim().parse().map_err(|_| {
@@ -48,5 +82,33 @@ mod tests {
         assert!(e.contains("outside 0..=10000"), "{e}");
         assert!(batch_size("0").unwrap_err().contains("outside 1..=1024"));
         assert_eq!(training_steps("0"), Ok(0));
+    }
+
+    #[derive(clap::Parser)]
+    struct Choices {
+        #[arg(long, value_parser = method())]
+        method: Method,
+        #[arg(long, value_parser = preset())]
+        preset: Preset,
+        #[arg(long, value_parser = solver())]
+        solver: ReverseSolver,
+    }
+
+    #[test]
+    fn every_library_name_parses_to_its_value_and_nothing_else_does() {
+        use clap::Parser as _;
+        for m in Method::ALL {
+            for p in Preset::ALL {
+                for r in ReverseSolver::ALL {
+                    let argv =
+                        ["x", "--method", m.name(), "--preset", p.name(), "--solver", r.name()];
+                    let c = Choices::try_parse_from(argv).unwrap();
+                    assert_eq!((c.method, c.preset, c.solver), (m, p, r));
+                }
+            }
+        }
+        let argv = ["x", "--method", "read-x", "--preset", "tiny", "--solver", "cold-diffusion"];
+        let e = Choices::try_parse_from(argv).err().unwrap().to_string();
+        assert!(e.contains("read-x") && e.contains("read-o"), "{e}");
     }
 }

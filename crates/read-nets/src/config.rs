@@ -83,6 +83,15 @@ impl Preset {
             Preset::Paper => "paper",
         }
     }
+
+    /// What the preset is for, in a few words (command-line help).
+    pub fn summary(self) -> &'static str {
+        match self {
+            Preset::Tiny => "Minimal networks and a few steps (tests)",
+            Preset::Small => "Sized for CPU training",
+            Preset::Paper => "The paper's sizes and schedule",
+        }
+    }
 }
 
 impl fmt::Display for Preset {

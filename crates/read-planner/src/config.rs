@@ -38,6 +38,17 @@ impl Method {
         }
     }
 
+    /// What the method does, in a few words (command-line help).
+    pub fn summary(self) -> &'static str {
+        match self {
+            Method::Read => {
+                "Forward process in the VAE latent, reverse in task space (the paper's method)"
+            }
+            Method::ReadO => "Forward and reverse in task space",
+            Method::ReadL => "Forward and reverse in the VAE latent",
+        }
+    }
+
     /// Whether the method needs the motion VAE (READ and READ-L do; READ-O does not).
     pub fn uses_vae(self) -> bool {
         !matches!(self, Method::ReadO)
@@ -69,6 +80,43 @@ pub enum ReverseSolver {
     /// Predict the clean motion, re-noise it with the forward marginal to the next time,
     /// repeat (Alg. 1's loop; "w/ CD" in Table 2c).
     ColdDiffusion,
+}
+
+impl ReverseSolver {
+    /// Both solvers.
+    pub const ALL: [ReverseSolver; 2] =
+        [ReverseSolver::EulerMaruyama, ReverseSolver::ColdDiffusion];
+
+    /// The name used in files and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            ReverseSolver::EulerMaruyama => "euler-maruyama",
+            ReverseSolver::ColdDiffusion => "cold-diffusion",
+        }
+    }
+
+    /// What the solver does, in a few words (command-line help).
+    pub fn summary(self) -> &'static str {
+        match self {
+            ReverseSolver::EulerMaruyama => "Euler-Maruyama on the reverse SDE (READ-O's default)",
+            ReverseSolver::ColdDiffusion => "Predict, re-noise, repeat (Alg. 1's loop)",
+        }
+    }
+}
+
+impl fmt::Display for ReverseSolver {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for ReverseSolver {
+    type Err = PlannerError;
+    fn from_str(s: &str) -> Result<Self> {
+        ReverseSolver::ALL.into_iter().find(|r| r.name() == s).ok_or_else(|| {
+            invalid("solver", format!("unknown solver `{s}` (euler-maruyama, cold-diffusion)"))
+        })
+    }
 }
 
 /// Retrieval settings: the two-stage retriever and when to build an HNSW index.

@@ -13,7 +13,6 @@ use read_planner::{ReferenceKind, ReferencePlanner, RetrievalMode, TrainingSet};
 use serde::Serialize;
 
 use super::infer::{check_size, load_model};
-use super::train::SolverArg;
 
 /// `--scene-check`'s values: read-eval's names.
 fn scene_check_parser() -> impl TypedValueParser<Value = SceneCheck> {
@@ -81,8 +80,8 @@ pub struct Args {
     truth_neighbour: Option<usize>,
     /// READ-O's reverse solver [default: the model's]; changing it does not change N. An
     /// error for READ and READ-L, whose loops are fixed by the method.
-    #[arg(long, value_enum)]
-    solver: Option<SolverArg>,
+    #[arg(long, value_parser = crate::flags::solver())]
+    solver: Option<read_planner::ReverseSolver>,
     /// Evaluate only the first this many episodes.
     #[arg(long)]
     limit: Option<usize>,
@@ -137,7 +136,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let model = args.model.as_deref().context("give --model (or --reference)")?;
     let mut loaded = load_model(model, args.retrieve_from.as_deref(), args.steps)?;
     if let Some(solver) = args.solver {
-        loaded.planner.set_solver(solver.into()).context("--solver")?;
+        loaded.planner.set_solver(solver).context("--solver")?;
     }
     let mode = match args.truth_neighbour {
         None => RetrievalMode::Image,

@@ -39,68 +39,6 @@ const MODEL_EXTRAS: [&str; 3] = [VALIDATION_FILE, LAST_MODEL_DIR, BEST_MODEL_DIR
 /// The candidate not chosen as the model: its subdirectory name, its weights and database.
 type OtherModel<'a> = (&'a str, &'a read_planner::Model, &'a RetrievalDatabase);
 
-/// The three methods, as clap values.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum MethodArg {
-    /// Forward process in the VAE latent, reverse in task space (the paper's method).
-    Read,
-    /// Forward and reverse in task space.
-    #[value(name = "read-o")]
-    ReadO,
-    /// Forward and reverse in the VAE latent.
-    #[value(name = "read-l")]
-    ReadL,
-}
-
-impl From<MethodArg> for Method {
-    fn from(m: MethodArg) -> Method {
-        match m {
-            MethodArg::Read => Method::Read,
-            MethodArg::ReadO => Method::ReadO,
-            MethodArg::ReadL => Method::ReadL,
-        }
-    }
-}
-
-/// The network and schedule presets, as clap values.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum PresetArg {
-    /// Minimal networks and a few steps (tests).
-    Tiny,
-    /// Sized for CPU training.
-    Small,
-    /// The paper's sizes and schedule.
-    Paper,
-}
-
-impl From<PresetArg> for Preset {
-    fn from(p: PresetArg) -> Preset {
-        match p {
-            PresetArg::Tiny => Preset::Tiny,
-            PresetArg::Small => Preset::Small,
-            PresetArg::Paper => Preset::Paper,
-        }
-    }
-}
-
-/// READ-O's reverse solver, as clap values.
-#[derive(Debug, Clone, Copy, clap::ValueEnum)]
-pub enum SolverArg {
-    /// Euler-Maruyama on the reverse SDE (READ-O's default).
-    EulerMaruyama,
-    /// Predict, re-noise, repeat (Alg. 1's loop).
-    ColdDiffusion,
-}
-
-impl From<SolverArg> for ReverseSolver {
-    fn from(s: SolverArg) -> ReverseSolver {
-        match s {
-            SolverArg::EulerMaruyama => ReverseSolver::EulerMaruyama,
-            SolverArg::ColdDiffusion => ReverseSolver::ColdDiffusion,
-        }
-    }
-}
-
 /// The learning-rate schedules, as clap values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum ScheduleArg {
@@ -132,14 +70,14 @@ pub enum SelectArg {
 #[derive(clap::Args)]
 pub struct Args {
     /// The diffusion variant.
-    #[arg(long, value_enum)]
-    method: MethodArg,
+    #[arg(long, value_parser = crate::flags::method())]
+    method: Method,
     /// The training dataset directory (holding manifest.json).
     #[arg(long)]
     data: PathBuf,
     /// Network sizes (and, without --recipe, the preset's training schedule).
-    #[arg(long, value_enum, default_value = "small")]
-    preset: PresetArg,
+    #[arg(long, value_parser = crate::flags::preset(), default_value = "small")]
+    preset: Preset,
     /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: quick
     /// (600 VAE + 1200 reverse steps at batch 8), standard (1000 + 2400 at batch 16) or
     /// full (2000 + 5000 at batch 16), each at learning rate 1e-3, validating ten times
@@ -171,8 +109,8 @@ pub struct Args {
     #[arg(long)]
     theta0: Option<f64>,
     /// READ-O's reverse solver [default: euler-maruyama].
-    #[arg(long, value_enum)]
-    solver: Option<SolverArg>,
+    #[arg(long, value_parser = crate::flags::solver())]
+    solver: Option<ReverseSolver>,
     /// Reverse-network training steps, 0 or more [default: the preset's].
     #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::training_steps)]
     steps: Option<u64>,
@@ -249,11 +187,11 @@ pub struct Args {
 impl Args {
     /// The planner and training configs: the preset's, with the flags on top.
     fn configs(&self) -> (PlannerConfig, TrainConfig) {
-        let method = Method::from(self.method);
-        let preset = Preset::from(self.preset);
+        let method = self.method;
+        let preset = self.preset;
         let mut planner = PlannerConfig::new(method, preset);
         if let Some(solver) = self.solver {
-            planner.solver = solver.into();
+            planner.solver = solver;
             planner.inference_steps =
                 PlannerConfig::default_inference_steps(method, planner.solver);
         }
@@ -338,7 +276,7 @@ impl Args {
     /// Flags that would be silently ignored are errors: `--solver` only means something for
     /// READ-O (READ always runs Alg. 1's loop, READ-L Euler-Maruyama in latent space).
     fn check_flags(&self) -> anyhow::Result<()> {
-        let method = Method::from(self.method);
+        let method = self.method;
         if self.solver.is_some() && method != Method::ReadO {
             bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
         }
