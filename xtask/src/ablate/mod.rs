@@ -110,10 +110,10 @@ pub struct Args {
     /// Processes run at once [default: the number of CPUs].
     #[arg(long)]
     jobs: Option<usize>,
-    /// Datasets, models, evaluations and logs [default: targets/ablate/<profile>].
+    /// Datasets, models, evaluations and logs [default: targets/ablate/PROFILE, the profile's name].
     #[arg(long)]
     work: Option<PathBuf>,
-    /// Where the tables go [default: docs/results/<profile>].
+    /// Where the tables go [default: docs/results/PROFILE].
     #[arg(long)]
     out: Option<PathBuf>,
     /// Test episodes per task drawn as overlays (retrieved and refined motion).

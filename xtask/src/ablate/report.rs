@@ -233,7 +233,7 @@ impl Grid {
 }
 
 /// The averages a table reports, by name, with the positions of the tasks each pools:
-/// Avg<n> over every task, and Avg6 over the benchmark's first six as well when the run
+/// `Avg<n>` over every task, and Avg6 over the benchmark's first six as well when the run
 /// has them and more (the paper's Avg12 beside our part-1 average).
 fn averages(tasks: &[Task]) -> Vec<(String, Vec<usize>)> {
     let all = (format!("Avg{}", tasks.len()), (0..tasks.len()).collect());

@@ -6,8 +6,8 @@
 //! 0.107 m along joint 7's axis; the hand is rotated -45 deg about that axis and the tool
 //! centre point (TCP, between the fingertips) is 0.1034 m past the flange.
 //!
-//! [`kinematics`] holds the forward kinematics and the Jacobian, [`ik`] the inverse
-//! kinematics, [`geometry`] the collision shapes of the links, hand and fingers.
+//! The private module `kinematics` holds the forward kinematics and the Jacobian, `ik` the
+//! inverse kinematics, `geometry` the collision shapes of the links, hand and fingers.
 
 mod geometry;
 mod ik;
