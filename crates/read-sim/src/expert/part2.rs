@@ -24,6 +24,28 @@ fn wp(position: Point3<f64>, rotation: Rotation3<f64>, grip: f64, duration: f64)
     Waypoint { position, rotation, grip, duration }
 }
 
+/// The first four waypoints of a pick: above the grasp (8-12 cm, drawn), down to it, close,
+/// and lift to `carry` height, with the standard jitter of each segment.
+fn pick(
+    rng: &mut ChaCha8Rng,
+    grasp: Point3<f64>,
+    rotation: Rotation3<f64>,
+    carry: f64,
+    lift_duration: f64,
+) -> [Waypoint; 4] {
+    [
+        wp(
+            grasp + Vector3::new(0.0, 0.0, rng.random_range(0.08..0.12)),
+            rotation,
+            GRIP_OPEN,
+            jitter(rng, 2.5),
+        ),
+        wp(grasp, rotation, GRIP_OPEN, jitter(rng, 1.2)),
+        wp(grasp, rotation, GRIP_CLOSED, jitter(rng, 0.7)),
+        wp(Point3::new(grasp.x, grasp.y, carry), rotation, GRIP_CLOSED, jitter(rng, lift_duration)),
+    ]
+}
+
 /// An angle folded into (-pi/2, pi/2] (a direction without sign).
 fn fold_half_turn(a: f64) -> f64 {
     let a = wrap_angle(a);
@@ -147,26 +169,21 @@ pub(super) fn propose(
             let r_place = down(scene, yaw_place);
             let over = Point3::new(place.x, place.y, carry);
             Ok((
-                vec![
-                    wp(
-                        grasp + Vector3::new(0.0, 0.0, rng.random_range(0.08..0.12)),
-                        r_grasp,
-                        GRIP_OPEN,
-                        jitter(rng, 2.5),
-                    ),
-                    wp(grasp, r_grasp, GRIP_OPEN, jitter(rng, 1.2)),
-                    wp(grasp, r_grasp, GRIP_CLOSED, jitter(rng, 0.7)),
-                    wp(
-                        Point3::new(grasp.x, grasp.y, carry),
-                        r_grasp,
-                        GRIP_CLOSED,
-                        jitter(rng, 1.5),
-                    ),
-                    wp(over, r_place, GRIP_CLOSED, jitter(rng, 2.0)),
-                    wp(place, r_place, GRIP_CLOSED, jitter(rng, 1.3)),
-                    wp(place, r_place, GRIP_OPEN, jitter(rng, 0.6)),
-                    wp(place + Vector3::new(0.0, 0.0, 0.08), r_place, GRIP_OPEN, jitter(rng, 0.8)),
-                ],
+                [
+                    &pick(rng, grasp, r_grasp, carry, 1.5)[..],
+                    &[
+                        wp(over, r_place, GRIP_CLOSED, jitter(rng, 2.0)),
+                        wp(place, r_place, GRIP_CLOSED, jitter(rng, 1.3)),
+                        wp(place, r_place, GRIP_OPEN, jitter(rng, 0.6)),
+                        wp(
+                            place + Vector3::new(0.0, 0.0, 0.08),
+                            r_place,
+                            GRIP_OPEN,
+                            jitter(rng, 0.8),
+                        ),
+                    ],
+                ]
+                .concat(),
                 "",
             ))
         }
@@ -367,32 +384,27 @@ pub(super) fn propose(
             let r_place = down(scene, yaw_grasp + delta);
             let place = place_for(delta);
             Ok((
-                vec![
-                    wp(
-                        grasp + Vector3::new(0.0, 0.0, rng.random_range(0.08..0.12)),
-                        r_grasp,
-                        GRIP_OPEN,
-                        jitter(rng, 2.5),
-                    ),
-                    wp(grasp, r_grasp, GRIP_OPEN, jitter(rng, 1.2)),
-                    wp(grasp, r_grasp, GRIP_CLOSED, jitter(rng, 0.7)),
-                    wp(
-                        Point3::new(grasp.x, grasp.y, carry),
-                        r_grasp,
-                        GRIP_CLOSED,
-                        jitter(rng, 1.2),
-                    ),
-                    // A longer carry for a larger turn keeps joint 7 under its speed limit.
-                    wp(
-                        Point3::new(place.x, place.y, carry),
-                        r_place,
-                        GRIP_CLOSED,
-                        jitter(rng, 2.2) * (delta.abs() / 1.6).max(1.0),
-                    ),
-                    wp(place, r_place, GRIP_CLOSED, jitter(rng, 1.2)),
-                    wp(place, r_place, GRIP_OPEN, jitter(rng, 0.6)),
-                    wp(place + Vector3::new(0.0, 0.0, 0.08), r_place, GRIP_OPEN, jitter(rng, 0.8)),
-                ],
+                [
+                    &pick(rng, grasp, r_grasp, carry, 1.2)[..],
+                    &[
+                        // A longer carry for a larger turn keeps joint 7 under its speed limit.
+                        wp(
+                            Point3::new(place.x, place.y, carry),
+                            r_place,
+                            GRIP_CLOSED,
+                            jitter(rng, 2.2) * (delta.abs() / 1.6).max(1.0),
+                        ),
+                        wp(place, r_place, GRIP_CLOSED, jitter(rng, 1.2)),
+                        wp(place, r_place, GRIP_OPEN, jitter(rng, 0.6)),
+                        wp(
+                            place + Vector3::new(0.0, 0.0, 0.08),
+                            r_place,
+                            GRIP_OPEN,
+                            jitter(rng, 0.8),
+                        ),
+                    ],
+                ]
+                .concat(),
                 "",
             ))
         }
@@ -433,35 +445,34 @@ pub(super) fn propose(
                 .ok_or_else(|| fail("no grasp keeps the wrist within its range"))?;
             let turn = yaw_insert - yaw_grasp;
             let (r, r_insert) = (down(scene, yaw_grasp), down(scene, yaw_insert));
-            let lift = Point3::new(grasp.x, grasp.y, carry);
             let end = tcp_for(Point3::new(hole.x, hole.y, inserted), turn);
             Ok((
-                vec![
-                    wp(
-                        grasp + Vector3::new(0.0, 0.0, rng.random_range(0.08..0.12)),
-                        r,
-                        GRIP_OPEN,
-                        jitter(rng, 2.5),
-                    ),
-                    wp(grasp, r, GRIP_OPEN, jitter(rng, 1.2)),
-                    wp(grasp, r, GRIP_CLOSED, jitter(rng, 0.7)),
-                    wp(lift, r, GRIP_CLOSED, jitter(rng, 1.5)),
-                    wp(
-                        tcp_for(Point3::new(hole.x, hole.y, carry), turn),
-                        r_insert,
-                        GRIP_CLOSED,
-                        jitter(rng, 2.0),
-                    ),
-                    wp(
-                        tcp_for(Point3::new(hole.x, hole.y, hover), turn),
-                        r_insert,
-                        GRIP_CLOSED,
-                        jitter(rng, 1.2),
-                    ),
-                    wp(end, r_insert, GRIP_CLOSED, jitter(rng, 1.5)),
-                    wp(end, r_insert, GRIP_OPEN, jitter(rng, 0.6)),
-                    wp(end + Vector3::new(0.0, 0.0, 0.1), r_insert, GRIP_OPEN, jitter(rng, 0.8)),
-                ],
+                [
+                    &pick(rng, grasp, r, carry, 1.5)[..],
+                    &[
+                        wp(
+                            tcp_for(Point3::new(hole.x, hole.y, carry), turn),
+                            r_insert,
+                            GRIP_CLOSED,
+                            jitter(rng, 2.0),
+                        ),
+                        wp(
+                            tcp_for(Point3::new(hole.x, hole.y, hover), turn),
+                            r_insert,
+                            GRIP_CLOSED,
+                            jitter(rng, 1.2),
+                        ),
+                        wp(end, r_insert, GRIP_CLOSED, jitter(rng, 1.5)),
+                        wp(end, r_insert, GRIP_OPEN, jitter(rng, 0.6)),
+                        wp(
+                            end + Vector3::new(0.0, 0.0, 0.1),
+                            r_insert,
+                            GRIP_OPEN,
+                            jitter(rng, 0.8),
+                        ),
+                    ],
+                ]
+                .concat(),
                 "",
             ))
         }
