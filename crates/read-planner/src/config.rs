@@ -241,6 +241,8 @@ pub const MAX_NEIGHBOURS: usize = 1_000;
 /// The largest training batch, far above the presets': at 256 x 256 a batch of 1024
 /// images is 1 GiB of input before any activation.
 pub const MAX_BATCH_SIZE: usize = 1_024;
+/// The largest training image shift, in pixels: beyond it a 64 x 64 image is mostly border.
+pub const MAX_AUGMENT_SHIFT: u32 = 16;
 
 /// The step learning-rate schedule of the authors' code: `lr * gamma^(step / step_size)`.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -390,6 +392,12 @@ pub struct TrainConfig {
     /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
     #[serde(default)]
     pub clean_start_fraction: f64,
+    /// Largest random shift of a training image's content, in pixels (uniform in
+    /// `[-n, n]` on each axis, border replicated), with the sample's motions shifted alike
+    /// in the image plane ([`crate::augment`]); 0 (the paper's setting) trains on the
+    /// images as they are. Planning never shifts.
+    #[serde(default)]
+    pub augment_shift: u32,
 }
 
 impl TrainConfig {
@@ -413,6 +421,7 @@ impl TrainConfig {
             validate_every: 0,
             selection: Selection::Last,
             clean_start_fraction: 0.0,
+            augment_shift: 0,
         }
     }
 
@@ -442,6 +451,12 @@ impl TrainConfig {
             return Err(invalid(
                 "train.clean_start_fraction",
                 format!("must be in [0, 1], got {}", self.clean_start_fraction),
+            ));
+        }
+        if self.augment_shift > MAX_AUGMENT_SHIFT {
+            return Err(invalid(
+                "train.augment_shift",
+                format!("{} pixels is more than {MAX_AUGMENT_SHIFT}", self.augment_shift),
             ));
         }
         if self.selection != Selection::Last && self.validate_every == 0 {

@@ -27,7 +27,8 @@
 //!   moving average of the denoiser's weights ([`TrainConfig::ema_decay`]), validation on a
 //!   held-out split with the choice of the best validation's weights ([`validation`],
 //!   [`Selection`]), clean starts ([`TrainConfig::clean_start_fraction`]: training samples
-//!   drawn as Alg. 1's first call sees them), READ-L reusing READ's motion VAE
+//!   drawn as Alg. 1's first call sees them), random image shifts with the motions shifted
+//!   alike ([`augment`], [`TrainConfig::augment_shift`]), READ-L reusing READ's motion VAE
 //!   ([`Trainer::adopt_vae`]), and the named schedules the benchmark trains with ([`Recipe`]).
 //! - [`RetrievalDatabase`]: trajectory-aligned features and global embeddings of every
 //!   demonstration; image retrieval (exact or HNSW shortlist, then re-rank), and the
@@ -77,6 +78,7 @@
 #![deny(missing_docs)]
 
 mod adam;
+pub mod augment;
 mod config;
 mod data;
 mod database;
@@ -95,8 +97,9 @@ pub mod validation;
 
 pub use adam::Adam;
 pub use config::{
-    LrSchedule, MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method, NetworkConfigs,
-    PlannerConfig, RetrievalSettings, ReverseSolver, Selection, StepLr, TrainConfig, WarmupCosine,
+    LrSchedule, MAX_AUGMENT_SHIFT, MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method,
+    NetworkConfigs, PlannerConfig, RetrievalSettings, ReverseSolver, Selection, StepLr,
+    TrainConfig, WarmupCosine,
 };
 pub use data::{IMAGE_CHANNELS, TrainingSet};
 pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};

@@ -73,6 +73,7 @@ impl Recipe {
             validate_every: steps / 10,
             selection: Selection::Last,
             clean_start_fraction: 0.0,
+            augment_shift: 0,
         }
     }
 

@@ -22,6 +22,7 @@ use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
+use crate::augment::{ImageShift, shift_images, shift_motions};
 use crate::config::{NetworkConfigs, PlannerConfig, Selection, TrainConfig};
 use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
@@ -560,8 +561,9 @@ impl<'a> Trainer<'a> {
                 retrieved: self.set,
                 retrieved_latents: self.latents.as_ref(),
             };
-            let loss =
-                self.loss_on(&model.weights, &pairs, chunk, &partners, &t, &starts, &mut rng)?;
+            // Held-out data is measured as planning sees it: never shifted.
+            let draw = Draw { t: &t, starts: &starts, shifts: &[] };
+            let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, draw, &mut rng)?;
             total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
             count += chunk.len();
         }
@@ -739,6 +741,7 @@ impl<'a> Trainer<'a> {
         let mut t: Vec<f32> =
             indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
         let starts = self.clean_starts(&mut t, rng);
+        let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
         let pairs = Pairs {
             images: self.set,
             clean: self.set,
@@ -746,7 +749,8 @@ impl<'a> Trainer<'a> {
             retrieved: self.set,
             retrieved_latents: latents,
         };
-        self.loss_on(&self.model.weights, &pairs, &indices, &partners, &t, &starts, rng)
+        let draw = Draw { t: &t, starts: &starts, shifts: &shifts };
+        self.loss_on(&self.model.weights, &pairs, &indices, &partners, draw, rng)
     }
 
     /// Marks each sample a clean start with probability `clean_start_fraction` (and sets its
@@ -769,19 +773,20 @@ impl<'a> Trainer<'a> {
     }
 
     /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
-    /// motion `partners[i]` of `pairs.retrieved`, at times `t`; the noise comes from `rng`.
-    /// Rows whose `starts` entry is 1 get the retrieved motion itself as input (clean starts).
-    #[allow(clippy::too_many_arguments)]
+    /// motion `partners[i]` of `pairs.retrieved`, at the times of `draw`; the noise comes
+    /// from `rng`. Rows whose `starts` entry is 1 get the retrieved motion itself as input
+    /// (clean starts); with shifts, each row's image and every task-space motion of the row
+    /// move together ([`crate::augment`]).
     fn loss_on(
         &self,
         weights: &Weights,
         pairs: &Pairs<'_>,
         indices: &[usize],
         partners: &[usize],
-        t: &[f32],
-        starts: &[f32],
+        draw: Draw<'_>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
+        let Draw { t, starts, shifts } = draw;
         let any_start = starts.iter().any(|&s| s > 0.0);
         // noisy * (1 - m) + retrieved * m, row by row.
         let with_starts = |noisy: Tensor, retrieved: &Tensor| -> Result<Tensor> {
@@ -797,11 +802,32 @@ impl<'a> Trainer<'a> {
         let b = indices.len();
         let dev = &self.device;
         let t_tensor = Tensor::new(t, dev)?;
+        let image_size = pairs.images.image_size();
         let images = pairs.images.images_tensor(indices, dev)?;
+        let images = if shifts.is_empty() { images } else { shift_images(&images, shifts)? };
+        let shifted = |motions: Tensor| -> Result<Tensor> {
+            if shifts.is_empty() {
+                Ok(motions)
+            } else {
+                shift_motions(&motions, shifts, image_size)
+            }
+        };
+        let clean_motions = || shifted(pairs.clean.motions_tensor(indices, dev)?);
+        let retrieved_motions = || shifted(pairs.retrieved.motions_tensor(partners, dev)?);
+        // The latents of the (shifted) motions: the precomputed ones when nothing moves.
         let latent_pair = || -> Result<(Tensor, Tensor)> {
+            if shifts.is_empty() {
+                return Ok((
+                    select_rows(pairs.clean_latents, indices, dev)?,
+                    select_rows(pairs.retrieved_latents, partners, dev)?,
+                ));
+            }
+            let vae = weights
+                .vae()
+                .ok_or_else(|| PlannerError::InvalidData("the method has no VAE".into()))?;
             Ok((
-                select_rows(pairs.clean_latents, indices, dev)?,
-                select_rows(pairs.retrieved_latents, partners, dev)?,
+                vae.encode(&clean_motions()?)?.detach(),
+                vae.encode(&retrieved_motions()?)?.detach(),
             ))
         };
         let loss = match weights {
@@ -809,17 +835,14 @@ impl<'a> Trainer<'a> {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
-                let noisy = if any_start {
-                    with_starts(noisy, &pairs.retrieved.motions_tensor(partners, dev)?)?
-                } else {
-                    noisy
-                };
-                let clean = pairs.clean.motions_tensor(indices, dev)?;
+                let noisy =
+                    if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
+                let clean = clean_motions()?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
             }
             Weights::ReadO { reverse } => {
-                let clean = pairs.clean.motions_tensor(indices, dev)?;
-                let retrieved = pairs.retrieved.motions_tensor(partners, dev)?;
+                let clean = clean_motions()?;
+                let retrieved = retrieved_motions()?;
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
                 let noisy =
                     with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
@@ -942,6 +965,15 @@ impl<'a> Trainer<'a> {
         self.history.chosen = Some(chosen);
         Ok((self.model, self.history))
     }
+}
+
+/// What one loss evaluation draws besides the episodes: each row's time, whether it is a
+/// clean start (1) or not (0), and its image shift (empty: no augmentation).
+#[derive(Clone, Copy)]
+struct Draw<'a> {
+    t: &'a [f32],
+    starts: &'a [f32],
+    shifts: &'a [ImageShift],
 }
 
 /// Where the two sides of a training pair come from: the clean episode (image, motion,

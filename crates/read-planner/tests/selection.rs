@@ -28,6 +28,7 @@ fn schedule() -> TrainConfig {
         validate_every: 2,
         selection: Selection::BestValidation,
         clean_start_fraction: 0.0,
+        augment_shift: 0,
     }
 }
 
@@ -119,11 +120,11 @@ fn the_weight_average_differs_from_the_last_weights_and_tracks_them() {
 }
 
 #[test]
-fn a_resumed_run_with_validation_and_an_average_ends_bit_identical() {
+fn a_resumed_run_with_validation_an_average_and_image_shifts_ends_bit_identical() {
     let (set, val) = sets();
     let config =
         PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
-    let schedule = schedule();
+    let schedule = TrainConfig { augment_shift: 2, ..schedule() };
     let (whole, whole_history) = {
         let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
         t.run(u64::MAX, None, Progress::Hidden).unwrap();
@@ -272,4 +273,39 @@ fn best_success_without_a_judge_is_an_error_naming_it() {
     let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
     let err = t.run(u64::MAX, None, Progress::Hidden).unwrap_err().to_string();
     assert!(err.contains("validation judge"), "{err}");
+}
+
+#[test]
+fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshifted() {
+    let (set, val) = sets();
+    for method in Method::ALL {
+        let config =
+            PlannerConfig { inference_steps: 2, ..PlannerConfig::new(method, Preset::Tiny) };
+        // A learning rate so small that Adam's steps vanish in f32 rounding: both runs keep
+        // their initial weights, so any difference between them comes from the draws.
+        let run = |shift: u32| {
+            let schedule = TrainConfig {
+                learning_rate: 1e-30,
+                ema_decay: None,
+                selection: Selection::Last,
+                augment_shift: shift,
+                ..schedule()
+            };
+            let mut t =
+                Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
+            t.run(u64::MAX, None, Progress::Hidden).unwrap();
+            let held_out: Vec<f32> =
+                t.validation_history().records.iter().map(|r| r.loss).collect();
+            let vae_steps = if method.uses_vae() { schedule.vae_steps as usize } else { 0 };
+            (t.losses()[vae_steps..].to_vec(), held_out)
+        };
+        let (plain, plain_held_out) = run(0);
+        let (shifted, shifted_held_out) = run(3);
+        let moved = plain.iter().zip(&shifted).any(|(a, b)| (a - b).abs() > 1e-4 * a.abs());
+        assert!(moved, "{method}: shifted draws left the training loss at {plain:?}");
+        assert_eq!(plain_held_out.len(), 4, "{method}");
+        for (a, b) in plain_held_out.iter().zip(&shifted_held_out) {
+            assert!((a - b).abs() <= 1e-6 * a.abs(), "{method}: validation {a} against {b}");
+        }
+    }
 }

@@ -158,6 +158,11 @@ pub struct Args {
     /// paper's].
     #[arg(long)]
     clean_start_fraction: Option<f64>,
+    /// Shift each training image by up to this many pixels (uniform on each axis, border
+    /// replicated), with its motions shifted alike in the image plane: augmentation against
+    /// memorising a small dataset [default: 0, the paper's; planning never shifts].
+    #[arg(long, value_name = "PIXELS")]
+    augment_shift: Option<u32>,
     /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
     /// data with the same seed and VAE schedule) instead of pretraining it again: the
     /// result is bit-identical, in less time. Anything else is refused.
@@ -254,6 +259,9 @@ impl Args {
         }
         if let Some(fraction) = self.clean_start_fraction {
             train.clean_start_fraction = fraction;
+        }
+        if let Some(pixels) = self.augment_shift {
+            train.augment_shift = pixels;
         }
         if self.validation.is_some() {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
