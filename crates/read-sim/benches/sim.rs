@@ -1,6 +1,6 @@
 //! Simulator benchmarks: rendering at three resolutions, one full execution, the IK solves
-//! of that execution alone, one expert.
-//! `cargo bench -p read-sim --bench sim`.
+//! of that execution alone, one expert, and every task's render and execution.
+//! `cargo bench -p read-sim --bench sim` (`-- tasks/` for the per-task pair only).
 
 use criterion::{BenchmarkId, Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -71,9 +71,31 @@ fn expert(c: &mut Criterion) {
     });
 }
 
+/// Each task's scene rendered at 128x128 (what the datasets store) and its expert motion
+/// executed: the two costs of evaluating one episode besides planning.
+fn tasks(c: &mut Criterion) {
+    let camera = front_camera(128).expect("camera");
+    let render_cfg = RenderConfig::standard();
+    let execute_cfg = ExecuteConfig::standard();
+    let mut group = c.benchmark_group("tasks");
+    for task in Task::ALL {
+        let scene = Scene::sample(task, 3, 128).expect("scene");
+        let shapes = RayScene::from_scene(&scene);
+        group.bench_function(BenchmarkId::new("render128", task.code()), |b| {
+            b.iter(|| black_box(shapes.render(&camera, &render_cfg)))
+        });
+        let demo = demonstrate(&scene, &ExpertConfig::standard()).expect("demo");
+        let poses = demo.motion.poses().to_vec();
+        group.bench_function(BenchmarkId::new("execute", task.code()), |b| {
+            b.iter(|| black_box(execute_world(&scene, &poses, &execute_cfg).expect("execute")))
+        });
+    }
+    group.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20);
-    targets = render, execute, inverse_kinematics, expert
+    targets = render, execute, inverse_kinematics, expert, tasks
 }
 criterion_main!(benches);
