@@ -398,6 +398,17 @@ pub struct TrainConfig {
     /// images as they are. Planning never shifts.
     #[serde(default)]
     pub augment_shift: u32,
+    /// Weight of the depth's MSE in the task-space reverse network's loss (READ, READ-O;
+    /// the other keys weigh 1; READ-L's latent loss has no depth key).
+    /// The paper's code sums the keys' MSEs with weight 1, which in metres makes a
+    /// millimetre of depth count about 4 times less than a millimetre across the image at
+    /// read-sim's 1.25 m: contact tasks (PB's press) fail on the depth. 1 is the paper's.
+    #[serde(default = "unit_weight")]
+    pub depth_loss_weight: f64,
+}
+
+fn unit_weight() -> f64 {
+    1.0
 }
 
 impl TrainConfig {
@@ -422,6 +433,7 @@ impl TrainConfig {
             selection: Selection::Last,
             clean_start_fraction: 0.0,
             augment_shift: 0,
+            depth_loss_weight: 1.0,
         }
     }
 
@@ -451,6 +463,12 @@ impl TrainConfig {
             return Err(invalid(
                 "train.clean_start_fraction",
                 format!("must be in [0, 1], got {}", self.clean_start_fraction),
+            ));
+        }
+        if !(self.depth_loss_weight.is_finite() && self.depth_loss_weight > 0.0) {
+            return Err(invalid(
+                "train.depth_loss_weight",
+                format!("must be finite and positive, got {}", self.depth_loss_weight),
             ));
         }
         if self.augment_shift > MAX_AUGMENT_SHIFT {

@@ -114,5 +114,8 @@ pub use model_dir::{
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
 pub use recipe::Recipe;
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
-pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train};
+pub use train::{
+    CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train,
+    weighted_pose_loss,
+};
 pub use validation::{ValidationHistory, ValidationJudge, ValidationRecord};

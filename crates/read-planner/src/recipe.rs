@@ -74,6 +74,7 @@ impl Recipe {
             selection: Selection::Last,
             clean_start_fraction: 0.0,
             augment_shift: 0,
+            depth_loss_weight: 1.0,
         }
     }
 

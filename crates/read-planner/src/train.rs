@@ -787,6 +787,7 @@ impl<'a> Trainer<'a> {
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
         let Draw { t, starts, shifts } = draw;
+        let depth_weight = self.model.train.depth_loss_weight;
         let any_start = starts.iter().any(|&s| s > 0.0);
         // noisy * (1 - m) + retrieved * m, row by row.
         let with_starts = |noisy: Tensor, retrieved: &Tensor| -> Result<Tensor> {
@@ -838,7 +839,11 @@ impl<'a> Trainer<'a> {
                 let noisy =
                     if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
                 let clean = clean_motions()?;
-                pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
+                weighted_pose_loss(
+                    &reverse.network.forward(&images, &noisy, &t_tensor)?,
+                    &clean,
+                    depth_weight,
+                )?
             }
             Weights::ReadO { reverse } => {
                 let clean = clean_motions()?;
@@ -846,7 +851,11 @@ impl<'a> Trainer<'a> {
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
                 let noisy =
                     with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
-                pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
+                weighted_pose_loss(
+                    &reverse.network.forward(&images, &noisy, &t_tensor)?,
+                    &clean,
+                    depth_weight,
+                )?
             }
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;
@@ -1028,6 +1037,16 @@ fn restore_named(
 
 /// READ's training loss: the sum over the pose keys (uv, z, rot, grip) of each key's MSE.
 pub fn pose_loss(predicted: &Tensor, target: &Tensor) -> Result<Tensor> {
+    weighted_pose_loss(predicted, target, 1.0)
+}
+
+/// [`pose_loss`] with the depth key's MSE multiplied by `depth_weight`
+/// ([`TrainConfig::depth_loss_weight`]); 1 is the paper's sum.
+pub fn weighted_pose_loss(
+    predicted: &Tensor,
+    target: &Tensor,
+    depth_weight: f64,
+) -> Result<Tensor> {
     let mut total: Option<Tensor> = None;
     for key in PoseKey::ALL {
         let r = key.range();
@@ -1035,6 +1054,11 @@ pub fn pose_loss(predicted: &Tensor, target: &Tensor) -> Result<Tensor> {
             - target.narrow(2, r.start, r.len())?)?
         .sqr()?
         .mean_all()?;
+        let term = if key == PoseKey::Z && depth_weight != 1.0 {
+            term.affine(depth_weight, 0.0)?
+        } else {
+            term
+        };
         total = Some(match total {
             Some(t) => (t + term)?,
             None => term,

@@ -29,6 +29,7 @@ fn schedule() -> TrainConfig {
         selection: Selection::BestValidation,
         clean_start_fraction: 0.0,
         augment_shift: 0,
+        depth_loss_weight: 1.0,
     }
 }
 
@@ -306,6 +307,30 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
         assert_eq!(plain_held_out.len(), 4, "{method}");
         for (a, b) in plain_held_out.iter().zip(&shifted_held_out) {
             assert!((a - b).abs() <= 1e-6 * a.abs(), "{method}: validation {a} against {b}");
+        }
+    }
+}
+
+#[test]
+fn the_depth_loss_weight_reaches_the_task_space_losses_and_only_them() {
+    let (set, _) = sets();
+    for method in Method::ALL {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let loss = |weight: f64| {
+            let schedule = TrainConfig {
+                validate_every: 0,
+                selection: Selection::Last,
+                depth_loss_weight: weight,
+                ..schedule()
+            };
+            Trainer::new(&set, &config, &schedule).unwrap().evaluation_loss(2).unwrap()
+        };
+        let (plain, heavy) = (loss(1.0), loss(10.0));
+        if method == Method::ReadL {
+            // READ-L's loss is in the latent space, which has no depth key.
+            assert_eq!(plain, heavy);
+        } else {
+            assert!(heavy > plain, "{method}: {heavy} is not above {plain}");
         }
     }
 }

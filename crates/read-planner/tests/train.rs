@@ -192,3 +192,27 @@ fn the_losses_decrease_on_the_tiny_fixture() {
             .unwrap();
     assert_eq!(model.config.method, Method::ReadO);
 }
+
+#[test]
+fn the_depth_loss_weight_scales_the_depth_term_alone() {
+    use candle_core::{Device, Tensor};
+    use read_planner::{pose_loss, weighted_pose_loss};
+    let dev = Device::Cpu;
+    let values = |seed: f32| -> Vec<f32> {
+        (0..2 * 3 * 10).map(|i| ((i as f32 * 0.37 + seed).sin() * 0.5)).collect()
+    };
+    let predicted = Tensor::from_vec(values(0.0), (2, 3, 10), &dev).unwrap();
+    let target = Tensor::from_vec(values(1.3), (2, 3, 10), &dev).unwrap();
+    let scalar = |t: Tensor| t.to_scalar::<f32>().unwrap();
+    // The depth term by hand: column 2 of every pose.
+    let (p, q) = (predicted.flatten_all().unwrap(), target.flatten_all().unwrap());
+    let (p, q) = (p.to_vec1::<f32>().unwrap(), q.to_vec1::<f32>().unwrap());
+    let depth_mse = (0..6).map(|i| (p[i * 10 + 2] - q[i * 10 + 2]).powi(2)).sum::<f32>() / 6.0;
+    let plain = scalar(pose_loss(&predicted, &target).unwrap());
+    assert_eq!(plain, scalar(weighted_pose_loss(&predicted, &target, 1.0).unwrap()));
+    let weighted = scalar(weighted_pose_loss(&predicted, &target, 5.0).unwrap());
+    assert!(
+        (weighted - (plain + 4.0 * depth_mse)).abs() < 1e-6,
+        "{weighted} vs {plain} + 4 x {depth_mse}"
+    );
+}

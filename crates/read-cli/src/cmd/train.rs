@@ -163,6 +163,10 @@ pub struct Args {
     /// memorising a small dataset [default: 0, the paper's; planning never shifts].
     #[arg(long, value_name = "PIXELS")]
     augment_shift: Option<u32>,
+    /// Weight of the depth's MSE in the reverse network's loss, the other pose keys
+    /// weighing 1 [default: 1, the paper's].
+    #[arg(long, value_name = "W")]
+    depth_loss_weight: Option<f64>,
     /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
     /// data with the same seed and VAE schedule) instead of pretraining it again: the
     /// result is bit-identical, in less time. Anything else is refused.
@@ -262,6 +266,9 @@ impl Args {
         }
         if let Some(pixels) = self.augment_shift {
             train.augment_shift = pixels;
+        }
+        if let Some(weight) = self.depth_loss_weight {
+            train.depth_loss_weight = weight;
         }
         if self.validation.is_some() {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
