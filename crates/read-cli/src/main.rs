@@ -25,6 +25,8 @@ macro_rules! subcommands {
             $(pub mod $module;)*
         }
 
+        // Parsed once per process: the size of the largest arguments struct costs nothing.
+        #[allow(clippy::large_enum_variant)]
         #[derive(clap::Subcommand)]
         enum Command {
             $($(#[doc = $doc])* $variant(cmd::$module::Args),)*
