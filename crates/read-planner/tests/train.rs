@@ -199,7 +199,7 @@ fn the_depth_loss_weight_scales_the_depth_term_alone() {
     use read_planner::{pose_loss, weighted_pose_loss};
     let dev = Device::Cpu;
     let values = |seed: f32| -> Vec<f32> {
-        (0..2 * 3 * 10).map(|i| ((i as f32 * 0.37 + seed).sin() * 0.5)).collect()
+        (0..2 * 3 * 10).map(|i| (i as f32 * 0.37 + seed).sin() * 0.5).collect()
     };
     let predicted = Tensor::from_vec(values(0.0), (2, 3, 10), &dev).unwrap();
     let target = Tensor::from_vec(values(1.3), (2, 3, 10), &dev).unwrap();
