@@ -188,6 +188,7 @@ pub fn evaluate_with(
             plan_distance: distance(&plan.motion)?,
             retrieved_distance: distance(&plan.retrieved.motion)?,
             plan_ms: plan.timing.total().as_secs_f64() * 1e3,
+            network_calls: plan.timing.network_calls,
             execute_ms,
         };
         on_episode(&result);

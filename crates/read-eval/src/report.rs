@@ -31,12 +31,16 @@ pub struct EpisodeResult {
     pub retrieved_distance: f64,
     /// Planning time, milliseconds.
     pub plan_ms: f64,
+    /// Network calls the plan made after encoding the image (`PlanTiming::network_calls`;
+    /// 0 in reports written before it was recorded).
+    #[serde(default)]
+    pub network_calls: usize,
     /// Simulation time, milliseconds.
     pub execute_ms: f64,
 }
 
 /// Median, mean and maximum of a set of values (durations, distances).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// The median (mean of the two middle values for an even count).
     pub median: f64,
@@ -99,6 +103,9 @@ pub struct Evaluation {
     pub failures: BTreeMap<String, usize>,
     /// Planning time per episode, milliseconds.
     pub plan_time_ms: Summary,
+    /// Network calls per plan (VPSDE's adaptive solver makes a different number per plan).
+    #[serde(default)]
+    pub network_calls: Summary,
     /// Motion distance from the plans to the expert motions.
     pub plan_distance: Summary,
     /// Motion distance from the retrieved motions to the expert motions.
@@ -130,6 +137,7 @@ impl Evaluation {
             wilson95: SuccessRate { successes, trials: count }.wilson95(),
             failures,
             plan_time_ms: summary(|r| r.plan_ms),
+            network_calls: summary(|r| r.network_calls as f64),
             plan_distance: summary(|r| r.plan_distance),
             retrieved_distance: summary(|r| r.retrieved_distance),
             execute_time_ms: summary(|r| r.execute_ms),
@@ -163,6 +171,12 @@ impl Evaluation {
             out,
             "plan time  median {:.1} ms, mean {:.1} ms, max {:.1} ms per episode",
             t.median, t.mean, t.max
+        );
+        let c = self.network_calls;
+        let _ = writeln!(
+            out,
+            "network    median {:.0}, mean {:.1}, max {:.0} calls per plan",
+            c.median, c.mean, c.max
         );
         let _ = writeln!(
             out,
@@ -211,6 +225,7 @@ mod tests {
             plan_distance: episode as f64,
             retrieved_distance: 2.0 * episode as f64,
             plan_ms,
+            network_calls: 10,
             execute_ms: 1.0,
         }
     }

@@ -52,7 +52,9 @@ fn plans(c: &mut Criterion) {
             RetrievalDatabase::build(&model.weights, &set, &config.retrieval).expect("database");
         let mut planner = DiffusionPlanner::new(model, database).expect("planner");
         let observation = Observation::new(set.image(3).to_vec(), size).expect("observation");
-        for steps in [0, 1, 10] {
+        // A baseline's N is fixed by its sampler.
+        let ns = if method.is_baseline() { vec![config.inference_steps] } else { vec![0, 1, 10] };
+        for steps in ns {
             planner.set_inference_steps(steps).expect("steps");
             group.bench_function(format!("{preset}/{method}/N{steps}/db64"), |b| {
                 b.iter(|| planner.plan(&observation).expect("plan"));

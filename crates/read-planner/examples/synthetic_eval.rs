@@ -69,7 +69,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 ("image", RetrievalMode::Image),
                 ("cheat", RetrievalMode::NearestToTruth { rank: 1 }),
             ] {
-                for n in [0, 1, 10, 100] {
+                // A baseline's N is fixed by its sampler.
+                let ns = if method.is_baseline() {
+                    vec![config.inference_steps]
+                } else {
+                    vec![0, 1, 10, 100]
+                };
+                for n in ns {
                     planner.set_inference_steps(n)?;
                     let plans = planner.plan_with(&observations, mode, &truths)?;
                     let mean =

@@ -2,7 +2,8 @@
 //!
 //! `cargo run -p read-planner --example timing -- [tiny|small] [steps]`
 //! prints, per method, denoiser training steps per second and the median plan latency for
-//! N = 0, 1 and 10 (one plan at a time, a 64-entry database).
+//! N = 0, 1 and 10 (a baseline: at its own N), with the network calls of the plan (one plan
+//! at a time, a 64-entry database).
 
 use std::time::Instant;
 
@@ -38,16 +39,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let observation = Observation::new(set.image(3).to_vec(), size)?;
         let mut line =
             format!("{preset} {method}: {rate:.2} train steps/s (batch {})", schedule.batch_size);
-        for n in [0, 1, 10] {
+        // A baseline's N is fixed by its sampler: time it at its own.
+        let ns = if method.is_baseline() { vec![config.inference_steps] } else { vec![0, 1, 10] };
+        for n in ns {
             planner.set_inference_steps(n)?;
+            let mut calls = 0;
             let mut times: Vec<f64> = (0..7)
                 .map(|_| {
                     let started = Instant::now();
-                    planner.plan(&observation).map(|_| started.elapsed().as_secs_f64() * 1e3)
+                    planner.plan(&observation).map(|plan| {
+                        calls = plan.timing.network_calls;
+                        started.elapsed().as_secs_f64() * 1e3
+                    })
                 })
                 .collect::<Result<_, _>>()?;
             times.sort_by(f64::total_cmp);
-            line += &format!(", plan N={n} {:.1} ms", times[times.len() / 2]);
+            line += &format!(", plan N={n} {:.1} ms ({calls} calls)", times[times.len() / 2]);
         }
         println!("{line}");
     }

@@ -9,9 +9,11 @@ use read_retrieval::{HnswConfig, Insertion, RetrieverConfig};
 use read_sde::{IrSde, IrSdeConfig, TimeGrid};
 use serde::{Deserialize, Serialize};
 
+use crate::baselines::BaselineSettings;
 use crate::error::{PlannerError, Result, invalid};
 
-/// Which of the paper's three diffusion variants (ALGORITHMS.md section 8).
+/// A planning method: the paper's three diffusion variants and the baselines of its
+/// Table 1 that are built (ALGORITHMS.md section 8; [`crate::baselines`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Method {
     /// Forward process in the motion VAE's latent space, reverse in task space (the paper's method).
@@ -23,11 +25,36 @@ pub enum Method {
     /// Forward and reverse both in latent space (no spatially aligned image features).
     #[serde(rename = "read-l")]
     ReadL,
+    /// SDEdit from the retrieved motion with a DDPM whose noise level is fitted to the
+    /// retrieval gap (baseline).
+    #[serde(rename = "r2-diff")]
+    R2Diff,
+    /// The image-conditioned network regressing the motion directly (baseline).
+    #[serde(rename = "deterministic")]
+    Deterministic,
+    /// Noise prediction, 1000 discrete steps, ancestral sampling from noise (baseline).
+    #[serde(rename = "ddpm")]
+    Ddpm,
+    /// Noise prediction on the continuous VP-SDE, probability-flow ODE by adaptive RKF45
+    /// (baseline).
+    #[serde(rename = "vpsde")]
+    Vpsde,
 }
 
 impl Method {
     /// All methods, in the paper's table order.
-    pub const ALL: [Method; 3] = [Method::Read, Method::ReadO, Method::ReadL];
+    pub const ALL: [Method; 7] = [
+        Method::Read,
+        Method::ReadO,
+        Method::ReadL,
+        Method::R2Diff,
+        Method::Deterministic,
+        Method::Ddpm,
+        Method::Vpsde,
+    ];
+
+    /// READ and its two variants.
+    pub const DIFFUSION: [Method; 3] = [Method::Read, Method::ReadO, Method::ReadL];
 
     /// The name used in files and on the command line.
     pub fn name(self) -> &'static str {
@@ -35,6 +62,10 @@ impl Method {
             Method::Read => "read",
             Method::ReadO => "read-o",
             Method::ReadL => "read-l",
+            Method::R2Diff => "r2-diff",
+            Method::Deterministic => "deterministic",
+            Method::Ddpm => "ddpm",
+            Method::Vpsde => "vpsde",
         }
     }
 
@@ -46,12 +77,25 @@ impl Method {
             }
             Method::ReadO => "Forward and reverse in task space",
             Method::ReadL => "Forward and reverse in the VAE latent",
+            Method::R2Diff => {
+                "Baseline: SDEdit from the retrieved motion (DDPM, fitted noise level)"
+            }
+            Method::Deterministic => {
+                "Baseline: the image-conditioned network regressing the motion"
+            }
+            Method::Ddpm => "Baseline: 1000-step DDPM from Gaussian noise",
+            Method::Vpsde => "Baseline: VP-SDE, probability-flow ODE by adaptive RKF45",
         }
     }
 
-    /// Whether the method needs the motion VAE (READ and READ-L do; READ-O does not).
+    /// Whether the method needs the motion VAE (READ and READ-L do; the others do not).
     pub fn uses_vae(self) -> bool {
-        !matches!(self, Method::ReadO)
+        matches!(self, Method::Read | Method::ReadL)
+    }
+
+    /// Whether the method is one of the paper's baselines ([`crate::baselines`]).
+    pub fn is_baseline(self) -> bool {
+        !Method::DIFFUSION.contains(&self)
     }
 }
 
@@ -65,7 +109,8 @@ impl FromStr for Method {
     type Err = PlannerError;
     fn from_str(s: &str) -> Result<Self> {
         Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            invalid("method", format!("unknown method `{s}` (read, read-o, read-l)"))
+            let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
+            invalid("method", format!("unknown method `{s}` ({})", names.join(", ")))
         })
     }
 }
@@ -174,6 +219,10 @@ pub struct PlannerConfig {
     /// and a CRC-32 of its observation's image, so a plan depends on the seed and the
     /// observation alone, not on the order or the batch it was asked for in.
     pub seed: u64,
+    /// The baselines' processes and solvers ([`crate::baselines`]; unused by READ,
+    /// READ-O and READ-L).
+    #[serde(default)]
+    pub baselines: BaselineSettings,
 }
 
 impl PlannerConfig {
@@ -185,6 +234,7 @@ impl PlannerConfig {
             preset,
             sde: IrSdeConfig::paper(),
             inference_steps: Self::default_inference_steps(method, ReverseSolver::EulerMaruyama),
+            baselines: BaselineSettings::default(),
             time_grid: TimeGrid::authors(),
             neighbours: 3,
             solver: ReverseSolver::EulerMaruyama,
@@ -194,11 +244,13 @@ impl PlannerConfig {
     }
 
     /// The default N for a method and (READ-O's) solver: 10 for the predict-and-re-noise
-    /// loop, 100 for Euler-Maruyama.
+    /// loop, 100 for Euler-Maruyama, and for a baseline the calls its sampler makes
+    /// ([`BaselineSettings::default_inference_steps`]).
     pub fn default_inference_steps(method: Method, solver: ReverseSolver) -> usize {
         match (method, solver) {
             (Method::Read, _) | (Method::ReadO, ReverseSolver::ColdDiffusion) => 10,
             (Method::ReadO, ReverseSolver::EulerMaruyama) | (Method::ReadL, _) => 100,
+            (baseline, _) => BaselineSettings::default().default_inference_steps(baseline),
         }
     }
 
@@ -220,7 +272,9 @@ impl PlannerConfig {
                 ),
             ));
         }
-        if self.inference_steps > 0 {
+        if self.method.is_baseline() {
+            self.baselines.validate(self.method, self.inference_steps)?;
+        } else if self.inference_steps > 0 {
             self.time_grid.times(self.inference_steps)?;
         }
         self.retrieval.retriever.validate()?;

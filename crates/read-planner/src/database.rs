@@ -245,6 +245,11 @@ impl RetrievalDatabase {
         matches!(self.retriever.index(), SearchIndex::Hnsw(_))
     }
 
+    /// Every motion, flat `[N, S, 10]`.
+    pub(crate) fn motions_flat(&self) -> &[f32] {
+        &self.motions
+    }
+
     /// Motion `index`.
     pub fn motion(&self, index: usize) -> Result<Motion> {
         let n = self.horizon * POSE_DIM;

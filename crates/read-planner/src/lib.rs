@@ -1,4 +1,4 @@
-//! # read-planner: READ, READ-O and READ-L behind one `Planner` trait
+//! # read-planner: READ, its variants and the paper's baselines behind one `Planner` trait
 //!
 //! READ (Retrieval-Enhanced Asymmetric Diffusion, CVPR 2024) plans a robot motion from one
 //! RGB-D image in two moves. First it *retrieves* the demonstration whose scene looks most
@@ -14,8 +14,14 @@
 //! This crate is where the networks (`read-nets`), the SDE (`read-sde`), retrieval
 //! (`read-retrieval`), the data (`read-dataset`) and the motion types (`read-motion`) meet:
 //!
-//! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`) and
-//!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field.
+//! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`, and the
+//!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`) and [`ReverseSolver`]: serde
+//!   configs with the paper's defaults, validated field by field.
+//! - [`baselines`]: four of the seven baselines of the paper's Table 1 on READ's own
+//!   reverse network (so a row measures the method, not the network): Deterministic
+//!   regression, DDPM (1000 ancestral steps from noise), VPSDE (probability-flow ODE by
+//!   adaptive RKF45) and R2-Diff (SDEdit from the retrieved motion with a fitted noise
+//!   level). VINN, DMO-EBM and VPSDE+CG are not built.
 //! - [`marginal`], [`read_forward`], [`latent_forward`]: the forward processes as batched
 //!   candle ops whose coefficients come from [`read_sde::IrSde`].
 //! - [`Trainer`]: motion-VAE pretraining, then Alg. 2 (READ, READ-O) or the latent objective
@@ -34,8 +40,8 @@
 //!   motion-space "Cheat" and i-th-NN retrievals of the paper's ablations.
 //! - [`Planner`] and [`DiffusionPlanner`]: Alg. 1 for READ, Euler-Maruyama (or the
 //!   cold-diffusion loop) in task space for READ-O, Euler-Maruyama in latent space for
-//!   READ-L. Image features are computed once per plan and reused by retrieval and all N
-//!   steps; N = 0 is retrieval alone.
+//!   READ-L, and each baseline's sampler. Image features are computed once per plan and
+//!   reused by retrieval and all N steps; N = 0 is retrieval alone (for READ's family).
 //! - [`ReferencePlanner`]: the rows a learned method must beat, with no network at all: the
 //!   mean training motion, a random training demonstration, and the demonstration of the
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
@@ -77,6 +83,7 @@
 #![deny(missing_docs)]
 
 mod adam;
+pub mod baselines;
 mod config;
 mod data;
 mod database;

@@ -32,6 +32,14 @@ pub enum Weights {
         /// The latent denoiser.
         latent: Trainable<LatentReverseNet>,
     },
+    /// A baseline of [`crate::baselines`]: READ's task-space reverse network, trained with
+    /// the baseline's objective.
+    Baseline {
+        /// Which baseline.
+        method: Method,
+        /// Reverse(I, x, t), read as the motion (Deterministic) or the noise (the others).
+        reverse: Trainable<ReverseNet>,
+    },
 }
 
 impl std::fmt::Debug for Weights {
@@ -116,6 +124,10 @@ impl Weights {
                 vae: Trainable::new(&networks.vae, device, seed)?,
                 latent: Trainable::new(&networks.latent, device, denoiser_seed)?,
             },
+            baseline => Weights::Baseline {
+                method: baseline,
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
         })
     }
 
@@ -125,6 +137,7 @@ impl Weights {
             Weights::Read { .. } => Method::Read,
             Weights::ReadO { .. } => Method::ReadO,
             Weights::ReadL { .. } => Method::ReadL,
+            Weights::Baseline { method, .. } => *method,
         }
     }
 
@@ -132,14 +145,16 @@ impl Weights {
     pub fn vae(&self) -> Option<&MotionVae> {
         match self {
             Weights::Read { vae, .. } | Weights::ReadL { vae, .. } => Some(&vae.network),
-            Weights::ReadO { .. } => None,
+            Weights::ReadO { .. } | Weights::Baseline { .. } => None,
         }
     }
 
     /// The task-space reverse network (READ, READ-O).
     pub fn reverse(&self) -> Option<&ReverseNet> {
         match self {
-            Weights::Read { reverse, .. } | Weights::ReadO { reverse } => Some(&reverse.network),
+            Weights::Read { reverse, .. }
+            | Weights::ReadO { reverse }
+            | Weights::Baseline { reverse, .. } => Some(&reverse.network),
             Weights::ReadL { .. } => None,
         }
     }
@@ -156,12 +171,15 @@ impl Weights {
     pub(crate) fn varmap(&self, phase: Phase) -> Result<&VarMap> {
         match (self, phase) {
             (Weights::Read { vae, .. } | Weights::ReadL { vae, .. }, Phase::Vae) => Ok(&vae.varmap),
-            (Weights::Read { reverse, .. } | Weights::ReadO { reverse }, Phase::Denoiser) => {
-                Ok(&reverse.varmap)
-            }
+            (
+                Weights::Read { reverse, .. }
+                | Weights::ReadO { reverse }
+                | Weights::Baseline { reverse, .. },
+                Phase::Denoiser,
+            ) => Ok(&reverse.varmap),
             (Weights::ReadL { latent, .. }, Phase::Denoiser) => Ok(&latent.varmap),
-            (Weights::ReadO { .. }, Phase::Vae) => {
-                Err(PlannerError::InvalidData("READ-O has no VAE to pretrain".into()))
+            (Weights::ReadO { .. } | Weights::Baseline { .. }, Phase::Vae) => {
+                Err(PlannerError::InvalidData(format!("{} has no VAE to pretrain", self.method())))
             }
         }
     }

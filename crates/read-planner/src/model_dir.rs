@@ -5,7 +5,8 @@
 //!   config.json                 format version, method, preset, all hyper-parameters,
 //!                               network shapes, training-data fingerprint, checksums
 //!   vae.safetensors + .json     the motion VAE (READ, READ-L)
-//!   reverse.safetensors + .json the task-space reverse network (READ, READ-O)
+//!   reverse.safetensors + .json the task-space reverse network (READ, READ-O, and the
+//!                               baselines: R2-Diff, Deterministic, DDPM, VPSDE)
 //!   latent_reverse.safetensors + .json   the latent reverse network (READ-L)
 //!   database.safetensors        retrieval database: motions, trajectory features, embeddings
 //!   index.hnsw/                 the database's HNSW shortlist index, when it uses one
@@ -126,6 +127,8 @@ fn stems_of(method: Method) -> &'static [&'static str] {
         Method::Read => &[VAE_STEM, REVERSE_STEM],
         Method::ReadO => &[REVERSE_STEM],
         Method::ReadL => &[VAE_STEM, LATENT_STEM],
+        // The baselines train READ's task-space reverse network alone.
+        Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde => &[REVERSE_STEM],
     }
 }
 
@@ -316,7 +319,7 @@ impl ModelDir {
                     &reverse.varmap,
                 )?;
             }
-            Weights::ReadO { reverse } => {
+            Weights::ReadO { reverse } | Weights::Baseline { reverse, .. } => {
                 save_checkpoint::<ReverseNet>(
                     &dir.join(REVERSE_STEM),
                     &model.networks.reverse,
@@ -483,6 +486,12 @@ impl ModelDir {
                 vae: load_net::<MotionVae>(dir, VAE_STEM, &networks.vae)?,
                 latent: load_net::<LatentReverseNet>(dir, LATENT_STEM, &networks.latent)?,
             },
+            method @ (Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde) => {
+                Weights::Baseline {
+                    method,
+                    reverse: load_net::<ReverseNet>(dir, REVERSE_STEM, &networks.reverse)?,
+                }
+            }
         };
         let database_path = dir.join(DATABASE_FILE);
         let index_path = manifest.hnsw_index.as_deref().map(|name| dir.join(name));

@@ -9,6 +9,7 @@ use read_dataset::EpisodeView;
 use read_motion::{Motion, POSE_DIM};
 use read_sde::IrSde;
 
+use crate::baselines;
 use crate::config::{Method, ReverseSolver};
 use crate::data::IMAGE_CHANNELS;
 use crate::database::{RetrievalDatabase, Retrieved};
@@ -85,6 +86,10 @@ pub struct PlanTiming {
     pub retrieval: Duration,
     /// The N refinement steps.
     pub refinement: Duration,
+    /// Network calls the plan made after encoding the image: N for READ, READ-O and
+    /// READ-L, the sampler's count for a baseline (the adaptive solver's for VPSDE), 0 for
+    /// a plan without a network.
+    pub network_calls: usize,
 }
 
 impl PlanTiming {
@@ -131,7 +136,7 @@ pub enum RetrievalMode {
     },
 }
 
-/// READ, READ-O or READ-L (by the model's method) over a retrieval database.
+/// READ, READ-O, READ-L or a baseline (by the model's method) over a retrieval database.
 ///
 /// - READ (Alg. 1): `M^0 = Reverse(I, MR, 1)`; then for each later grid time t:
 ///   `M(t) = Forward(M^0, MR, t)` in the VAE latent with fresh noise, `M^0 = Reverse(I, M(t), t)`.
@@ -139,6 +144,8 @@ pub enum RetrievalMode {
 ///   predicted clean motion, or the same loop as READ with the task-space forward
 ///   ([`ReverseSolver`]).
 /// - READ-L: Euler-Maruyama in latent space from `Enc(MR)`, output `Dec(z^0)`.
+/// - a baseline: its own sampler ([`crate::baselines`]); R2-Diff starts from MR, the
+///   others retrieve only to report the nearest demonstration beside the plan.
 ///
 /// Image features are computed once per plan and shared by retrieval and all N steps;
 /// `N = 0` returns the retrieved motion unchanged.
@@ -214,10 +221,10 @@ impl DiffusionPlanner {
                 reason: format!(
                     "{method} has no choice of reverse solver (only read-o does: {method} always \
                      uses {})",
-                    if method == Method::Read {
-                        "the cold-diffusion loop"
-                    } else {
-                        "Euler-Maruyama in latent space"
+                    match method {
+                        Method::Read => "the cold-diffusion loop",
+                        Method::ReadL => "Euler-Maruyama in latent space",
+                        _ => "its own sampler (see read_planner::baselines)",
                     }
                 ),
             });
@@ -290,7 +297,7 @@ impl DiffusionPlanner {
         let started = Instant::now();
         let seeds: Vec<u64> =
             observations.iter().map(|o| o.noise_seed(self.model.config.seed)).collect();
-        let refined = self.refine(&features, &retrieved, &seeds)?;
+        let (refined, calls) = self.refine(&features, &retrieved, &seeds)?;
         let refinement = started.elapsed();
 
         let share = |d: Duration| d / u32::try_from(b).unwrap_or(u32::MAX);
@@ -298,32 +305,51 @@ impl DiffusionPlanner {
             encode: share(encode),
             retrieval: share(retrieval),
             refinement: share(refinement),
+            network_calls: 0,
         };
         Ok(refined
             .into_iter()
             .zip(retrieved)
-            .map(|(motion, retrieved)| Plan { motion, retrieved, timing })
+            .zip(calls)
+            .map(|((motion, retrieved), network_calls)| Plan {
+                motion,
+                retrieved,
+                timing: PlanTiming { network_calls, ..timing },
+            })
             .collect())
     }
 
-    /// Refines the retrieved motions: `[B]` motions out.
+    /// Refines the retrieved motions (or, for a baseline, plans): `[B]` motions out, with
+    /// each one's number of network calls.
     fn refine(
         &self,
         features: &ImageFeatures,
         retrieved: &[Retrieved],
         seeds: &[u64],
-    ) -> Result<Vec<Motion>> {
+    ) -> Result<(Vec<Motion>, Vec<usize>)> {
         let s = self.model.networks.horizon();
         let b = retrieved.len();
         let flat: Vec<f32> = retrieved.iter().flat_map(|r| r.motion.to_flat()).collect();
         let mr = Tensor::from_vec(flat, (b, s, POSE_DIM), &self.device)?;
-        let steps = self.model.config.inference_steps;
-        if steps == 0 {
-            return Ok(retrieved.iter().map(|r| r.motion.clone()).collect());
-        }
-        let times = self.model.config.time_grid.times(steps)?;
         let mut rngs: Vec<ChaCha8Rng> =
             seeds.iter().map(|&s| ChaCha8Rng::seed_from_u64(s)).collect();
+        if let Weights::Baseline { method, .. } = &self.model.weights {
+            let query = if *method == Method::Deterministic {
+                let mean = baselines::mean_of(self.database.motions_flat(), s * POSE_DIM)?;
+                Some(Tensor::from_vec(mean, (s, POSE_DIM), &self.device)?)
+            } else {
+                None
+            };
+            let denoiser = self.task_space_reverse(features)?;
+            let (out, calls) =
+                baselines::plan(&self.model.config, &denoiser, &mr, query.as_ref(), &mut rngs)?;
+            return Ok((to_motions(&out, s)?, calls));
+        }
+        let steps = self.model.config.inference_steps;
+        if steps == 0 {
+            return Ok((retrieved.iter().map(|r| r.motion.clone()).collect(), vec![0; b]));
+        }
+        let times = self.model.config.time_grid.times(steps)?;
         let weights = &self.model.weights;
         let out = match (weights, self.model.config.solver) {
             (Weights::Read { .. }, _) | (Weights::ReadO { .. }, ReverseSolver::ColdDiffusion) => {
@@ -353,8 +379,11 @@ impl DiffusionPlanner {
                 let denoiser = LatentReverse { network, tokens };
                 refine::latent_euler_maruyama(&denoiser, vae, &self.sde, &mr, &times, &mut rngs)?
             }
+            (Weights::Baseline { .. }, _) => {
+                return Err(PlannerError::InvalidData("a baseline reached READ's loop".into()));
+            }
         };
-        to_motions(&out, s)
+        Ok((to_motions(&out, s)?, vec![steps; b]))
     }
 
     /// The task-space reverse network with this batch's feature map.

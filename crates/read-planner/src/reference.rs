@@ -266,8 +266,12 @@ impl Planner for ReferencePlanner {
             }
         };
         let share = started.elapsed() / u32::try_from(observations.len()).unwrap_or(u32::MAX);
-        let timing =
-            PlanTiming { encode: Duration::ZERO, retrieval: share, refinement: Duration::ZERO };
+        let timing = PlanTiming {
+            encode: Duration::ZERO,
+            retrieval: share,
+            refinement: Duration::ZERO,
+            network_calls: 0,
+        };
         Ok(retrieved
             .into_iter()
             .map(|retrieved| Plan { motion: retrieved.motion.clone(), retrieved, timing })

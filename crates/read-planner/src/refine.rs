@@ -191,7 +191,7 @@ fn euler_maruyama_step(
 
 /// Per-row standard normal noise of shape `[B, rest..]`, each row from its own generator,
 /// on the device of `like`.
-fn row_noise(rngs: &mut [ChaCha8Rng], rest: &[usize], like: &Tensor) -> Result<Tensor> {
+pub(crate) fn row_noise(rngs: &mut [ChaCha8Rng], rest: &[usize], like: &Tensor) -> Result<Tensor> {
     let rows = rngs
         .iter_mut()
         .map(|rng| Ok(standard_normal(rest, rng, like.device())?.unsqueeze(0)?))

@@ -22,7 +22,8 @@ use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
-use crate::config::{NetworkConfigs, PlannerConfig, Selection, TrainConfig};
+use crate::baselines;
+use crate::config::{Method, NetworkConfigs, PlannerConfig, Selection, TrainConfig};
 use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
@@ -151,6 +152,21 @@ impl<'a> Trainer<'a> {
                 set.len()
             )));
         }
+        if config.method.is_baseline() && train.clean_start_fraction > 0.0 {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.clean_start_fraction".into(),
+                reason: format!(
+                    "clean starts are READ's (a retrieved motion as input at t = 1); {} has none",
+                    config.method
+                ),
+            });
+        }
+        let mut config = config.clone();
+        if config.method == Method::R2Diff {
+            config.baselines.r2diff.fitted =
+                Some(baselines::fit_r2diff_schedule(set, &config.baselines)?);
+        }
+        let config = &config;
         let networks = NetworkConfigs::fitted(config.preset, set.image_size(), set.horizon())?;
         let features = set.motion_features()?;
         let index = MotionIndex::build(&features, features.len() / set.len(), k)?;
@@ -824,6 +840,29 @@ impl<'a> Trainer<'a> {
                 let noisy =
                     with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
                 pose_loss(&reverse.network.forward(&images, &noisy, &t_tensor)?, &clean)?
+            }
+            Weights::Baseline { method, reverse } => {
+                let clean = pairs.clean.motions_tensor(indices, dev)?;
+                // Deterministic's query: the mean training motion (the retrieval side's
+                // set is the training set, for validation batches too).
+                let query = if *method == Method::Deterministic {
+                    let s = self.set.horizon();
+                    let mean = baselines::mean_of(pairs.retrieved.motions_flat(), s * POSE_DIM)?;
+                    Some(Tensor::from_vec(mean, (s, POSE_DIM), dev)?)
+                } else {
+                    None
+                };
+                let settings = &self.model.config.baselines;
+                baselines::loss(
+                    *method,
+                    settings,
+                    &reverse.network,
+                    &images,
+                    &clean,
+                    query.as_ref(),
+                    t,
+                    rng,
+                )?
             }
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;

@@ -2,6 +2,7 @@
 //! directory round trip.
 
 use read_nets::Preset;
+use read_planner::baselines::BaselineSettings;
 use read_planner::{
     DiffusionPlanner, INDEX_DIR, Method, ModelDir, ModelInput, Observation, Planner, PlannerConfig,
     PlannerError, Progress, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainConfig,
@@ -15,6 +16,10 @@ fn set() -> TrainingSet {
 fn planner(method: Method, set: &TrainingSet) -> DiffusionPlanner {
     let mut config = PlannerConfig::new(method, Preset::Tiny);
     config.inference_steps = 4;
+    if method.is_baseline() {
+        config.baselines = BaselineSettings::tiny();
+        config.inference_steps = config.baselines.default_inference_steps(method);
+    }
     let schedule = TrainConfig {
         vae_steps: 4,
         steps: 4,

@@ -157,20 +157,25 @@ fn ends(losses: &[f32], window: usize) -> (f32, f32) {
     (mean(&losses[..window]), mean(&losses[losses.len() - window..]))
 }
 
+/// `steps` VAE and denoiser steps at a rate that shows progress within them.
+fn loss_schedule(steps: u64) -> TrainConfig {
+    TrainConfig {
+        vae_steps: steps,
+        steps,
+        batch_size: 8,
+        learning_rate: 3e-3,
+        checkpoint_every: 0,
+        seed: 5,
+        ..TrainConfig::preset(Preset::Tiny)
+    }
+}
+
 #[test]
 fn the_losses_decrease_on_the_tiny_fixture() {
     let set = synthetic::reaching_set(16, [16, 16], 8, 3).unwrap();
     for method in [Method::Read, Method::ReadO, Method::ReadL] {
         let config = PlannerConfig::new(method, Preset::Tiny);
-        let schedule = TrainConfig {
-            vae_steps: 40,
-            steps: 40,
-            batch_size: 8,
-            learning_rate: 3e-3,
-            checkpoint_every: 0,
-            seed: 5,
-            ..TrainConfig::preset(Preset::Tiny)
-        };
+        let schedule = loss_schedule(40);
         let mut t = Trainer::new(&set, &config, &schedule).unwrap();
         if method.uses_vae() {
             t.run(40, None, Progress::Hidden).unwrap();
@@ -191,4 +196,53 @@ fn the_losses_decrease_on_the_tiny_fixture() {
         train(&set, &config, &TrainConfig { steps: 2, ..tiny_train() }, None, Progress::Hidden)
             .unwrap();
     assert_eq!(model.config.method, Method::ReadO);
+}
+
+#[test]
+fn each_baselines_evaluation_loss_falls_with_training() {
+    let set = synthetic::reaching_set(16, [16, 16], 8, 3).unwrap();
+    // The largest ratio of the loss after 80 steps to the loss before. R2-Diff's fitted
+    // schedule noises a motion only as far as its nearest neighbour (here alpha_bar stays
+    // above 0.9: 0.947), so its noise is nearly invisible in its input and can only be predicted
+    // once the clean motion is known precisely from the image: its loss falls slowest
+    // (measured: 0.23 -> 0.07, 4.08 -> 2.39, 4.08 -> 2.97, 4.08 -> 3.82).
+    for (method, ratio) in [
+        (Method::Deterministic, 0.5),
+        (Method::Ddpm, 0.8),
+        (Method::Vpsde, 0.85),
+        (Method::R2Diff, 0.97),
+    ] {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let schedule = loss_schedule(80);
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+        assert_eq!(t.total_steps(), 80, "{method}: no VAE phase");
+        let before = t.evaluation_loss(4).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        let after = t.evaluation_loss(4).unwrap();
+        assert!(after < ratio * before, "{method}: evaluation loss {before} -> {after}");
+        let model = t.finish().unwrap();
+        assert_eq!(model.weights.method(), method);
+        assert_eq!(model.config.baselines.r2diff.fitted.is_some(), method == Method::R2Diff);
+        if let Some(fitted) = model.config.baselines.r2diff.fitted {
+            let last = *read_sde::DdpmSchedule::new(fitted).unwrap().alpha_bars().last().unwrap();
+            assert!(last > 0.9, "r2-diff's final alpha_bar {last}");
+        }
+    }
+}
+
+#[test]
+fn baselines_resumed_match_an_uninterrupted_run() {
+    // R2-Diff's fitted schedule is part of the config the checkpoint is checked against.
+    check_resume(Method::R2Diff, 4, 3);
+    check_resume(Method::Deterministic, 4, 3);
+}
+
+#[test]
+fn a_baseline_refuses_clean_starts() {
+    let set = tiny_set();
+    let schedule = TrainConfig { clean_start_fraction: 0.5, ..tiny_train() };
+    let e = Trainer::new(&set, &PlannerConfig::new(Method::Ddpm, Preset::Tiny), &schedule)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("clean_start_fraction"), "{e}");
 }

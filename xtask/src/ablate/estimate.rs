@@ -23,6 +23,15 @@ const ENCODE_S: f64 = 0.002;
 const CALL_S: f64 = 0.002;
 /// Seconds to execute one plan in the simulator.
 const EXECUTE_S: f64 = 0.06;
+/// Network calls of one VPSDE plan, whose adaptive solver picks its own steps (N = 0):
+/// 80, measured on a tiny model trained 30 steps on 20 PB demonstrations (docs/performance.md);
+/// a well-trained model's flow may need more or fewer.
+const VPSDE_CALLS: f64 = 80.0;
+
+/// Network calls per plan of `method` evaluated at `steps`.
+fn calls(method: Method, steps: usize) -> f64 {
+    if method == Method::Vpsde { VPSDE_CALLS } else { steps as f64 }
+}
 
 /// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`
 /// workers, in minutes (datasets, which take seconds, are left out).
@@ -32,11 +41,13 @@ pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
     let mut seconds = 0.0;
     let read_trained = needs.trainings.iter().any(|t| t.method == Method::Read);
     for t in &needs.trainings {
-        let n =
-            PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama) as f64;
+        let n = calls(
+            t.method,
+            PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama),
+        );
         let batch = s.batch_size as f64;
         let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area;
-        // READ-L reuses READ's VAE when READ is trained too.
+        // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
         let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
         if own_vae {
             cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
@@ -49,7 +60,8 @@ pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
     for e in &needs.evals {
         // Image retrieval re-ranks a shortlist; a truth neighbour is a motion-space lookup.
         let retrieval = if matches!(e.start, Start::Image) { 0.01 } else { 0.0 };
-        seconds += seeds * s.test as f64 * (e.steps as f64 * CALL_S * area + EXECUTE_S + retrieval);
+        let n = calls(e.training.method, e.steps);
+        seconds += seeds * s.test as f64 * (n * CALL_S * area + EXECUTE_S + retrieval);
     }
     seconds * s.tasks.len() as f64 / s.jobs.max(1) as f64 / 60.0
 }

@@ -305,19 +305,21 @@ pub fn requirements(
         match table {
             Table::T1 => methods.iter().for_each(|&m| r.need(EvalSpec::standard(m))),
             Table::T2a => {
-                for &m in methods {
+                for &m in &retrieval_refiners(methods) {
                     for rank in TRUTH_RANKS {
                         r.need(EvalSpec::standard(m).with_start(Start::TruthNeighbour(rank)));
                     }
                 }
             }
             Table::T2b => {
-                for &m in methods {
+                for &m in &retrieval_refiners(methods) {
                     r.need(EvalSpec::standard(m).with_steps(0));
                 }
                 // "Cheat": motion-space nearest to the truth, unrefined. The database motions
                 // are the same for every method, so one model's evaluation serves.
-                r.need(cheat_spec(methods));
+                if let Some(cheat) = cheat_spec(methods) {
+                    r.need(cheat);
+                }
                 r.references = ReferenceKind::ALL.to_vec();
             }
             Table::T2c => {
@@ -339,9 +341,17 @@ pub fn requirements(
     Ok(r)
 }
 
-/// The Cheat evaluation (run on the first selected method's model).
-pub fn cheat_spec(methods: &[Method]) -> EvalSpec {
-    EvalSpec::standard(methods[0]).with_steps(0).with_start(Start::TruthNeighbour(1))
+/// The methods of Tables 2a and 2b: READ and its variants, which refine a retrieved motion
+/// with N steps (N = 0: the retrieved motion itself). The baselines have no such N (their
+/// samplers make a fixed number of calls, or none from a retrieved motion).
+pub fn retrieval_refiners(methods: &[Method]) -> Vec<Method> {
+    methods.iter().copied().filter(|m| !m.is_baseline()).collect()
+}
+
+/// The Cheat evaluation (run on the first selected READ-family model; none without one).
+pub fn cheat_spec(methods: &[Method]) -> Option<EvalSpec> {
+    let first = *retrieval_refiners(methods).first()?;
+    Some(EvalSpec::standard(first).with_steps(0).with_start(Start::TruthNeighbour(1)))
 }
 
 /// Table 3's rows: the default first, then each selected sweep's values.
@@ -388,14 +398,22 @@ mod tests {
         // Table 2c's Euler-Maruyama row is Table 1's READ-O.
         let em = EvalSpec::standard(Method::ReadO);
         assert_eq!(r.evals.iter().filter(|&&e| e == em).count(), 1);
-        // 3 (T1) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c: CD) + 2 (T3: N = 1, 100).
-        assert_eq!(r.evals.len(), 19);
+        // 7 (T1: READ's three and the four baselines) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c: CD)
+        // + 2 (T3: N = 1, 100): Tables 2a and 2b take READ's family only.
+        assert_eq!(r.evals.len(), 23);
+        assert!(r.evals.iter().all(|e| !e.training.method.is_baseline()
+            || (e.start == Start::Image
+                && e.steps
+                    == PlannerConfig::default_inference_steps(
+                        e.training.method,
+                        ReverseSolver::EulerMaruyama
+                    ))));
         // Table 2b's three reference rows need no model.
         assert_eq!(r.references, ReferenceKind::ALL);
         assert!(slugs_of(&r).iter().all(|s| !s.starts_with("reference")));
         assert_eq!(reference_slug(ReferenceKind::Pixel), "reference-pixel");
-        // Only the three default models: the N sweep needs no training.
-        assert_eq!(r.trainings.len(), 3);
+        // Only the seven default models: the N sweep needs no training.
+        assert_eq!(r.trainings.len(), 7);
         let slugs: BTreeSet<String> = r.evals.iter().map(|e| e.slug()).collect();
         assert_eq!(slugs.len(), r.evals.len(), "slugs must be unique: {slugs:?}");
     }
@@ -427,7 +445,7 @@ mod tests {
         let cd = EvalSpec::standard(Method::ReadO).with_solver(ReverseSolver::ColdDiffusion);
         assert_eq!(cd.eval_flags(), ["--steps", "100", "--solver", "cold-diffusion"]);
         assert_eq!(cd.slug(), "read-o-n100-cd");
-        let cheat = cheat_spec(&[Method::Read]);
+        let cheat = cheat_spec(&[Method::Ddpm, Method::Read]).unwrap();
         assert_eq!(cheat.eval_flags(), ["--steps", "0", "--truth-neighbour", "1"]);
         assert_eq!(cheat.slug(), "read-n0-truth1");
         // READ has no solver choice: asking for one changes nothing.

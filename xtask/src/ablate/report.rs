@@ -17,7 +17,7 @@ use serde::Deserialize;
 
 use super::experiments::{
     EvalSpec, Start, Sweep, TRUTH_RANKS, Table, Training, Variant, cheat_spec, reference_slug,
-    sweep_specs,
+    retrieval_refiners, sweep_specs,
 };
 
 /// The part of `read-cli eval --json` the tables use.
@@ -27,9 +27,18 @@ pub struct EvalReport {
     pub successes: usize,
     pub failures: BTreeMap<String, usize>,
     pub plan_time_ms: Median,
+    /// Network calls per plan; absent in reports of read-cli versions before it.
+    #[serde(default)]
+    pub network_calls: Option<Mean>,
     /// Absent in reports of read-cli versions before the motion distances.
     pub plan_distance: Option<Median>,
     pub retrieved_distance: Option<Median>,
+}
+
+/// The mean of a summary in the report.
+#[derive(Debug, Clone, Deserialize)]
+pub struct Mean {
+    pub mean: f64,
 }
 
 /// The median of a summary in the report.
@@ -306,6 +315,10 @@ fn method_label(m: Method) -> String {
         Method::Read => "READ",
         Method::ReadO => "READ-O",
         Method::ReadL => "READ-L",
+        Method::R2Diff => "R2-Diff",
+        Method::Deterministic => "Deterministic",
+        Method::Ddpm => "DDPM",
+        Method::Vpsde => "VPSDE",
     }
     .into()
 }
@@ -340,7 +353,11 @@ fn grids(
                     "success per task",
                     &format!(
                         "Each method with its own image retrieval and default N (10 for READ, \
-                         100 Euler-Maruyama steps for READ-O and READ-L). {ci}"
+                         100 Euler-Maruyama steps for READ-O and READ-L). For the baselines N \
+                         is their sampler's network calls: 1 for Deterministic, 1000 ancestral \
+                         steps for DDPM and R2-Diff (R2-Diff from the retrieved motion, DDPM \
+                         from noise), and 0 for VPSDE, whose adaptive ODE solver chooses its \
+                         own (the plan-time table below shows the cost). {ci}"
                     ),
                     &["method", "N"],
                 );
@@ -361,7 +378,7 @@ fn grids(
                     ),
                     &["method", "i"],
                 );
-                for &m in methods {
+                for &m in &retrieval_refiners(methods) {
                     for rank in TRUTH_RANKS {
                         let spec = EvalSpec::standard(m).with_start(Start::TruthNeighbour(rank));
                         g.row(results, vec![method_label(m), rank.to_string()], spec);
@@ -383,10 +400,12 @@ fn grids(
                     ),
                     &["retrieval"],
                 );
-                for &m in methods {
+                for &m in &retrieval_refiners(methods) {
                     g.row(results, vec![method_label(m)], EvalSpec::standard(m).with_steps(0));
                 }
-                g.row(results, vec!["Cheat".into()], cheat_spec(methods));
+                if let Some(cheat) = cheat_spec(methods) {
+                    g.row(results, vec!["Cheat".into()], cheat);
+                }
                 for kind in ReferenceKind::ALL {
                     g.row_of_slug(results, vec![reference_label(kind)], &reference_slug(kind));
                 }
@@ -451,8 +470,10 @@ fn details(results: &Results, methods: &[Method]) -> String {
          (read_motion::distance: camera-frame positions in metres and 0.1 x the 6D rotations) \
          from the retrieved motion and from the refined plan to the expert motion, medians over \
          the test episodes: refinement helps where the second is smaller. One row per training \
-         seed.\n\n| task | method | seed | success | median plan time | distance retrieved | \
-         distance plan | failures |\n|---|---|---|---|---|---|---|---|\n",
+         seed. Network calls are the mean per plan after encoding the image (N, or the \
+         adaptive solver's count for VPSDE).\n\n| task | method | seed | success | median plan \
+         time | network calls | distance retrieved | distance plan | failures \
+         |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for &task in &results.tasks {
         for &m in methods {
@@ -462,12 +483,15 @@ fn details(results: &Results, methods: &[Method]) -> String {
                 let seed = seed.map_or_else(|| "-".to_string(), |s| s.to_string());
                 let _ = writeln!(
                     out,
-                    "| {} | {} | {seed} | {}/{} | {:.1} ms | {} | {} | {} |",
+                    "| {} | {} | {seed} | {}/{} | {:.1} ms | {} | {} | {} | {} |",
                     task.code(),
                     method_label(m),
                     r.successes,
                     r.episodes,
                     r.plan_time_ms.median,
+                    r.network_calls
+                        .as_ref()
+                        .map_or_else(|| "-".into(), |c| format!("{:.1}", c.mean)),
                     distance(&r.retrieved_distance),
                     distance(&r.plan_distance),
                     if failures.is_empty() { "none".into() } else { failures.join(", ") }
@@ -566,6 +590,7 @@ mod tests {
             successes,
             failures: BTreeMap::from([("condition not met".to_string(), episodes - successes)]),
             plan_time_ms: Median { median: 12.5 },
+            network_calls: Some(Mean { mean: 10.0 }),
             plan_distance: Some(Median { median: 0.25 }),
             retrieved_distance: Some(Median { median: 0.5 }),
         }
@@ -622,7 +647,9 @@ mod tests {
         assert!(md.contains("| READ-O | 100 | - | - | - |"), "{md}");
         assert!(md.contains("cargo xtask ablate --quick") && md.contains("abc1234"));
         assert!(
-            md.contains("| RT | READ | 0 | 8/10 | 12.5 ms | 0.500 | 0.250 | 2 condition not met |"),
+            md.contains(
+                "| RT | READ | 0 | 8/10 | 12.5 ms | 10.0 | 0.500 | 0.250 | 2 condition not met |"
+            ),
             "{md}"
         );
         let (name, csv) = &csvs[0];

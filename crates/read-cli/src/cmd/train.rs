@@ -69,7 +69,7 @@ pub enum SelectArg {
 /// ends with the same weights as an uninterrupted run.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The diffusion variant.
+    /// The method: READ, a variant, or a baseline (read_planner::baselines).
     #[arg(long, value_parser = crate::flags::method())]
     method: Method,
     /// The training dataset directory (holding manifest.json).
@@ -280,6 +280,18 @@ impl Args {
         if self.solver.is_some() && method != Method::ReadO {
             bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
         }
+        if method.is_baseline() {
+            let given = [
+                ("--neighbours", self.neighbours.is_some()),
+                ("--lambda", self.lambda.is_some()),
+                ("--theta-max", self.theta_max.is_some()),
+                ("--theta0", self.theta0.is_some()),
+                ("--vae-from", self.vae_from.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
+                bail!("{flag} sets READ's IR-SDE, neighbours or motion VAE; {method} has none");
+            }
+        }
         if self.select == Some(SelectArg::BestSuccess) && !self.validation_success {
             bail!("--select best-success needs --validation-success (and --validation DIR)");
         }
@@ -330,11 +342,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (config, schedule) = args.configs();
     config.validate().context("invalid planner settings")?;
     schedule.validate().context("invalid training settings")?;
-    if schedule.steps == 0 && (schedule.vae_steps == 0 || config.method == Method::ReadO) {
+    if schedule.steps == 0 && (schedule.vae_steps == 0 || !config.method.uses_vae()) {
         bail!(
             "--steps 0{}: nothing would be trained (the model would be its random \
              initialisation); give at least one training step",
-            if config.method == Method::ReadO { "" } else { " and --vae-steps 0" }
+            if config.method.uses_vae() { " and --vae-steps 0" } else { "" }
         );
     }
     let checkpoint = args.checkpoint_path();

@@ -175,6 +175,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     retrieval_ms: millis(timing.retrieval),
                     refinement_ms: millis(timing.refinement),
                     total_ms: millis(timing.total()),
+                    network_calls: timing.network_calls,
                 },
             };
             let mut s = serde_json::to_string_pretty(&report)?;

@@ -60,6 +60,7 @@ pub struct TimingJson {
     pub retrieval_ms: f64,
     pub refinement_ms: f64,
     pub total_ms: f64,
+    pub network_calls: usize,
 }
 
 /// The JSON `infer` prints.
