@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{LatentReverseConfig, MotionVaeConfig, ReverseNetConfig, Validate};
 use crate::error::{NetsError, Result};
+use crate::guided::GuidedReverseNet;
 use crate::init::seeded_var_builder;
 use crate::latent::LatentReverseNet;
 use crate::reverse::ReverseNet;
@@ -40,6 +41,14 @@ impl Network for ReverseNet {
     const KIND: &'static str = "reverse_net";
     fn build(cfg: &Self::Config, vb: VarBuilder<'_>) -> Result<Self> {
         ReverseNet::new(cfg, vb)
+    }
+}
+
+impl Network for GuidedReverseNet {
+    type Config = ReverseNetConfig;
+    const KIND: &'static str = "guided_reverse_net";
+    fn build(cfg: &Self::Config, vb: VarBuilder<'_>) -> Result<Self> {
+        GuidedReverseNet::new(cfg, vb)
     }
 }
 

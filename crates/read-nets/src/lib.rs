@@ -13,6 +13,8 @@
 //! - [`ReverseNet`]: Alg. 4's reverse network: tokens `[S pose, 1 time, S image]`, one
 //!   shared positional index for a pose and its image token, per-key output heads and a
 //!   skip connection from the input poses.
+//! - [`GuidedReverseNet`]: the reverse network with the retrieved motion as a third token
+//!   stream, droppable, for the VPSDE+CG baseline's classifier-free guidance.
 //! - [`MotionVae`]: the ACTOR-style transformer VAE (Enc^M, Dec^M) and its weighted loss.
 //! - [`LatentReverseNet`]: READ-L's reverse network over VAE latents with pooled image
 //!   tokens.
@@ -67,6 +69,7 @@ mod config;
 mod encoding;
 mod error;
 pub mod fused;
+mod guided;
 mod init;
 mod latent;
 mod layers;
@@ -88,6 +91,7 @@ pub use config::{
 };
 pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
 pub use error::{NetsError, Result};
+pub use guided::{Conditioning, GuidedReverseNet};
 pub use init::seeded_var_builder;
 pub use latent::{LatentReverseNet, pool_image_tokens};
 pub use layers::{

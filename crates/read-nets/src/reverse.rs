@@ -111,9 +111,7 @@ impl ReverseNet {
     /// of [`ReverseNet::encode_image`], but the image features are only computed where STE
     /// samples them.
     pub fn forward(&self, images: &Tensor, poses: &Tensor, t: &Tensor) -> Result<Tensor> {
-        self.image_encoder.check_input(images)?;
-        self.check_motion(images.dim(0)?, poses, t)?;
-        let sampled = self.image_encoder.encode_sampled(images, &poses.narrow(2, 0, 2)?)?;
+        let sampled = self.sample_images(images, poses, t)?;
         self.forward_sampled(&sampled, poses, t)
     }
 
@@ -124,11 +122,7 @@ impl ReverseNet {
         poses: &Tensor,
         t: &Tensor,
     ) -> Result<Tensor> {
-        let (b, d) = (features.dim(0)?, self.cfg.transformer.d_model);
-        let [h, w] = self.cfg.image.image_size;
-        check_shape("features", features, &[b, h, w, d], format!("[B, {h}, {w}, {d}]"))?;
-        self.check_motion(b, poses, t)?;
-        let sampled = sample_bilinear(features, &poses.narrow(2, 0, 2)?)?;
+        let sampled = self.sample_features(features, poses, t)?;
         self.forward_sampled(&sampled, poses, t)
     }
 
@@ -142,14 +136,55 @@ impl ReverseNet {
 
     /// Steps 2 to 6 from the STE samples `[B, S, d]` of the image features.
     fn forward_sampled(&self, sampled: &Tensor, poses: &Tensor, t: &Tensor) -> Result<Tensor> {
-        let (b, s, d) = (sampled.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
+        self.forward_streams(&[sampled], poses, t)
+    }
+
+    /// Steps 2 to 6 with `streams` (each `[B, S, d]`: STE samples of the image features,
+    /// or another per-pose condition, such as [`crate::GuidedReverseNet`]'s embedded
+    /// retrieved motion) as the tokens after the time token, each plus PE(l).
+    pub(crate) fn forward_streams(
+        &self,
+        streams: &[&Tensor],
+        poses: &Tensor,
+        t: &Tensor,
+    ) -> Result<Tensor> {
+        let (b, s, d) = (poses.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
         let pose_pe = self.positions.narrow(0, 0, s)?;
         let time_pe = self.positions.narrow(0, s, 1)?;
-        let image_tokens = sampled.broadcast_add(&pose_pe)?;
         let pose_tokens = self.pose_embed.forward(poses)?.broadcast_add(&pose_pe)?;
         let time_token = self.time_embed.forward(t)?.reshape((b, 1, d))?.broadcast_add(&time_pe)?;
-        let tokens = Tensor::cat(&[&pose_tokens, &time_token, &image_tokens], 1)?;
-        let out = self.encoder.forward(&tokens)?.narrow(1, 0, s)?;
+        let mut tokens = vec![pose_tokens, time_token];
+        for stream in streams {
+            tokens.push(stream.broadcast_add(&pose_pe)?);
+        }
+        let out = self.encoder.forward(&Tensor::cat(&tokens, 1)?)?.narrow(1, 0, s)?;
         Ok((poses + self.heads.forward(&out)?)?)
+    }
+
+    /// STE samples `[B, S, d]` of `images` under the poses' `(u, v)`, checking the inputs.
+    pub(crate) fn sample_images(
+        &self,
+        images: &Tensor,
+        poses: &Tensor,
+        t: &Tensor,
+    ) -> Result<Tensor> {
+        self.image_encoder.check_input(images)?;
+        self.check_motion(images.dim(0)?, poses, t)?;
+        self.image_encoder.encode_sampled(images, &poses.narrow(2, 0, 2)?)
+    }
+
+    /// STE samples `[B, S, d]` of precomputed features under the poses' `(u, v)`, checking
+    /// the inputs.
+    pub(crate) fn sample_features(
+        &self,
+        features: &Tensor,
+        poses: &Tensor,
+        t: &Tensor,
+    ) -> Result<Tensor> {
+        let (b, d) = (features.dim(0)?, self.cfg.transformer.d_model);
+        let [h, w] = self.cfg.image.image_size;
+        check_shape("features", features, &[b, h, w, d], format!("[B, {h}, {w}, {d}]"))?;
+        self.check_motion(b, poses, t)?;
+        sample_bilinear(features, &poses.narrow(2, 0, 2)?)
     }
 }

@@ -241,3 +241,48 @@ fn vae_learns_to_reconstruct_better_than_the_mean_motion() {
     let (vae_mse, mean_mse) = (mse(&recon), mse(&mean));
     assert!(vae_mse < 0.5 * mean_mse, "VAE {vae_mse} vs mean motion {mean_mse}");
 }
+
+#[test]
+fn every_guided_reverse_net_parameter_gets_a_gradient() {
+    use read_nets::{Conditioning, GuidedReverseNet};
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<GuidedReverseNet>::new(&cfg, &Device::Cpu, 11).unwrap();
+    let imgs = images(2, cfg.image.image_size, 13);
+    let (noisy, retrieved) = (poses(2, cfg.horizon, 14), poses(2, cfg.horizon, 16));
+    let out = t
+        .network
+        .forward(&imgs, &noisy, &times(2, 15), &retrieved, Conditioning::ImageAndRetrieval)
+        .unwrap();
+    let target = poses(2, cfg.horizon, 12);
+    let loss = (out - &target).unwrap().sqr().unwrap().mean_all().unwrap();
+    assert_every_parameter_learns(&t.varmap, &loss);
+    // Without the retrieval stream its embedding gets no gradient; without the image, the
+    // image encoder none: the streams are really dropped.
+    let out =
+        t.network.forward(&imgs, &noisy, &times(2, 15), &retrieved, Conditioning::Image).unwrap();
+    let loss = (out - &target).unwrap().sqr().unwrap().mean_all().unwrap();
+    assert_dropped(&t.varmap, &loss, "retrieval_embed");
+    let out = t
+        .network
+        .forward(&imgs, &noisy, &times(2, 15), &retrieved, Conditioning::Retrieval)
+        .unwrap();
+    let loss = (out - &target).unwrap().sqr().unwrap().mean_all().unwrap();
+    assert_dropped(&t.varmap, &loss, "image_encoder");
+}
+
+/// The variables named with `dropped` get no (or an all-zero) gradient, every other one a
+/// non-zero one.
+fn assert_dropped(varmap: &candle_nn::VarMap, loss: &candle_core::Tensor, dropped: &str) {
+    let grads = loss.backward().unwrap();
+    let data = varmap.data().lock().unwrap();
+    for (name, var) in data.iter() {
+        let norm = grads
+            .get(var.as_tensor())
+            .map_or(0.0, |g| g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap());
+        if name.contains(dropped) {
+            assert_eq!(norm, 0.0, "`{name}` should get no gradient");
+        } else {
+            assert!(norm > 0.0 && norm.is_finite(), "`{name}`: gradient norm {norm}");
+        }
+    }
+}

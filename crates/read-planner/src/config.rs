@@ -39,11 +39,14 @@ pub enum Method {
     /// (baseline).
     #[serde(rename = "vpsde")]
     Vpsde,
+    /// VPSDE conditioned on the retrieved motion, with classifier-free guidance (baseline).
+    #[serde(rename = "vpsde-cg")]
+    VpsdeCg,
 }
 
 impl Method {
     /// All methods, in the paper's table order.
-    pub const ALL: [Method; 7] = [
+    pub const ALL: [Method; 8] = [
         Method::Read,
         Method::ReadO,
         Method::ReadL,
@@ -51,6 +54,7 @@ impl Method {
         Method::Deterministic,
         Method::Ddpm,
         Method::Vpsde,
+        Method::VpsdeCg,
     ];
 
     /// READ and its two variants.
@@ -66,6 +70,7 @@ impl Method {
             Method::Deterministic => "deterministic",
             Method::Ddpm => "ddpm",
             Method::Vpsde => "vpsde",
+            Method::VpsdeCg => "vpsde-cg",
         }
     }
 
@@ -85,6 +90,9 @@ impl Method {
             }
             Method::Ddpm => "Baseline: 1000-step DDPM from Gaussian noise",
             Method::Vpsde => "Baseline: VP-SDE, probability-flow ODE by adaptive RKF45",
+            Method::VpsdeCg => {
+                "Baseline: VP-SDE conditioned on the retrieved motion, classifier-free guidance"
+            }
         }
     }
 

@@ -15,13 +15,14 @@
 //! (`read-retrieval`), the data (`read-dataset`) and the motion types (`read-motion`) meet:
 //!
 //! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`, and the
-//!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`) and [`ReverseSolver`]: serde
-//!   configs with the paper's defaults, validated field by field.
-//! - [`baselines`]: four of the seven baselines of the paper's Table 1 on READ's own
+//!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`, `vpsde-cg`) and
+//!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field.
+//! - [`baselines`]: five of the seven baselines of the paper's Table 1 on READ's own
 //!   reverse network (so a row measures the method, not the network): Deterministic
 //!   regression, DDPM (1000 ancestral steps from noise), VPSDE (probability-flow ODE by
-//!   adaptive RKF45) and R2-Diff (SDEdit from the retrieved motion with a fitted noise
-//!   level). VINN, DMO-EBM and VPSDE+CG are not built.
+//!   adaptive RKF45), R2-Diff (SDEdit from the retrieved motion with a fitted noise
+//!   level) and VPSDE+CG (the retrieved motion as a condition, classifier-free guidance).
+//!   VINN and DMO-EBM are not built.
 //! - [`marginal`], [`read_forward`], [`latent_forward`]: the forward processes as batched
 //!   candle ops whose coefficients come from [`read_sde::IrSde`].
 //! - [`Trainer`]: motion-VAE pretraining, then Alg. 2 (READ, READ-O) or the latent objective

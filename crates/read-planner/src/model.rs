@@ -5,7 +5,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
-use read_nets::{LatentReverseNet, MotionVae, ReverseNet, Trainable};
+use read_nets::{GuidedReverseNet, LatentReverseNet, MotionVae, ReverseNet, Trainable};
 
 use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
 use crate::error::{PlannerError, Result};
@@ -39,6 +39,12 @@ pub enum Weights {
         method: Method,
         /// Reverse(I, x, t), read as the motion (Deterministic) or the noise (the others).
         reverse: Trainable<ReverseNet>,
+    },
+    /// VPSDE+CG: READ's reverse network with the retrieved motion as a third, droppable
+    /// token stream.
+    Guided {
+        /// Reverse(I, x, t | MR), read as the noise.
+        reverse: Trainable<GuidedReverseNet>,
     },
 }
 
@@ -124,6 +130,9 @@ impl Weights {
                 vae: Trainable::new(&networks.vae, device, seed)?,
                 latent: Trainable::new(&networks.latent, device, denoiser_seed)?,
             },
+            Method::VpsdeCg => Weights::Guided {
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
             baseline => Weights::Baseline {
                 method: baseline,
                 reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
@@ -138,6 +147,7 @@ impl Weights {
             Weights::ReadO { .. } => Method::ReadO,
             Weights::ReadL { .. } => Method::ReadL,
             Weights::Baseline { method, .. } => *method,
+            Weights::Guided { .. } => Method::VpsdeCg,
         }
     }
 
@@ -145,7 +155,7 @@ impl Weights {
     pub fn vae(&self) -> Option<&MotionVae> {
         match self {
             Weights::Read { vae, .. } | Weights::ReadL { vae, .. } => Some(&vae.network),
-            Weights::ReadO { .. } | Weights::Baseline { .. } => None,
+            Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. } => None,
         }
     }
 
@@ -155,6 +165,7 @@ impl Weights {
             Weights::Read { reverse, .. }
             | Weights::ReadO { reverse }
             | Weights::Baseline { reverse, .. } => Some(&reverse.network),
+            Weights::Guided { reverse } => Some(reverse.network.reverse()),
             Weights::ReadL { .. } => None,
         }
     }
@@ -178,7 +189,11 @@ impl Weights {
                 Phase::Denoiser,
             ) => Ok(&reverse.varmap),
             (Weights::ReadL { latent, .. }, Phase::Denoiser) => Ok(&latent.varmap),
-            (Weights::ReadO { .. } | Weights::Baseline { .. }, Phase::Vae) => {
+            (Weights::Guided { reverse }, Phase::Denoiser) => Ok(&reverse.varmap),
+            (
+                Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. },
+                Phase::Vae,
+            ) => {
                 Err(PlannerError::InvalidData(format!("{} has no VAE to pretrain", self.method())))
             }
         }

@@ -8,6 +8,8 @@
 //!   reverse.safetensors + .json the task-space reverse network (READ, READ-O, and the
 //!                               baselines: R2-Diff, Deterministic, DDPM, VPSDE)
 //!   latent_reverse.safetensors + .json   the latent reverse network (READ-L)
+//!   guided_reverse.safetensors + .json   the reverse network with a retrieved-motion
+//!                               stream (VPSDE+CG)
 //!   database.safetensors        retrieval database: motions, trajectory features, embeddings
 //!   index.hnsw/                 the database's HNSW shortlist index, when it uses one
 //!                               (read-retrieval's saved index, checksummed by it)
@@ -34,8 +36,8 @@ use read_dataset::{Dataset, DepthRange};
 use read_fs::{open_regular, read_bounded, replace_dir, write_atomic};
 use read_motion::Camera;
 use read_nets::{
-    LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable, load_checkpoint,
-    save_checkpoint,
+    GuidedReverseNet, LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable,
+    load_checkpoint, save_checkpoint,
 };
 use serde::{Deserialize, Serialize};
 
@@ -60,8 +62,9 @@ const LEGACY_TRAINING_DATA_FILE: &str = "training_data.json";
 const VAE_STEM: &str = "vae";
 const REVERSE_STEM: &str = "reverse";
 const LATENT_STEM: &str = "latent_reverse";
+const GUIDED_STEM: &str = "guided_reverse";
 /// Every network stem a model directory may hold.
-const STEMS: [&str; 3] = [VAE_STEM, REVERSE_STEM, LATENT_STEM];
+const STEMS: [&str; 4] = [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM];
 /// The largest `config.json` read: a real one is a few kilobytes.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
@@ -129,6 +132,7 @@ fn stems_of(method: Method) -> &'static [&'static str] {
         Method::ReadL => &[VAE_STEM, LATENT_STEM],
         // The baselines train READ's task-space reverse network alone.
         Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde => &[REVERSE_STEM],
+        Method::VpsdeCg => &[GUIDED_STEM],
     }
 }
 
@@ -326,6 +330,13 @@ impl ModelDir {
                     &reverse.varmap,
                 )?;
             }
+            Weights::Guided { reverse } => {
+                save_checkpoint::<GuidedReverseNet>(
+                    &dir.join(GUIDED_STEM),
+                    &model.networks.reverse,
+                    &reverse.varmap,
+                )?;
+            }
             Weights::ReadL { vae, latent } => {
                 save_checkpoint::<MotionVae>(
                     &dir.join(VAE_STEM),
@@ -485,6 +496,9 @@ impl ModelDir {
             Method::ReadL => Weights::ReadL {
                 vae: load_net::<MotionVae>(dir, VAE_STEM, &networks.vae)?,
                 latent: load_net::<LatentReverseNet>(dir, LATENT_STEM, &networks.latent)?,
+            },
+            Method::VpsdeCg => Weights::Guided {
+                reverse: load_net::<GuidedReverseNet>(dir, GUIDED_STEM, &networks.reverse)?,
             },
             method @ (Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde) => {
                 Weights::Baseline {

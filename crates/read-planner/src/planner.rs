@@ -345,6 +345,19 @@ impl DiffusionPlanner {
                 baselines::plan(&self.model.config, &denoiser, &mr, query.as_ref(), &mut rngs)?;
             return Ok((to_motions(&out, s)?, calls));
         }
+        if let Weights::Guided { reverse } = &self.model.weights {
+            let ImageFeatures::Map(features) = features else {
+                return Err(PlannerError::InvalidData("vpsde-cg needs a feature map".into()));
+            };
+            let predictor = baselines::GuidedPredictor {
+                network: &reverse.network,
+                features,
+                retrieved: &mr,
+                weight: self.model.config.baselines.guidance_weight,
+            };
+            let (out, calls) = baselines::plan_guided(&self.model.config, &predictor, &mut rngs)?;
+            return Ok((to_motions(&out, s)?, calls));
+        }
         let steps = self.model.config.inference_steps;
         if steps == 0 {
             return Ok((retrieved.iter().map(|r| r.motion.clone()).collect(), vec![0; b]));
@@ -379,7 +392,7 @@ impl DiffusionPlanner {
                 let denoiser = LatentReverse { network, tokens };
                 refine::latent_euler_maruyama(&denoiser, vae, &self.sde, &mr, &times, &mut rngs)?
             }
-            (Weights::Baseline { .. }, _) => {
+            (Weights::Baseline { .. } | Weights::Guided { .. }, _) => {
                 return Err(PlannerError::InvalidData("a baseline reached READ's loop".into()));
             }
         };

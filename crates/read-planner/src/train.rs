@@ -864,6 +864,20 @@ impl<'a> Trainer<'a> {
                     rng,
                 )?
             }
+            Weights::Guided { reverse } => {
+                let clean = pairs.clean.motions_tensor(indices, dev)?;
+                let retrieved = pairs.retrieved.motions_tensor(partners, dev)?;
+                let settings = &self.model.config.baselines;
+                baselines::guided_loss(
+                    settings,
+                    &reverse.network,
+                    &images,
+                    &clean,
+                    &retrieved,
+                    t,
+                    rng,
+                )?
+            }
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;

@@ -211,6 +211,7 @@ fn each_baselines_evaluation_loss_falls_with_training() {
         (Method::Ddpm, 0.8),
         (Method::Vpsde, 0.85),
         (Method::R2Diff, 0.97),
+        (Method::VpsdeCg, 0.85),
     ] {
         let config = PlannerConfig::new(method, Preset::Tiny);
         let schedule = loss_schedule(80);
@@ -235,6 +236,7 @@ fn baselines_resumed_match_an_uninterrupted_run() {
     // R2-Diff's fitted schedule is part of the config the checkpoint is checked against.
     check_resume(Method::R2Diff, 4, 3);
     check_resume(Method::Deterministic, 4, 3);
+    check_resume(Method::VpsdeCg, 4, 3);
 }
 
 #[test]

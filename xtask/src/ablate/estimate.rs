@@ -30,7 +30,8 @@ const VPSDE_CALLS: f64 = 80.0;
 
 /// Network calls per plan of `method` evaluated at `steps`.
 fn calls(method: Method, steps: usize) -> f64 {
-    if method == Method::Vpsde { VPSDE_CALLS } else { steps as f64 }
+    // VPSDE+CG at the default guidance weight 1 makes one call per evaluation too.
+    if matches!(method, Method::Vpsde | Method::VpsdeCg) { VPSDE_CALLS } else { steps as f64 }
 }
 
 /// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`

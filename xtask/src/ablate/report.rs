@@ -319,6 +319,7 @@ fn method_label(m: Method) -> String {
         Method::Deterministic => "Deterministic",
         Method::Ddpm => "DDPM",
         Method::Vpsde => "VPSDE",
+        Method::VpsdeCg => "VPSDE+CG",
     }
     .into()
 }
@@ -356,8 +357,8 @@ fn grids(
                          100 Euler-Maruyama steps for READ-O and READ-L). For the baselines N \
                          is their sampler's network calls: 1 for Deterministic, 1000 ancestral \
                          steps for DDPM and R2-Diff (R2-Diff from the retrieved motion, DDPM \
-                         from noise), and 0 for VPSDE, whose adaptive ODE solver chooses its \
-                         own (the plan-time table below shows the cost). {ci}"
+                         from noise), and 0 for VPSDE and VPSDE+CG, whose adaptive ODE solver \
+                         chooses its own (the plan-time table below shows the cost). {ci}"
                     ),
                     &["method", "N"],
                 );

@@ -90,7 +90,9 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// N: reverse-network calls per plan, stored in the model, 0 to 10000 [default: 10 for
-    /// read and cold-diffusion read-o, 100 for Euler-Maruyama]. 0 plans by retrieval alone.
+    /// read and cold-diffusion read-o, 100 for Euler-Maruyama; a baseline's own: 1 for
+    /// deterministic, 1000 for ddpm and r2-diff, 0 (adaptive) for vpsde and vpsde-cg]. 0
+    /// plans by retrieval alone (read's family, r2-diff).
     #[arg(long = "inference-steps", short = 'n', allow_hyphen_values = true,
           value_parser = crate::flags::inference_steps)]
     inference_steps: Option<usize>,
@@ -158,6 +160,11 @@ pub struct Args {
     /// paper's].
     #[arg(long)]
     clean_start_fraction: Option<f64>,
+    /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
+    /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
+    #[arg(long, allow_hyphen_values = true)]
+    // f32: an f64 would push the train arguments past clippy's large_enum_variant limit.
+    guidance_weight: Option<f32>,
     /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
     /// data with the same seed and VAE schedule) instead of pretraining it again: the
     /// result is bit-identical, in less time. Anything else is refused.
@@ -200,6 +207,9 @@ impl Args {
         }
         if let Some(k) = self.neighbours {
             planner.neighbours = k;
+        }
+        if let Some(w) = self.guidance_weight {
+            planner.baselines.guidance_weight = f64::from(w);
         }
         if let Some(lambda) = self.lambda {
             planner.sde.lambda = lambda;
@@ -279,6 +289,9 @@ impl Args {
         let method = self.method;
         if self.solver.is_some() && method != Method::ReadO {
             bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
+        }
+        if self.guidance_weight.is_some() && method != Method::VpsdeCg {
+            bail!("--guidance-weight is vpsde-cg's classifier-free guidance; {method} has none");
         }
         if method.is_baseline() {
             let given = [

@@ -1,7 +1,7 @@
 //! The paper's baselines (Table 1) that share READ's image-conditioned reverse network:
-//! Deterministic, DDPM, VPSDE and R2-Diff.
+//! Deterministic, DDPM, VPSDE, R2-Diff and VPSDE+CG.
 //!
-//! All four use [`read_nets::ReverseNet`] unchanged: the ConvNeXt UNet image encoder, STE
+//! The first four use [`read_nets::ReverseNet`] unchanged: the ConvNeXt UNet image encoder, STE
 //! (image features sampled under each input pose), the transformer and the per-key heads
 //! with their skip connection. So a row of Table 1 measures the method (objective and
 //! sampler), not a different network. What changes is what the network is asked for:
@@ -35,14 +35,30 @@
 //!   step N (default: all K steps) and denoises ancestrally with the image-conditioned
 //!   noise predictor; N = 0 is the retrieved motion alone, as for READ.
 //!
+//! - **VPSDE+CG**: VPSDE conditioned on the retrieved motion with classifier-free guidance.
+//!   Its network ([`read_nets::GuidedReverseNet`]) is the reverse network with a third
+//!   token stream, the retrieved motion MR embedded pose by pose (the only network that
+//!   differs: a condition needs an input). Training pairs each motion with one of its K = 3
+//!   nearest other motions as MR (READ's pairing) and keeps the condition in a batch with
+//!   probability 0.9 ([`BaselineSettings::condition_rate`], the authors' rate), dropping
+//!   the MR stream otherwise. Planning integrates VPSDE's probability-flow ODE from N(0, I)
+//!   with `eps = w eps(x | I, MR) + (1 - w) eps(x | I)`, `w` =
+//!   [`BaselineSettings::guidance_weight`] (`read-cli train --guidance-weight`, default 1,
+//!   the value the authors evaluate with). Two departures from the authors' code, on
+//!   purpose: their guided branch at sampling time feeds MR *without* the image tokens, a
+//!   combination their training never shows the network (it always keeps the image), and
+//!   they combine as `w a - (1 - w) b`; here the conditional branch is the trained one
+//!   (image and MR) and the combination the standard one. Their variant ignores the image
+//!   at w = 1, which may be why it is the paper's weakest row (14.6 %); ours is not
+//!   expected to reproduce that.
+//!
 //! For Deterministic, DDPM and VPSDE the planner still retrieves a demonstration: the
 //! model directory format holds a database for every method, and the retrieved motion is
 //! reported beside the plan as a diagnostic, but the plan does not use it. Its cost is in
 //! [`crate::PlanTiming::retrieval`], apart from encoding and refinement.
 //!
-//! The other three baselines of the paper (VINN, DMO-EBM, VPSDE+CG) need networks of their
-//! own (a BYOL image embedding, an energy head, a retrieved-motion condition) and are not
-//! built yet.
+//! The other two baselines of the paper (VINN, DMO-EBM) need networks of their own (a
+//! BYOL image embedding, an energy head) and are not built yet.
 
 mod objective;
 mod sample;
@@ -53,8 +69,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::Method;
 use crate::error::{PlannerError, Result, invalid};
 
-pub(crate) use objective::{fit_r2diff_schedule, loss};
-pub(crate) use sample::plan;
+pub(crate) use objective::{fit_r2diff_schedule, guided_loss, loss};
+pub(crate) use sample::{GuidedPredictor, plan, plan_guided};
 
 /// R2-Diff's schedule: 1000 steps from beta 1e-5, end beta fitted on the training data.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,6 +110,13 @@ pub struct BaselineSettings {
     pub ode_end_time: f64,
     /// R2-Diff's schedule.
     pub r2diff: R2DiffSettings,
+    /// VPSDE+CG: the fraction of training batches whose retrieved-motion condition is kept
+    /// (the authors' 0.9: dropped from one batch in ten).
+    pub condition_rate: f64,
+    /// VPSDE+CG: the guidance weight w of `eps = w eps(x | I, MR) + (1 - w) eps(x | I)`;
+    /// 1 (the authors' evaluation setting) is the conditional prediction alone, w > 1
+    /// pushes towards the retrieved motion.
+    pub guidance_weight: f64,
 }
 
 impl Default for BaselineSettings {
@@ -104,6 +127,8 @@ impl Default for BaselineSettings {
             ode: Rkf45Config::authors(),
             ode_end_time: read_sde::AUTHORS_END_TIME,
             r2diff: R2DiffSettings::default(),
+            condition_rate: 0.9,
+            guidance_weight: 1.0,
         }
     }
 }
@@ -152,6 +177,18 @@ impl BaselineSettings {
                 format!("must be finite and positive, got {}", r.sigma),
             ));
         }
+        if !(self.condition_rate.is_finite() && (0.0..=1.0).contains(&self.condition_rate)) {
+            return Err(invalid(
+                "baselines.condition_rate",
+                format!("must be in [0, 1], got {}", self.condition_rate),
+            ));
+        }
+        if !self.guidance_weight.is_finite() {
+            return Err(invalid(
+                "baselines.guidance_weight",
+                format!("must be finite, got {}", self.guidance_weight),
+            ));
+        }
         if r.rank == 0 {
             return Err(invalid("baselines.r2diff.rank", "must be at least 1"));
         }
@@ -180,14 +217,14 @@ impl BaselineSettings {
         match method {
             Method::Deterministic => fixed(1, "one regression"),
             Method::Ddpm => fixed(self.ddpm.steps, "one per step of its schedule"),
-            Method::Vpsde => {
+            Method::Vpsde | Method::VpsdeCg => {
                 if steps == 0 {
                     Ok(())
                 } else {
                     Err(invalid(
                         "inference_steps",
                         format!(
-                            "vpsde's adaptive ODE solver chooses its own steps: N must be 0, \
+                            "{method}'s adaptive ODE solver chooses its own steps: N must be 0, \
                              not {steps} (its tolerances are baselines.ode)"
                         ),
                     ))

@@ -1,9 +1,10 @@
 //! The baselines' training objectives, and R2-Diff's schedule fit.
 
 use candle_core::{Device, Tensor};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use read_motion::POSE_DIM;
-use read_nets::{ReverseNet, standard_normal};
+use read_nets::{Conditioning, GuidedReverseNet, ReverseNet, standard_normal};
 use read_retrieval::MotionIndex;
 use read_sde::{DdpmConfig, VpSde};
 
@@ -87,6 +88,36 @@ pub(crate) fn loss(
     let predicted =
         (network.forward(images, &noisy, &Tensor::new(times.as_slice(), dev)?)? - &noisy)?;
     pose_loss(&predicted, &noise)
+}
+
+/// VPSDE+CG's loss: VPSDE's noise objective with the retrieved motions `retrieved
+/// [B, S, 10]` as a condition that is kept for the whole batch with probability
+/// `settings.condition_rate` and dropped otherwise (the image stays).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn guided_loss(
+    settings: &BaselineSettings,
+    network: &GuidedReverseNet,
+    images: &Tensor,
+    clean: &Tensor,
+    retrieved: &Tensor,
+    t: &[f32],
+    rng: &mut ChaCha8Rng,
+) -> Result<Tensor> {
+    let dev = clean.device();
+    let (b, s, _) = clean.dims3()?;
+    let sde = VpSde::new(settings.vpsde)?;
+    let mean: Vec<f32> = t.iter().map(|&ti| sde.mean_coefficient(f64::from(ti)) as f32).collect();
+    let std: Vec<f32> = t.iter().map(|&ti| sde.std(f64::from(ti)) as f32).collect();
+    let conditioning = if rng.random_bool(settings.condition_rate) {
+        Conditioning::ImageAndRetrieval
+    } else {
+        Conditioning::Image
+    };
+    let noise = standard_normal((b, s, POSE_DIM), rng, dev)?;
+    let noisy =
+        (clean.broadcast_mul(&column(&mean, dev)?)? + noise.broadcast_mul(&column(&std, dev)?)?)?;
+    let out = network.forward(images, &noisy, &Tensor::new(t, dev)?, retrieved, conditioning)?;
+    pose_loss(&(out - &noisy)?, &noise)
 }
 
 /// R2-Diff's schedule for `set`: `steps` linear betas from `beta_start` to the end beta

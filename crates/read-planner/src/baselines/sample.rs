@@ -6,6 +6,7 @@ use std::ops::Range;
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
 use read_motion::POSE_DIM;
+use read_nets::{Conditioning, GuidedReverseNet};
 use read_sde::{DdpmSchedule, Rkf45, VpSde};
 
 use super::objective::step_time;
@@ -27,6 +28,50 @@ impl NoisePredictor for TaskSpaceReverse<'_> {
         let rows = TaskSpaceReverse { network: self.network, features: &features };
         Ok((rows.predict_clean(x, t)? - x)?)
     }
+}
+
+/// VPSDE+CG's guided noise predictor with a batch's image features and retrieved motions
+/// bound in: `w eps(x | I, MR) + (1 - w) eps(x | I)`, each `eps = out - x`.
+pub(crate) struct GuidedPredictor<'a> {
+    pub network: &'a GuidedReverseNet,
+    pub features: &'a Tensor,
+    pub retrieved: &'a Tensor,
+    pub weight: f64,
+}
+
+impl NoisePredictor for GuidedPredictor<'_> {
+    fn predict_noise(&self, rows: Range<usize>, x: &Tensor, t: &Tensor) -> Result<Tensor> {
+        let features = self.features.narrow(0, rows.start, rows.len())?;
+        let retrieved = self.retrieved.narrow(0, rows.start, rows.len())?;
+        let eps = |conditioning| -> Result<Tensor> {
+            let out =
+                self.network.forward_with_features(&features, x, t, &retrieved, conditioning)?;
+            Ok((out - x)?)
+        };
+        let conditional = eps(Conditioning::ImageAndRetrieval)?;
+        if self.weight == 1.0 {
+            return Ok(conditional);
+        }
+        let unconditional = eps(Conditioning::Image)?;
+        Ok(((conditional * self.weight)? + (unconditional * (1.0 - self.weight))?)?)
+    }
+}
+
+/// VPSDE+CG's plan: the probability-flow ODE from N(0, I) with the guided predictor.
+/// Returns the motions and each row's number of ODE right-hand-side evaluations (each is
+/// one network call at w = 1, two otherwise).
+pub(crate) fn plan_guided(
+    config: &PlannerConfig,
+    predictor: &GuidedPredictor<'_>,
+    rngs: &mut [ChaCha8Rng],
+) -> Result<(Tensor, Vec<usize>)> {
+    let settings = &config.baselines;
+    let sde = VpSde::new(settings.vpsde)?;
+    let solver = Rkf45::new(settings.ode)?;
+    let start = row_noise(rngs, &predictor.retrieved.dims()[1..], predictor.retrieved)?;
+    let (out, evaluations) = vpsde_ode(predictor, &sde, &solver, settings.ode_end_time, &start)?;
+    let per = if predictor.weight == 1.0 { 1 } else { 2 };
+    Ok((out, evaluations.into_iter().map(|e| e * per).collect()))
 }
 
 /// Ancestral sampling (Ho et al., Alg. 2) from `x` at step `steps_run - 1` down to step 0:
@@ -274,6 +319,40 @@ mod tests {
         assert!(gap < 0.2, "5 steps moved a sample by {gap}");
         assert!(sdedit_start(&schedule, &mr, 0, &mut rngs).is_err());
         assert!(sdedit_start(&schedule, &mr, 1001, &mut rngs).is_err());
+    }
+
+    #[test]
+    fn guidance_combines_the_conditional_and_the_image_only_predictions() {
+        use read_nets::{Preset, ReverseNetConfig, Trainable};
+
+        let cfg = ReverseNetConfig::preset(Preset::Tiny);
+        let dev = Device::Cpu;
+        let net = Trainable::<GuidedReverseNet>::new(&cfg, &dev, 4).unwrap();
+        let mut rngs = vec![ChaCha8Rng::seed_from_u64(1), ChaCha8Rng::seed_from_u64(2)];
+        let like = Tensor::zeros(1, candle_core::DType::F32, &dev).unwrap();
+        let [h, w] = cfg.image.image_size;
+        let images = row_noise(&mut rngs, &[h, w, 4], &like).unwrap().affine(0.1, 0.5).unwrap();
+        let features = net.network.reverse().encode_image(&images).unwrap();
+        let retrieved = row_noise(&mut rngs, &[cfg.horizon, POSE_DIM], &like).unwrap();
+        let x = row_noise(&mut rngs, &[cfg.horizon, POSE_DIM], &like).unwrap();
+        let t = Tensor::new(&[0.3f32, 0.7], &dev).unwrap();
+        let at = |weight| {
+            let p = GuidedPredictor {
+                network: &net.network,
+                features: &features,
+                retrieved: &retrieved,
+                weight,
+            };
+            p.predict_noise(0..2, &x, &t).unwrap()
+        };
+        let (c, u) = (at(1.0), at(0.0));
+        assert!(
+            (&c - &u).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap() > 1e-4,
+            "the retrieved motion changes the prediction"
+        );
+        let expected = ((&c * 3.0).unwrap() - (&u * 2.0).unwrap()).unwrap();
+        let gap = (at(3.0) - expected).unwrap().abs().unwrap().max_all().unwrap();
+        assert!(gap.to_scalar::<f32>().unwrap() < 1e-4, "{gap}");
     }
 
     #[test]
