@@ -5,7 +5,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
-use read_nets::{LatentReverseNet, MotionVae, ReverseNet, Trainable};
+use read_nets::{GuidedReverseNet, LatentReverseNet, MotionVae, ReverseNet, Trainable};
 
 use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
 use crate::error::{PlannerError, Result};
@@ -31,6 +31,20 @@ pub enum Weights {
         vae: Trainable<MotionVae>,
         /// The latent denoiser.
         latent: Trainable<LatentReverseNet>,
+    },
+    /// A baseline of [`crate::baselines`]: READ's task-space reverse network, trained with
+    /// the baseline's objective.
+    Baseline {
+        /// Which baseline.
+        method: Method,
+        /// Reverse(I, x, t), read as the motion (Deterministic) or the noise (the others).
+        reverse: Trainable<ReverseNet>,
+    },
+    /// VPSDE+CG: READ's reverse network with the retrieved motion as a third, droppable
+    /// token stream.
+    Guided {
+        /// Reverse(I, x, t | MR), read as the noise.
+        reverse: Trainable<GuidedReverseNet>,
     },
 }
 
@@ -116,6 +130,13 @@ impl Weights {
                 vae: Trainable::new(&networks.vae, device, seed)?,
                 latent: Trainable::new(&networks.latent, device, denoiser_seed)?,
             },
+            Method::VpsdeCg => Weights::Guided {
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
+            baseline => Weights::Baseline {
+                method: baseline,
+                reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
         })
     }
 
@@ -125,6 +146,8 @@ impl Weights {
             Weights::Read { .. } => Method::Read,
             Weights::ReadO { .. } => Method::ReadO,
             Weights::ReadL { .. } => Method::ReadL,
+            Weights::Baseline { method, .. } => *method,
+            Weights::Guided { .. } => Method::VpsdeCg,
         }
     }
 
@@ -132,14 +155,17 @@ impl Weights {
     pub fn vae(&self) -> Option<&MotionVae> {
         match self {
             Weights::Read { vae, .. } | Weights::ReadL { vae, .. } => Some(&vae.network),
-            Weights::ReadO { .. } => None,
+            Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. } => None,
         }
     }
 
     /// The task-space reverse network (READ, READ-O).
     pub fn reverse(&self) -> Option<&ReverseNet> {
         match self {
-            Weights::Read { reverse, .. } | Weights::ReadO { reverse } => Some(&reverse.network),
+            Weights::Read { reverse, .. }
+            | Weights::ReadO { reverse }
+            | Weights::Baseline { reverse, .. } => Some(&reverse.network),
+            Weights::Guided { reverse } => Some(reverse.network.reverse()),
             Weights::ReadL { .. } => None,
         }
     }
@@ -156,12 +182,19 @@ impl Weights {
     pub(crate) fn varmap(&self, phase: Phase) -> Result<&VarMap> {
         match (self, phase) {
             (Weights::Read { vae, .. } | Weights::ReadL { vae, .. }, Phase::Vae) => Ok(&vae.varmap),
-            (Weights::Read { reverse, .. } | Weights::ReadO { reverse }, Phase::Denoiser) => {
-                Ok(&reverse.varmap)
-            }
+            (
+                Weights::Read { reverse, .. }
+                | Weights::ReadO { reverse }
+                | Weights::Baseline { reverse, .. },
+                Phase::Denoiser,
+            ) => Ok(&reverse.varmap),
             (Weights::ReadL { latent, .. }, Phase::Denoiser) => Ok(&latent.varmap),
-            (Weights::ReadO { .. }, Phase::Vae) => {
-                Err(PlannerError::InvalidData("READ-O has no VAE to pretrain".into()))
+            (Weights::Guided { reverse }, Phase::Denoiser) => Ok(&reverse.varmap),
+            (
+                Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. },
+                Phase::Vae,
+            ) => {
+                Err(PlannerError::InvalidData(format!("{} has no VAE to pretrain", self.method())))
             }
         }
     }

@@ -5,8 +5,11 @@
 //!   config.json                 format version, method, preset, all hyper-parameters,
 //!                               network shapes, training-data fingerprint, checksums
 //!   vae.safetensors + .json     the motion VAE (READ, READ-L)
-//!   reverse.safetensors + .json the task-space reverse network (READ, READ-O)
+//!   reverse.safetensors + .json the task-space reverse network (READ, READ-O, and the
+//!                               baselines: R2-Diff, Deterministic, DDPM, VPSDE)
 //!   latent_reverse.safetensors + .json   the latent reverse network (READ-L)
+//!   guided_reverse.safetensors + .json   the reverse network with a retrieved-motion
+//!                               stream (VPSDE+CG)
 //!   database.safetensors        retrieval database: motions, trajectory features, embeddings
 //!   index.hnsw/                 the database's HNSW shortlist index, when it uses one
 //!                               (read-retrieval's saved index, checksummed by it)
@@ -33,8 +36,8 @@ use read_dataset::{Dataset, DepthRange};
 use read_fs::{open_regular, read_bounded, replace_dir, write_atomic};
 use read_motion::Camera;
 use read_nets::{
-    LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable, load_checkpoint,
-    save_checkpoint,
+    GuidedReverseNet, LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable,
+    load_checkpoint, save_checkpoint,
 };
 use serde::{Deserialize, Serialize};
 
@@ -59,8 +62,9 @@ const LEGACY_TRAINING_DATA_FILE: &str = "training_data.json";
 const VAE_STEM: &str = "vae";
 const REVERSE_STEM: &str = "reverse";
 const LATENT_STEM: &str = "latent_reverse";
+const GUIDED_STEM: &str = "guided_reverse";
 /// Every network stem a model directory may hold.
-const STEMS: [&str; 3] = [VAE_STEM, REVERSE_STEM, LATENT_STEM];
+const STEMS: [&str; 4] = [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM];
 /// The largest `config.json` read: a real one is a few kilobytes.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
@@ -126,6 +130,9 @@ fn stems_of(method: Method) -> &'static [&'static str] {
         Method::Read => &[VAE_STEM, REVERSE_STEM],
         Method::ReadO => &[REVERSE_STEM],
         Method::ReadL => &[VAE_STEM, LATENT_STEM],
+        // The baselines train READ's task-space reverse network alone.
+        Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde => &[REVERSE_STEM],
+        Method::VpsdeCg => &[GUIDED_STEM],
     }
 }
 
@@ -316,9 +323,16 @@ impl ModelDir {
                     &reverse.varmap,
                 )?;
             }
-            Weights::ReadO { reverse } => {
+            Weights::ReadO { reverse } | Weights::Baseline { reverse, .. } => {
                 save_checkpoint::<ReverseNet>(
                     &dir.join(REVERSE_STEM),
+                    &model.networks.reverse,
+                    &reverse.varmap,
+                )?;
+            }
+            Weights::Guided { reverse } => {
+                save_checkpoint::<GuidedReverseNet>(
+                    &dir.join(GUIDED_STEM),
                     &model.networks.reverse,
                     &reverse.varmap,
                 )?;
@@ -483,6 +497,15 @@ impl ModelDir {
                 vae: load_net::<MotionVae>(dir, VAE_STEM, &networks.vae)?,
                 latent: load_net::<LatentReverseNet>(dir, LATENT_STEM, &networks.latent)?,
             },
+            Method::VpsdeCg => Weights::Guided {
+                reverse: load_net::<GuidedReverseNet>(dir, GUIDED_STEM, &networks.reverse)?,
+            },
+            method @ (Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde) => {
+                Weights::Baseline {
+                    method,
+                    reverse: load_net::<ReverseNet>(dir, REVERSE_STEM, &networks.reverse)?,
+                }
+            }
         };
         let database_path = dir.join(DATABASE_FILE);
         let index_path = manifest.hnsw_index.as_deref().map(|name| dir.join(name));

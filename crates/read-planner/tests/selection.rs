@@ -279,9 +279,13 @@ fn best_success_without_a_judge_is_an_error_naming_it() {
 #[test]
 fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshifted() {
     let (set, val) = sets();
-    for method in Method::ALL {
-        let config =
-            PlannerConfig { inference_steps: 2, ..PlannerConfig::new(method, Preset::Tiny) };
+    // DDPM and R2-Diff draw their training samples as Deterministic and VPSDE do, and
+    // their validations plan with 1000 calls: left out to keep this test fast.
+    for method in Method::ALL.into_iter().filter(|m| !matches!(m, Method::Ddpm | Method::R2Diff)) {
+        let mut config = PlannerConfig::new(method, Preset::Tiny);
+        if !method.is_baseline() {
+            config.inference_steps = 2;
+        }
         // A learning rate so small that Adam's steps vanish in f32 rounding: both runs keep
         // their initial weights, so any difference between them comes from the draws.
         let run = |shift: u32| {
@@ -312,25 +316,28 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
 }
 
 #[test]
-fn the_depth_loss_weight_reaches_the_task_space_losses_and_only_them() {
+fn the_depth_loss_weight_reaches_the_task_space_losses_and_is_refused_elsewhere() {
     let (set, _) = sets();
     for method in Method::ALL {
         let config = PlannerConfig::new(method, Preset::Tiny);
-        let loss = |weight: f64| {
+        let trainer = |weight: f64| {
             let schedule = TrainConfig {
                 validate_every: 0,
                 selection: Selection::Last,
                 depth_loss_weight: weight,
                 ..schedule()
             };
-            Trainer::new(&set, &config, &schedule).unwrap().evaluation_loss(2).unwrap()
+            Trainer::new(&set, &config, &schedule)
         };
-        let (plain, heavy) = (loss(1.0), loss(10.0));
-        if method == Method::ReadL {
-            // READ-L's loss is in the latent space, which has no depth key.
-            assert_eq!(plain, heavy);
-        } else {
+        if matches!(method, Method::Read | Method::ReadO) {
+            let loss = |weight| trainer(weight).unwrap().evaluation_loss(2).unwrap();
+            let (plain, heavy) = (loss(1.0), loss(10.0));
             assert!(heavy > plain, "{method}: {heavy} is not above {plain}");
+        } else {
+            // READ-L's loss is in the latent space and the baselines' on noise or motions
+            // of their own: none has the pose loss's depth key.
+            let e = trainer(10.0).unwrap_err().to_string();
+            assert!(e.contains("depth_loss_weight"), "{method}: {e}");
         }
     }
 }

@@ -69,7 +69,7 @@ pub enum SelectArg {
 /// ends with the same weights as an uninterrupted run.
 #[derive(clap::Args)]
 pub struct Args {
-    /// The diffusion variant.
+    /// The method: READ, a variant, or a baseline (read_planner::baselines).
     #[arg(long, value_parser = crate::flags::method())]
     method: Method,
     /// The training dataset directory (holding manifest.json).
@@ -90,7 +90,9 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// N: reverse-network calls per plan, stored in the model, 0 to 10000 [default: 10 for
-    /// read and cold-diffusion read-o, 100 for Euler-Maruyama]. 0 plans by retrieval alone.
+    /// read and cold-diffusion read-o, 100 for Euler-Maruyama; a baseline's own: 1 for
+    /// deterministic, 1000 for ddpm and r2-diff, 0 (adaptive) for vpsde and vpsde-cg]. 0
+    /// plans by retrieval alone (read's family, r2-diff).
     #[arg(long = "inference-steps", short = 'n', allow_hyphen_values = true,
           value_parser = crate::flags::inference_steps)]
     inference_steps: Option<usize>,
@@ -167,6 +169,10 @@ pub struct Args {
     /// weighing 1 [default: 1, the paper's].
     #[arg(long, value_name = "W")]
     depth_loss_weight: Option<f64>,
+    /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
+    /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
+    #[arg(long, allow_hyphen_values = true)]
+    guidance_weight: Option<f32>,
     /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
     /// data with the same seed and VAE schedule) instead of pretraining it again: the
     /// result is bit-identical, in less time. Anything else is refused.
@@ -209,6 +215,9 @@ impl Args {
         }
         if let Some(k) = self.neighbours {
             planner.neighbours = k;
+        }
+        if let Some(w) = self.guidance_weight {
+            planner.baselines.guidance_weight = f64::from(w);
         }
         if let Some(lambda) = self.lambda {
             planner.sde.lambda = lambda;
@@ -295,6 +304,21 @@ impl Args {
         if self.solver.is_some() && method != Method::ReadO {
             bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
         }
+        if self.guidance_weight.is_some() && method != Method::VpsdeCg {
+            bail!("--guidance-weight is vpsde-cg's classifier-free guidance; {method} has none");
+        }
+        if method.is_baseline() {
+            let given = [
+                ("--neighbours", self.neighbours.is_some()),
+                ("--lambda", self.lambda.is_some()),
+                ("--theta-max", self.theta_max.is_some()),
+                ("--theta0", self.theta0.is_some()),
+                ("--vae-from", self.vae_from.is_some()),
+            ];
+            if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
+                bail!("{flag} sets READ's IR-SDE, neighbours or motion VAE; {method} has none");
+            }
+        }
         if self.select == Some(SelectArg::BestSuccess) && !self.validation_success {
             bail!("--select best-success needs --validation-success (and --validation DIR)");
         }
@@ -345,11 +369,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (config, schedule) = args.configs();
     config.validate().context("invalid planner settings")?;
     schedule.validate().context("invalid training settings")?;
-    if schedule.steps == 0 && (schedule.vae_steps == 0 || config.method == Method::ReadO) {
+    if schedule.steps == 0 && (schedule.vae_steps == 0 || !config.method.uses_vae()) {
         bail!(
             "--steps 0{}: nothing would be trained (the model would be its random \
              initialisation); give at least one training step",
-            if config.method == Method::ReadO { "" } else { " and --vae-steps 0" }
+            if config.method.uses_vae() { " and --vae-steps 0" } else { "" }
         );
     }
     let checkpoint = args.checkpoint_path();
