@@ -63,7 +63,7 @@ pub(crate) const VALIDATION_SEED: u64 = 2_000_000_000;
 const BLOCK: u64 = 64;
 /// Near end of the depth range given to the networks (metres); the far end is the
 /// renderer's background depth.
-const DEPTH_NEAR: f32 = 0.3;
+const DEPTH_NEAR: f32 = read_sim::render::NETWORK_NEAR_DEPTH;
 
 pub(crate) struct SplitReport {
     pub(crate) episodes: usize,

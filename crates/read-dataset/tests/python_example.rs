@@ -77,12 +77,13 @@ fn python_with_packages() -> Option<PathBuf> {
 #[test]
 fn the_documented_example_is_the_file_the_test_runs() {
     let root = repo_root();
-    let example = std::fs::read_to_string(root.join("docs/examples/write_dataset.py")).unwrap();
+    let example =
+        std::fs::read_to_string(root.join("docs/examples/write_dataset_numpy.py")).unwrap();
     let doc = std::fs::read_to_string(root.join("docs/dataset-format.md")).unwrap();
     let block = format!("```python\n{example}```");
     assert!(
         doc.contains(&block),
-        "docs/dataset-format.md must include docs/examples/write_dataset.py verbatim"
+        "docs/dataset-format.md must include docs/examples/write_dataset_numpy.py verbatim"
     );
 }
 
@@ -100,7 +101,7 @@ fn the_python_example_writes_a_valid_dataset() {
     };
     let out = tempfile::tempdir().unwrap();
     let dir = out.path().join("my-dataset");
-    let script = repo_root().join("docs/examples/write_dataset.py");
+    let script = repo_root().join("docs/examples/write_dataset_numpy.py");
     run(Command::new(&python).arg(&script).arg(&dir)).unwrap();
 
     let dataset = Dataset::open(&dir).unwrap();

@@ -41,6 +41,8 @@
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
 //! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
 //!   checked on load (missing files, versions, shapes).
+//! - `embedded` (feature `embedded-model`): the default model of `fixtures/` compiled in,
+//!   unpacked to a temporary model directory on demand.
 //!
 //! Images are channels-last `[H, W, 4]` throughout (RGB and depth in [0, 1]), as
 //! read-dataset makes them ([`read_dataset::write_network_image`]); a [`TrainingSet`] made
@@ -80,6 +82,8 @@ mod adam;
 mod config;
 mod data;
 mod database;
+#[cfg(feature = "embedded-model")]
+pub mod embedded;
 mod error;
 mod features;
 mod forward;

@@ -22,6 +22,10 @@ pub const ARM_COLOUR: [f32; 3] = [0.9, 0.9, 0.92];
 /// Colour of the fingers.
 pub const FINGER_COLOUR: [f32; 3] = [0.25, 0.25, 0.28];
 
+/// The near end (metres) of the depth range the benchmark's datasets give the networks;
+/// the far end is [`RenderConfig::far_depth`], the background's depth.
+pub const NETWORK_NEAR_DEPTH: f32 = 0.3;
+
 /// Lighting and background of the renderer.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct RenderConfig {

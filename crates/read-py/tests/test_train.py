@@ -1,0 +1,86 @@
+"""read_rs.train: options, progress, resumption identical to an uninterrupted run, and the
+refusals read-cli train makes."""
+
+import json
+
+import numpy as np
+import pytest
+
+import read_rs
+
+from conftest import TINY
+
+
+def test_a_trained_model_directory_is_complete(tiny_model, sim_dataset):
+    config = json.loads((tiny_model / "config.json").read_text())
+    assert config["planner"]["method"] == "read" if "planner" in config else True
+    planner = read_rs.Planner.load(tiny_model)
+    assert planner.method == "read" and planner.database_len == 6
+    assert planner.task == "reach_target" and planner.image_size == (16, 16)
+    episode = read_rs.Dataset(sim_dataset)[0]
+    assert planner.plan(episode["rgb"], episode["depth"]).motion_camera.shape == (101, 10)
+
+
+def test_callback_progress_and_the_summary(sim_dataset, tmp_path):
+    seen = []
+    summary = read_rs.train(
+        "read-o", sim_dataset, tmp_path / "m", **{**TINY, "progress": True},
+        callback=lambda step, total, loss: seen.append((step, total, loss)),
+    )
+    assert summary["method"] == "read-o" and summary["steps"] == summary["total_steps"] == 4
+    assert summary["database_len"] == 6 and np.isfinite(summary["final_loss"])
+    assert [s for s, _, _ in seen] == [1, 2, 3, 4] and all(t == 4 for _, t, _ in seen)
+    assert read_rs.Planner.load(tmp_path / "m").method == "read-o"
+
+
+def test_an_interrupted_run_resumes_to_the_same_weights(sim_dataset, tmp_path):
+    options = {**TINY, "steps": 6, "vae_steps": 4, "checkpoint_every": 2}
+    read_rs.train("read", sim_dataset, tmp_path / "whole", **options)
+
+    def stop_at_five(step, total, loss):
+        if step == 5:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        read_rs.train("read", sim_dataset, tmp_path / "cut", callback=stop_at_five, **options)
+    assert not (tmp_path / "cut").exists()
+    assert (tmp_path / ".cut.checkpoint.safetensors").is_file()
+    # Starting again without resume would throw the checkpoint away: refused.
+    with pytest.raises(read_rs.InvalidInputError, match="resume=True"):
+        read_rs.train("read", sim_dataset, tmp_path / "cut", **options)
+    summary = read_rs.train("read", sim_dataset, tmp_path / "cut", resume=True, **options)
+    assert summary["steps"] == 5 and summary["total_steps"] == 10
+    assert not (tmp_path / ".cut.checkpoint.safetensors").exists()
+    for name in ("vae.safetensors", "reverse.safetensors", "database.safetensors"):
+        assert (tmp_path / "whole" / name).read_bytes() == (tmp_path / "cut" / name).read_bytes(), name
+
+
+def test_refusals(sim_dataset, tmp_path):
+    with pytest.raises(read_rs.InvalidInputError, match="method"):
+        read_rs.train("read-x", sim_dataset, tmp_path / "m", **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="recipe"):
+        read_rs.train("read", sim_dataset, tmp_path / "m", recipe="slow", **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="nothing would be trained"):
+        read_rs.train("read", sim_dataset, tmp_path / "m", **{**TINY, "steps": 0, "vae_steps": 0})
+    with pytest.raises(read_rs.FileError, match="no checkpoint"):
+        read_rs.train("read", sim_dataset, tmp_path / "m", resume=True, **TINY)
+    with pytest.raises(read_rs.FileError):
+        read_rs.train("read", tmp_path / "absent", tmp_path / "m", **TINY)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    with pytest.raises(read_rs.FileError, match="busy"):
+        read_rs.train("read", sim_dataset, tmp_path / "busy", **TINY)
+    assert (tmp_path / "busy" / "notes.txt").read_text() == "mine"
+
+
+def test_a_recipe_is_the_schedule_xtask_trains_with(sim_dataset, tmp_path):
+    seen = []
+
+    def stop(step, total, loss):
+        seen.append(total)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        read_rs.train("read", sim_dataset, tmp_path / "q", preset="tiny", recipe="quick",
+                      progress=False, callback=stop)
+    assert seen == [600 + 1200]
