@@ -49,6 +49,8 @@ subcommands! {
     Train(train),
     /// Plan a motion for one RGB-D observation with a trained model.
     Infer(infer),
+    /// Plan every episode of any dataset in batches and write the motions as JSON lines.
+    Plan(plan),
     /// Evaluate a model on a read-sim test dataset: plan, execute, report the success rate.
     Eval(eval),
 }
@@ -88,4 +90,53 @@ fn init_logging() {
     // Only fails when a subscriber is already installed, which then keeps logging.
     let _ =
         tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::{CommandFactory, Parser};
+
+    use super::Cli;
+
+    fn help(sub: &str) -> String {
+        let mut cli = Cli::command();
+        cli.find_subcommand_mut(sub).unwrap().render_long_help().to_string()
+    }
+
+    #[test]
+    fn one_vocabulary_with_the_old_spellings_as_hidden_aliases() {
+        // New and old spellings parse alike (scripts and xtask pass the old ones).
+        let cases: &[&[&str]] = &[
+            &["read-cli", "infer", "--model", "m", "--data", "d", "-n", "3"],
+            &["read-cli", "infer", "--model", "m", "--dataset", "d", "--steps", "3"],
+            &["read-cli", "infer", "--model", "m", "--data", "d", "--inference-steps", "3"],
+            &["read-cli", "eval", "--model", "m", "--data", "d", "--inference-steps", "3"],
+            &["read-cli", "eval", "--model", "m", "--data", "d", "--steps", "3"],
+            &[
+                "read-cli",
+                "train",
+                "--method",
+                "read",
+                "--data",
+                "d",
+                "--out",
+                "o",
+                "--train-steps",
+                "3",
+            ],
+            &["read-cli", "train", "--method", "read", "--data", "d", "--out", "o", "--steps", "3"],
+        ];
+        for argv in cases {
+            assert!(Cli::try_parse_from(*argv).is_ok(), "{argv:?}");
+        }
+        // --help shows only the new ones; training steps are never `--steps` alone.
+        for sub in ["infer", "eval", "train"] {
+            let text = help(sub);
+            assert!(text.contains("--data"), "{sub}: {text}");
+            assert!(!text.contains("--dataset <") && !text.contains("--steps <"), "{sub}: {text}");
+        }
+        assert!(help("infer").contains("-n, --inference-steps"));
+        assert!(help("eval").contains("-n, --inference-steps"));
+        assert!(help("train").contains("--train-steps") && help("train").contains("--vae-steps"));
+    }
 }

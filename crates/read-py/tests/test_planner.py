@@ -187,3 +187,26 @@ def test_identical_to_read_cli_infer(tiny_model, test_dataset, read_cli):
         np.testing.assert_array_equal(
             plan.retrieved_camera, np.array(report["retrieved"]["camera"], dtype=np.float32)
         )
+
+
+def test_read_cli_plan_writes_what_the_package_plans(tiny_model, test_dataset, read_cli, tmp_path):
+    out = tmp_path / "plans.jsonl"
+    done = subprocess.run(
+        [read_cli, "plan", "--model", str(tiny_model), "--data", str(test_dataset),
+         "--out", str(out), "--batch-size", "2", "-n", "3"],
+        capture_output=True,
+    )
+    assert done.returncode == 0, done.stderr.decode()
+    lines = [json.loads(line) for line in out.read_text().splitlines()]
+    dataset = read_rs.Dataset(test_dataset)
+    assert [line["episode"] for line in lines] == list(range(len(dataset)))
+    planner = read_rs.Planner.load(tiny_model)
+    for line in lines:
+        e = dataset[line["episode"]]
+        assert line["seed"] == e["seed"]
+        plan = planner.plan(e["rgb"], e["depth"], steps=3)
+        assert line["retrieved"]["index"] == plan.retrieved_index
+        np.testing.assert_allclose(
+            np.array(line["motion"]["camera"], dtype=np.float32), plan.motion_camera, atol=1e-4
+        )
+    assert not list(tmp_path.glob(".*tmp*")), "no temporary left behind"

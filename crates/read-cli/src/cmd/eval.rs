@@ -68,14 +68,15 @@ pub struct Args {
     #[arg(long)]
     data: PathBuf,
     /// N: reverse-network calls per plan, 0 to 10000 [default: the model's].
-    #[arg(long, value_parser = crate::flags::inference_steps, allow_hyphen_values = true)]
+    #[arg(long = "inference-steps", short = 'n', alias = "steps",
+          value_parser = crate::flags::inference_steps, allow_hyphen_values = true)]
     steps: Option<usize>,
     /// Retrieve from this dataset's demonstrations instead of the model's own database.
     #[arg(long)]
     retrieve_from: Option<PathBuf>,
     /// Start each plan from the RANK-th nearest database motion to the episode's expert
     /// motion (motion space) instead of image retrieval: the paper's Table 2a (ranks 1, 3,
-    /// 10); rank 1 with `--steps 0` is the "Cheat" upper bound of Table 2b.
+    /// 10); rank 1 with `--inference-steps 0` is the "Cheat" upper bound of Table 2b.
     #[arg(long, value_name = "RANK")]
     truth_neighbour: Option<usize>,
     /// READ-O's reverse solver [default: the model's]; changing it does not change N. An

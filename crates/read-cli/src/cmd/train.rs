@@ -111,8 +111,10 @@ pub struct Args {
     /// READ-O's reverse solver [default: euler-maruyama].
     #[arg(long, value_parser = crate::flags::solver())]
     solver: Option<ReverseSolver>,
-    /// Reverse-network training steps, 0 or more [default: the preset's].
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::training_steps)]
+    /// Reverse-network training steps, 0 or more [default: the preset's]. (`--steps`
+    /// before; refinement calls per plan are --inference-steps.)
+    #[arg(long = "train-steps", alias = "steps", allow_hyphen_values = true,
+          value_parser = crate::flags::training_steps)]
     steps: Option<u64>,
     /// Motion-VAE pretraining steps (read, read-l), 0 or more [default: the preset's].
     #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::training_steps)]
@@ -145,7 +147,7 @@ pub struct Args {
     /// read-sim task's).
     #[arg(long, requires = "validation")]
     validation_success: bool,
-    /// Reverse-network steps between validations [default: a tenth of --steps, with
+    /// Reverse-network steps between validations [default: a tenth of --train-steps, with
     /// --validation].
     #[arg(long)]
     validate_every: Option<u64>,
@@ -332,7 +334,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     schedule.validate().context("invalid training settings")?;
     if schedule.steps == 0 && (schedule.vae_steps == 0 || config.method == Method::ReadO) {
         bail!(
-            "--steps 0{}: nothing would be trained (the model would be its random \
+            "--train-steps 0{}: nothing would be trained (the model would be its random \
              initialisation); give at least one training step",
             if config.method == Method::ReadO { "" } else { " and --vae-steps 0" }
         );

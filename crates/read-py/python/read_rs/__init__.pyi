@@ -2,6 +2,7 @@
 
 from collections.abc import Callable, Sequence
 from os import PathLike
+from pathlib import Path
 from typing import Any, Optional, Union
 
 import numpy as np
@@ -89,7 +90,7 @@ class Dataset:
     @property
     def manifest(self) -> dict[str, Any]: ...
     @property
-    def dir(self) -> str: ...
+    def dir(self) -> Path: ...
     @property
     def task(self) -> str: ...
     @property

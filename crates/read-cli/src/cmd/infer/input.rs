@@ -34,7 +34,7 @@ pub fn dataset_input(
 ) -> anyhow::Result<Input> {
     let dataset =
         Dataset::open(dir).with_context(|| format!("cannot open dataset {}", dir.display()))?;
-    let what = format!("--dataset {}", dir.display());
+    let what = format!("--data {}", dir.display());
     crate::warnings::other_data(trained, &dataset.manifest().task, dataset.camera(), &what)?;
     if episode >= dataset.len() {
         bail!(

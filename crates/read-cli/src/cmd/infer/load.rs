@@ -36,7 +36,7 @@ pub fn load_model(
     };
     let mut planner = DiffusionPlanner::new(model, database)?;
     if let Some(n) = steps {
-        planner.set_inference_steps(n).with_context(|| format!("--steps {n}"))?;
+        planner.set_inference_steps(n).with_context(|| format!("--inference-steps {n}"))?;
     }
     Ok(LoadedModel { planner, input })
 }

@@ -16,8 +16,9 @@ use anyhow::{Context, bail};
 use read_planner::{Plan, Planner};
 
 pub use load::{check_size, load_model};
+pub use output::BothFrames;
 use input::{dataset_input, image_input};
-use output::{BothFrames, CAMERA_FIELDS, Fields, Report, RetrievedJson, TimingJson, WORLD_FIELDS, csv, millis};
+use output::{CAMERA_FIELDS, Fields, Report, RetrievedJson, TimingJson, WORLD_FIELDS, csv, millis};
 use overlay::overlay;
 pub use overlay::save_png;
 
@@ -33,7 +34,7 @@ pub enum Format {
 
 /// Plan a motion for one RGB-D observation: retrieve the nearest demonstration, refine it.
 ///
-/// The observation is a dataset episode (`--dataset DIR --episode K`) or an image pair
+/// The observation is a dataset episode (`--data DIR --episode K`) or an image pair
 /// (`--image FILE.png --depth FILE.png`). The RGB image is any 8-bit PNG (RGB, RGBA or
 /// grey) of the model's image size. The depth image is a single-channel 16-bit PNG of the
 /// same size holding the camera-frame depth (z, not ray length) in millimetres; 0 means no
@@ -47,10 +48,10 @@ pub struct Args {
     /// `infer` plans with the embedded default model (READ on reach_target) on its test image.
     #[arg(long)]
     model: Option<PathBuf>,
-    /// A dataset directory to take the observation from.
-    #[arg(long, conflicts_with_all = ["image", "depth"])]
+    /// A dataset directory to take the observation from (`--dataset` before).
+    #[arg(long = "data", alias = "dataset", value_name = "DIR", conflicts_with_all = ["image", "depth"])]
     dataset: Option<PathBuf>,
-    /// The episode of `--dataset`.
+    /// The episode of `--data`.
     #[arg(long, default_value_t = 0, requires = "dataset")]
     episode: usize,
     /// The RGB image (8-bit PNG).
@@ -82,8 +83,9 @@ pub struct Args {
     #[arg(long, default_value_t = 4)]
     scale: u32,
     /// N: reverse-network calls, 0 (the retrieved motion alone) to 10000 [default: the
-    /// model's].
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::flags::inference_steps)]
+    /// model's]. (`--steps` before.)
+    #[arg(long = "inference-steps", short = 'n', alias = "steps", allow_hyphen_values = true,
+          value_parser = crate::flags::inference_steps)]
     steps: Option<usize>,
     /// Retrieve from this dataset's demonstrations instead of the model's own database
     /// (a different task's demonstrations switch the task; the paper's section 4.3).
@@ -102,9 +104,9 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     let model_dir = match (&args.model, has_input) {
         (Some(model), true) => model.clone(),
         (Some(_), false) => {
-            bail!("give an observation: --dataset DIR [--episode K] or --image FILE.png --depth FILE.png")
+            bail!("give an observation: --data DIR [--episode K] or --image FILE.png --depth FILE.png")
         }
-        (None, true) => bail!("--model is needed with --dataset or --image"),
+        (None, true) => bail!("--model is needed with --data or --image"),
         (None, false) => {
             let unpacked = crate::embedded::Unpacked::new()?;
             crate::output::note!(
@@ -132,7 +134,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         (None, Some(image), Some(depth)) => {
             image_input(planner.model(), loaded.input.as_ref(), &args, image, depth)?
         }
-        _ => bail!("give --dataset DIR [--episode K] or --image FILE.png --depth FILE.png"),
+        _ => bail!("give --data DIR [--episode K] or --image FILE.png --depth FILE.png"),
     };
     let Plan { motion, retrieved, timing } =
         planner.plan(&input.observation).context("planning failed")?;
