@@ -1,4 +1,4 @@
-"""read_rs end to end: build a small read-sim dataset, train READ, plan, draw the plan
+"""read_rs end to end: build a small read-sim dataset (push_button), train READ, plan, draw the plan
 over the image with matplotlib, and evaluate in the simulator (docs/python.md).
 
 Usage: python quickstart.py WORKDIR [--train N] [--test N] [--resolution PX]
@@ -15,7 +15,7 @@ import numpy as np
 import read_rs
 from read_rs import sim
 
-TASK = "RT"
+TASK = "PB"  # push_button
 TEST_SEED = 1_000_000_000  # cargo xtask datasets' first test seed: disjoint from training
 
 
@@ -74,8 +74,8 @@ def main():
     args.work.mkdir(parents=True, exist_ok=True)
 
     started = time.perf_counter()
-    train = build_dataset(args.work / "RT-train", "train", 0, args.train, args.resolution)
-    test = build_dataset(args.work / "RT-test", "test", TEST_SEED, args.test, args.resolution)
+    train = build_dataset(args.work / "train", "train", 0, args.train, args.resolution)
+    test = build_dataset(args.work / "test", "test", TEST_SEED, args.test, args.resolution)
     print(f"datasets: {len(train)} train, {len(test)} test episodes "
           f"({time.perf_counter() - started:.0f} s)")
 
