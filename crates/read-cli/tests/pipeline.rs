@@ -668,3 +668,28 @@ fn infer_with_no_arguments_plans_with_the_embedded_default_model() {
     let f = fixture();
     fails(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 1, "give an observation");
 }
+
+#[test]
+fn infer_seed_draws_another_plan_and_the_same_seed_the_same_one() {
+    let f = fixture();
+    let plan = |seed: Option<&str>| -> Vec<Vec<f64>> {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+            "--episode".as_ref(),
+            "0".as_ref(),
+        ];
+        if let Some(seed) = seed {
+            args.push("--seed".as_ref());
+            args.push(seed.as_ref());
+        }
+        rows(&json(&ok(&args))["motion"]["camera"])
+    };
+    // The model's seed is 0: no flag and --seed 0 are the same draw.
+    assert_eq!(plan(None), plan(Some("0")));
+    assert_eq!(plan(Some("7")), plan(Some("7")));
+    assert_ne!(plan(Some("7")), plan(Some("0")), "the noise seed did not reach the plan");
+}

@@ -201,6 +201,12 @@ impl DiffusionPlanner {
         Ok(())
     }
 
+    /// Sets the seed of the inference noise ([`crate::PlannerConfig::seed`]): plans of the
+    /// same observation with different seeds are different draws of the diffusion.
+    pub fn set_noise_seed(&mut self, seed: u64) {
+        self.model.config.seed = seed;
+    }
+
     /// Sets N, the reverse-network calls per plan (0: retrieval alone).
     pub fn set_inference_steps(&mut self, steps: usize) -> Result<()> {
         let mut config = self.model.config.clone();

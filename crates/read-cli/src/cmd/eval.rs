@@ -135,7 +135,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         return run_reference(&args, kind.into(), &dataset, &split);
     }
     let model = args.model.as_deref().context("give --model (or --reference)")?;
-    let mut loaded = load_model(model, args.retrieve_from.as_deref(), args.steps)?;
+    let mut loaded = load_model(model, args.retrieve_from.as_deref(), args.steps, None)?;
     if let Some(solver) = args.solver {
         loaded.planner.set_solver(solver).context("--solver")?;
     }

@@ -40,7 +40,10 @@ pub struct Args {
     batch_size: usize,
     /// Plan only the first LIMIT episodes.
     #[arg(long)]
-    limit: Option<usize>,
+    limit: Option<usize>,    /// Seed of the inference noise: plans of one observation with different seeds are
+    /// different draws of the diffusion [default: the model's, 0].
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 #[derive(Serialize)]
@@ -62,7 +65,7 @@ struct Retrieved {
 
 /// Plans and writes.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let loaded = load_model(&args.model, None, args.steps)?;
+    let loaded = load_model(&args.model, None, args.steps, args.seed)?;
     let planner = &loaded.planner;
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("cannot open dataset {}", args.data.display()))?;

@@ -15,11 +15,13 @@ pub struct LoadedModel {
 }
 
 /// Loads the model at `dir`, optionally with another dataset's demonstrations as the
-/// retrieval database (encoded with the model's image encoder) and another N.
+/// retrieval database (encoded with the model's image encoder), another N and another
+/// seed of the inference noise.
 pub fn load_model(
     dir: &Path,
     retrieve_from: Option<&Path>,
     steps: Option<usize>,
+    noise_seed: Option<u64>,
 ) -> anyhow::Result<LoadedModel> {
     if dir.is_file() {
         bail!("--model {} is a file: give the model directory (holding config.json)", dir.display());
@@ -37,6 +39,9 @@ pub fn load_model(
     let mut planner = DiffusionPlanner::new(model, database)?;
     if let Some(n) = steps {
         planner.set_inference_steps(n).with_context(|| format!("--inference-steps {n}"))?;
+    }
+    if let Some(seed) = noise_seed {
+        planner.set_noise_seed(seed);
     }
     Ok(LoadedModel { planner, input })
 }

@@ -90,7 +90,10 @@ pub struct Args {
     /// Retrieve from this dataset's demonstrations instead of the model's own database
     /// (a different task's demonstrations switch the task; the paper's section 4.3).
     #[arg(long)]
-    retrieve_from: Option<PathBuf>,
+    retrieve_from: Option<PathBuf>,    /// Seed of the inference noise: plans of one observation with different seeds are
+    /// different draws of the diffusion [default: the model's, 0].
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 /// Plans and prints.
@@ -125,7 +128,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     } else {
         model_dir.clone()
     };
-    let loaded = load_model(&model_dir, args.retrieve_from.as_deref(), args.steps)?;
+    let loaded = load_model(&model_dir, args.retrieve_from.as_deref(), args.steps, args.seed)?;
     let planner = &loaded.planner;
     let input = match (&args.dataset, &args.image, &args.depth) {
         (Some(dir), _, _) => {
