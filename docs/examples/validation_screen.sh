@@ -28,7 +28,7 @@ RAYON_NUM_THREADS=1 $cli train --method "${METHOD:-read}" --data "$data/$task/tr
   --validation "$data/$task/validation" --preset small --out "$out" --quiet "$@"
 for steps in default 0; do
   suffix=$([ "$steps" = 0 ] && echo "-n0" || echo "")
-  flags=$([ "$steps" = 0 ] && echo "--steps 0" || echo "")
+  flags=$([ "$steps" = 0 ] && echo "--inference-steps 0" || echo "")
   # shellcheck disable=SC2086
   RAYON_NUM_THREADS=1 $cli eval --model "$out" --data "$data/$task/validation" $flags \
     --json "$root/evals/$task/$name$suffix.json" --quiet

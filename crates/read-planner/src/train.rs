@@ -7,6 +7,7 @@
 //! holds the step, every weight and Adam's moments; resuming from it replays exactly the
 //! steps an uninterrupted run would have taken.
 
+use std::cell::OnceCell;
 use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
@@ -839,8 +840,13 @@ impl<'a> Trainer<'a> {
                 shift_motions(&motions, shifts, image_size)
             }
         };
-        let clean_motions = || shifted(pairs.clean.motions_tensor(indices, dev)?);
-        let retrieved_motions = || shifted(pairs.retrieved.motions_tensor(partners, dev)?);
+        // Read (and shifted) at most once per batch, whichever of the latents, the target
+        // and the clean starts asks first.
+        let (clean_cell, retrieved_cell) = (OnceCell::new(), OnceCell::new());
+        let clean_motions =
+            || cached(&clean_cell, || shifted(pairs.clean.motions_tensor(indices, dev)?));
+        let retrieved_motions =
+            || cached(&retrieved_cell, || shifted(pairs.retrieved.motions_tensor(partners, dev)?));
         // The latents of the (shifted) motions: the precomputed ones when nothing moves.
         let latent_pair = || -> Result<(Tensor, Tensor)> {
             if shifts.is_empty() {
@@ -1075,6 +1081,15 @@ fn encode_set(weights: &Weights, set: &TrainingSet, device: &Device) -> Result<T
         .map(|c| Ok(vae.encode(&set.motions_tensor(c, device)?)?.detach().contiguous()?))
         .collect::<Result<Vec<_>>>()?;
     Ok(Tensor::cat(&chunks, 0)?)
+}
+
+/// The tensor in `cell`, made by `make` the first time.
+fn cached(cell: &OnceCell<Tensor>, make: impl FnOnce() -> Result<Tensor>) -> Result<Tensor> {
+    if let Some(t) = cell.get() {
+        return Ok(t.clone());
+    }
+    let t = make()?;
+    Ok(cell.get_or_init(|| t).clone())
 }
 
 /// Copies of the tensors with storage of their own, outside any autograd graph.
