@@ -64,6 +64,14 @@ pub fn batch_size(s: &str) -> Result<usize, String> {
     whole(s, 1, MAX_BATCH_SIZE as u64, "the episodes per training step").map(|n| n as usize)
 }
 
+/// The most plans `--samples` draws per observation.
+pub const MAX_SAMPLES: usize = 1000;
+
+/// K, plans drawn per observation by `--samples`: 1 to [`MAX_SAMPLES`].
+pub fn samples(s: &str) -> Result<usize, String> {
+    whole(s, 1, MAX_SAMPLES as u64, "the plans drawn per observation").map(|n| n as usize)
+}
+
 /// Training steps: any count from 0.
 pub fn training_steps(s: &str) -> Result<u64, String> {
     whole(s, 0, u64::MAX, "the number of training steps")
@@ -82,6 +90,8 @@ mod tests {
         assert!(e.contains("outside 0..=10000"), "{e}");
         assert!(batch_size("0").unwrap_err().contains("outside 1..=1024"));
         assert_eq!(training_steps("0"), Ok(0));
+        assert!(samples("0").unwrap_err().contains("outside 1..=1000"));
+        assert_eq!(samples("3"), Ok(3));
     }
 
     #[derive(clap::Parser)]

@@ -13,7 +13,6 @@ use clap::Parser;
 
 mod embedded;
 mod flags;
-mod outdir;
 mod output;
 mod warnings;
 

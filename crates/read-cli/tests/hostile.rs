@@ -226,7 +226,8 @@ fn a_shard_whose_bytes_changed_is_not_used() {
     write_dataset(&data, "reach_target", 2);
     flip_byte(&data.join("shard-00000.safetensors"), 10);
     let png = dir.path().join("v.png");
-    let args = ["viz".as_ref(), data.as_os_str(), "--out".as_ref(), png.as_os_str()];
+    let args =
+        ["viz".as_ref(), "--data".as_ref(), data.as_os_str(), "--out".as_ref(), png.as_os_str()];
     fails(&args, "the shard's bytes changed");
     let mut infer = infer_args(&fixtures().join("default-model"));
     infer.truncate(3);
@@ -510,7 +511,8 @@ fn messages_name_the_real_problem_once() {
     args[at + 1] = "0".into();
     fails(&args, "nothing would be trained");
 
-    // An OS error's cause appears once, not once per layer of context.
+    // An OS error's cause appears once, not once per layer of context (and the positional
+    // spelling of the dataset, before --data, still works).
     write_dataset(&data, "reach_target", 1);
     let png = dir.path().join("no-such-dir").join("v.png");
     let stderr = fails(

@@ -693,3 +693,89 @@ fn infer_seed_draws_another_plan_and_the_same_seed_the_same_one() {
     assert_eq!(plan(Some("7")), plan(Some("7")));
     assert_ne!(plan(Some("7")), plan(Some("0")), "the noise seed did not reach the plan");
 }
+
+#[test]
+fn samples_are_the_plans_of_consecutive_seeds_in_infer_and_plan() {
+    let f = fixture();
+    let infer = |extra: &[&str]| -> serde_json::Value {
+        let mut args: Vec<&std::ffi::OsStr> = vec![
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+        ];
+        args.extend(extra.iter().map(std::ffi::OsStr::new));
+        json(&ok(&args))
+    };
+    let close = |a: &[Vec<f64>], b: &[Vec<f64>]| {
+        a.len() == b.len()
+            && a.iter().flatten().zip(b.iter().flatten()).all(|(x, y)| (x - y).abs() < 1e-4)
+    };
+    let drawn = infer(&["--samples", "3", "--seed", "7"]);
+    let samples = drawn["samples"].as_array().expect("--samples 3 lists the draws");
+    assert_eq!(samples.len(), 3);
+    assert_eq!(rows(&samples[0]["camera"]), rows(&drawn["motion"]["camera"]), "motion is draw 0");
+    for (k, sample) in samples.iter().enumerate() {
+        assert_eq!(sample["sample"], k);
+        assert_eq!(sample["seed"], 7 + k as u64);
+        let single = infer(&["--seed", &(7 + k).to_string()]);
+        assert!(
+            close(&rows(&sample["camera"]), &rows(&single["motion"]["camera"])),
+            "draw {k} is not the plan of seed {}",
+            7 + k
+        );
+    }
+    assert_ne!(rows(&samples[0]["camera"]), rows(&samples[1]["camera"]), "draws differ");
+    assert!(infer(&[]).get("samples").is_none(), "one plan has no samples list");
+    fails(
+        &[
+            "infer".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--samples".as_ref(),
+            "0".as_ref(),
+        ],
+        2,
+        "outside 1..=1000",
+    );
+
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plans.jsonl");
+    ok(&[
+        "plan".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--data".as_ref(),
+        f.test.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--limit".as_ref(),
+        "2".as_ref(),
+        "--samples".as_ref(),
+        "2".as_ref(),
+        "--seed".as_ref(),
+        "7".as_ref(),
+    ]);
+    let lines: Vec<serde_json::Value> =
+        std::fs::read_to_string(&out).unwrap().lines().map(json).collect();
+    let order: Vec<(u64, u64, u64)> = lines
+        .iter()
+        .map(|l| {
+            (
+                l["episode"].as_u64().unwrap(),
+                l["sample"].as_u64().unwrap(),
+                l["noise_seed"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        order,
+        [(0, 0, 7), (0, 1, 8), (1, 0, 7), (1, 1, 8)],
+        "episode by episode, draw by draw"
+    );
+    assert!(
+        close(&rows(&lines[1]["motion"]["camera"]), &rows(&samples[1]["camera"])),
+        "plan's draw 1 of episode 0 is infer's"
+    );
+}

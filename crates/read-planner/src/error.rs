@@ -125,6 +125,32 @@ pub enum PlannerError {
         /// What is there, and why it is left alone.
         reason: String,
     },
+    /// An option a method would silently ignore, or options that contradict each other or
+    /// leave nothing to do: the message names them as the user wrote them.
+    #[error("{0}")]
+    InvalidOption(String),
+    /// A training run's model directory or checkpoint cannot be used as given (a path
+    /// that would delete an input, no checkpoint to resume from): the message says what to
+    /// change.
+    #[error("{0}")]
+    Output(String),
+    /// A new training run would overwrite the checkpoint of an interrupted one.
+    #[error("{path} holds the checkpoint of an interrupted run: {hint}")]
+    CheckpointExists {
+        /// The checkpoint.
+        path: PathBuf,
+        /// How to continue it or throw it away.
+        hint: String,
+    },
+    /// Another training holds the lock on the same output.
+    #[error("another training {what}")]
+    Busy {
+        /// What the other training does, e.g. `writes the same --out`.
+        what: String,
+        /// The lock's error, naming the holder.
+        #[source]
+        source: read_fs::FsError,
+    },
     /// A file-system operation failed (an atomic write, a directory swap, a lock).
     #[error(transparent)]
     Fs(#[from] read_fs::FsError),

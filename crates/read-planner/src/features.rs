@@ -58,6 +58,17 @@ impl ImageFeatures {
         })
     }
 
+    /// The batch repeated `times` times along its first axis (`[B, ..]` -> `[times * B,
+    /// ..]`, row `i` of every copy the batch's row `i`).
+    pub fn repeat(&self, times: usize) -> Result<Self> {
+        Ok(match self {
+            ImageFeatures::Map(map) => ImageFeatures::Map(map.repeat((times, 1, 1, 1))?),
+            ImageFeatures::Tokens { tokens, grid } => {
+                ImageFeatures::Tokens { tokens: tokens.repeat((times, 1, 1))?, grid: *grid }
+            }
+        })
+    }
+
     /// Features sampled along uv trajectories: `uv [B, S, 2]` -> `[B, S, C]`.
     pub fn along(&self, uv: &Tensor) -> Result<Tensor> {
         Ok(sample_bilinear(&self.spatial()?, uv)?)

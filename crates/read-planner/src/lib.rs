@@ -48,7 +48,10 @@
 //!   mean training motion, a random training demonstration, and the demonstration of the
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
 //! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
-//!   checked on load (missing files, versions, shapes).
+//!   checked on load (missing files, versions, shapes); [`training_files`]: the rules a
+//!   training run keeps around it (what its output may replace, the locks, the
+//!   checkpoint, the held-out split, saving the chosen model), shared by `read-cli train`
+//!   and `read_rs.train`.
 //! - `embedded` (feature `embedded-model`): the default model of `fixtures/` compiled in,
 //!   unpacked to a temporary model directory on demand.
 //!
@@ -99,12 +102,14 @@ mod features;
 mod forward;
 mod model;
 mod model_dir;
+mod options;
 mod planner;
 mod recipe;
 mod reference;
 mod refine;
 pub mod synthetic;
 mod train;
+pub mod training_files;
 pub mod validation;
 
 pub use adam::Adam;
@@ -123,6 +128,7 @@ pub use model_dir::{
     CONFIG_FILE, DATABASE_FILE, INDEX_DIR, MODEL_FORMAT_VERSION, ModelDir, ModelInput,
     ModelManifest,
 };
+pub use options::{ScheduleKind, TrainOptions, check_something_to_train};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
 pub use recipe::Recipe;
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};

@@ -305,24 +305,38 @@ impl DiffusionPlanner {
             observations.iter().map(|o| o.noise_seed(self.model.config.seed)).collect();
         let (refined, calls) = self.refine(&features, &retrieved, &seeds)?;
         let refinement = started.elapsed();
+        Ok(assemble(refined, retrieved, calls, [encode, retrieval, refinement]))
+    }
 
-        let share = |d: Duration| d / u32::try_from(b).unwrap_or(u32::MAX);
-        let timing = PlanTiming {
-            encode: share(encode),
-            retrieval: share(retrieval),
-            refinement: share(refinement),
-            network_calls: 0,
-        };
-        Ok(refined
-            .into_iter()
-            .zip(retrieved)
-            .zip(calls)
-            .map(|((motion, retrieved), network_calls)| Plan {
-                motion,
-                retrieved,
-                timing: PlanTiming { network_calls, ..timing },
-            })
-            .collect())
+    /// `samples` plans of one observation, each a different draw of the diffusion's noise:
+    /// draw `k` is the plan this planner makes with the noise seed `seed + k` (`seed`:
+    /// [`crate::PlannerConfig::seed`], [`DiffusionPlanner::set_noise_seed`]), up to the
+    /// rounding of a batched call. The image is encoded and retrieved once and the draws
+    /// are refined as one batch. A plan without noise (retrieval alone, the deterministic
+    /// baseline) gives `samples` equal plans.
+    pub fn plan_samples(&self, observation: &Observation, samples: usize) -> Result<Vec<Plan>> {
+        if samples == 0 {
+            return Ok(Vec::new());
+        }
+        let started = Instant::now();
+        let features = ImageFeatures::encode(
+            &self.model.weights,
+            &self.images(std::slice::from_ref(observation))?,
+        )?;
+        let encode = started.elapsed();
+
+        let started = Instant::now();
+        let retrieved = self.database.retrieve(&features)?;
+        let retrieval = started.elapsed();
+
+        let started = Instant::now();
+        let seed = self.model.config.seed;
+        let seeds: Vec<u64> =
+            (0..samples as u64).map(|k| observation.noise_seed(seed.wrapping_add(k))).collect();
+        let retrieved = vec![retrieved; samples];
+        let (refined, calls) = self.refine(&features.repeat(samples)?, &retrieved, &seeds)?;
+        let refinement = started.elapsed();
+        Ok(assemble(refined, retrieved, calls, [encode, retrieval, refinement]))
     }
 
     /// Refines the retrieved motions (or, for a baseline, plans): `[B]` motions out, with
@@ -426,6 +440,33 @@ impl Planner for DiffusionPlanner {
     fn plan_batch(&self, observations: &[Observation]) -> Result<Vec<Plan>> {
         self.plan_with(observations, RetrievalMode::Image, &[])
     }
+}
+
+/// The plans of a batch, its encoding, retrieval and refinement times shared equally
+/// among them.
+fn assemble(
+    refined: Vec<Motion>,
+    retrieved: Vec<Retrieved>,
+    calls: Vec<usize>,
+    [encode, retrieval, refinement]: [Duration; 3],
+) -> Vec<Plan> {
+    let share = |d: Duration| d / u32::try_from(refined.len().max(1)).unwrap_or(u32::MAX);
+    let timing = PlanTiming {
+        encode: share(encode),
+        retrieval: share(retrieval),
+        refinement: share(refinement),
+        network_calls: 0,
+    };
+    refined
+        .into_iter()
+        .zip(retrieved)
+        .zip(calls)
+        .map(|((motion, retrieved), network_calls)| Plan {
+            motion,
+            retrieved,
+            timing: PlanTiming { network_calls, ..timing },
+        })
+        .collect()
 }
 
 /// `[B, S, 10]` -> motions, grip clamped to [0, 1].

@@ -2,48 +2,17 @@
 //! the memory-mapped shards, with the same values and fingerprint as the same data in
 //! memory, and observations made from episodes match the training images.
 
-use ndarray::{Array2, Array3};
-use read_dataset::{
-    Dataset, DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions,
-};
-use read_motion::Motion;
+use read_dataset::Dataset;
 use read_nets::Preset;
 use read_planner::{
     DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
-    TrainConfig, TrainingSet, synthetic, train,
+    TrainConfig, TrainingSet, train,
 };
 
-/// Writes `count` synthetic episodes (RGB from the synthetic image, depth 0.3 + 0.4 * blob m).
+mod common;
+
 fn write_dataset(dir: &std::path::Path, count: usize) {
-    let size = [16, 16];
-    let horizon = 8;
-    let camera = synthetic::camera(size).unwrap();
-    let header = DatasetHeader {
-        task: "synthetic_reach".into(),
-        split: Split::Train,
-        camera,
-        depth_range: DepthRange { near: 0.2, far: 1.2 },
-        horizon,
-    };
-    let mut writer = DatasetWriter::create(
-        dir,
-        header,
-        WriterOptions { shard_episodes: 3, ..WriterOptions::default() },
-    )
-    .unwrap();
-    for i in 0..count {
-        let u = -0.7 + 1.4 * i as f32 / count as f32;
-        let (image, motion) = synthetic::episode(u, 0.5 - u * 0.5, size, horizon);
-        let rgb = Array3::from_shape_fn((16, 16, 3), |(y, x, c)| {
-            (image[(y * 16 + x) * 4 + c] * 255.0).round() as u8
-        });
-        let depth = Array2::from_shape_fn((16, 16), |(y, x)| 0.3 + 0.4 * image[(y * 16 + x) * 4]);
-        let world = Motion::from_flat(&motion, horizon).unwrap().to_world(&camera).unwrap();
-        let episode =
-            Episode::from_world_motion(&camera, rgb, depth, &world, i as u64, "synthetic").unwrap();
-        writer.push(&episode).unwrap();
-    }
-    writer.finish().unwrap();
+    common::write_dataset(dir, count, "synthetic_reach", 0);
 }
 
 #[test]

@@ -82,6 +82,31 @@ fn plans_are_deterministic_refined_and_batched_like_single_plans() {
 }
 
 #[test]
+fn samples_are_the_plans_of_consecutive_noise_seeds() {
+    let set = set();
+    for method in Method::ALL {
+        let mut p = planner(method, &set);
+        p.set_noise_seed(5);
+        let obs = observation(&set, 3);
+        let draws = p.plan_samples(&obs, 3).unwrap();
+        assert_eq!(draws.len(), 3, "{method}");
+        for (k, draw) in draws.iter().enumerate() {
+            p.set_noise_seed(5 + k as u64);
+            let single = p.plan(&obs).unwrap();
+            assert_eq!(draw.retrieved.index, single.retrieved.index, "{method}");
+            for (x, y) in flat(&draw.motion).iter().zip(flat(&single.motion)) {
+                assert!((x - y).abs() < 1e-4, "{method}: draw {k} {x} vs seed {} {y}", 5 + k);
+            }
+        }
+        if method == Method::Deterministic {
+            assert_eq!(draws[0].motion, draws[1].motion, "regression draws no noise");
+        } else {
+            assert_ne!(draws[0].motion, draws[1].motion, "{method}: draws differ");
+        }
+    }
+}
+
+#[test]
 fn zero_steps_is_retrieval_alone() {
     let set = set();
     let mut p = planner(Method::Read, &set);

@@ -90,6 +90,8 @@ fn is_file_problem(error: &(dyn StdError + 'static)) -> bool {
                 e,
                 read_planner::PlannerError::MissingFile { .. }
                     | read_planner::PlannerError::WouldReplace { .. }
+                    | read_planner::PlannerError::Output(_)
+                    | read_planner::PlannerError::Busy { .. }
             )
         {
             return true;

@@ -193,27 +193,39 @@ impl PyPlanner {
         Observation::new(image, [h, w]).py(py)
     }
 
-    /// Plans `observations`, with N = `steps` for this call when given.
+    /// Plans `observations`, with N = `steps` and the noise seed `seed` for this call when
+    /// given; with `samples`, that many draws of the one observation instead.
     fn plan_observations(
         &self,
         py: Python<'_>,
         observations: &[Observation],
         steps: Option<usize>,
+        seed: Option<u64>,
+        samples: Option<usize>,
     ) -> PyResult<Vec<PyPlan>> {
         let mut guard = self.lock(py)?;
         let planner: &mut DiffusionPlanner = &mut guard;
         let (plans, camera) = py.detach(|| {
             let camera = *planner.database().camera();
-            let previous = planner.model().config.inference_steps;
-            let plans = match steps {
-                Some(n) if n != previous => planner.set_inference_steps(n).and_then(|()| {
-                    let plans = planner.plan_batch(observations);
-                    planner.set_inference_steps(previous)?;
-                    plans
-                }),
-                _ => planner.plan_batch(observations),
+            let (previous_steps, previous_seed) =
+                (planner.model().config.inference_steps, planner.model().config.seed);
+            let mut plan = || {
+                if let Some(n) = steps {
+                    planner.set_inference_steps(n)?;
+                }
+                if let Some(seed) = seed {
+                    planner.set_noise_seed(seed);
+                }
+                match samples {
+                    Some(k) => planner.plan_samples(&observations[0], k),
+                    None => planner.plan_batch(observations),
+                }
             };
-            (plans, camera)
+            let plans = plan();
+            // This call's settings end with it.
+            let restored = planner.set_inference_steps(previous_steps);
+            planner.set_noise_seed(previous_seed);
+            (plans.and_then(|plans| restored.map(|()| plans)), camera)
         });
         let plans = plans.py_with(py, || "planning failed".to_string())?;
         plans.iter().map(|p| to_py_plan(py, p, &camera)).collect()
@@ -267,8 +279,10 @@ impl PyPlanner {
 
     /// Plans one motion for `rgb` (uint8 [H, W, 3]) and `depth` (float32 [H, W], metres),
     /// with N = `steps` refinement calls instead of the model's for this call (0: the
-    /// retrieved motion alone). `depth_range = (near, far)` overrides the model's.
-    #[pyo3(signature = (rgb, depth, steps = None, depth_range = None))]
+    /// retrieved motion alone) and the inference noise of `seed` instead of the model's
+    /// (another seed, another draw of the diffusion). `depth_range = (near, far)`
+    /// overrides the model's.
+    #[pyo3(signature = (rgb, depth, steps = None, depth_range = None, seed = None))]
     fn plan(
         &self,
         py: Python<'_>,
@@ -276,17 +290,44 @@ impl PyPlanner {
         depth: &Bound<'_, PyAny>,
         steps: Option<usize>,
         depth_range: Option<(f32, f32)>,
+        seed: Option<u64>,
     ) -> PyResult<PyPlan> {
         let range = self.range(py, depth_range)?;
         let size = self.lock(py)?.model().networks.image_size();
         let observation = self.observation(rgb, depth, range, size, "")?;
-        let mut plans = self.plan_observations(py, std::slice::from_ref(&observation), steps)?;
+        let mut plans =
+            self.plan_observations(py, std::slice::from_ref(&observation), steps, seed, None)?;
         Ok(plans.remove(0))
+    }
+
+    /// `samples` plans of one observation, different draws of the diffusion's noise in one
+    /// batch (the image encoded and retrieved once): draw k is `plan(rgb, depth,
+    /// seed=S + k)` with S = `seed` or the model's, up to a batched call's rounding, as
+    /// `read-cli infer --samples`.
+    #[pyo3(signature = (rgb, depth, samples, steps = None, depth_range = None, seed = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn plan_samples(
+        &self,
+        py: Python<'_>,
+        rgb: &Bound<'_, PyAny>,
+        depth: &Bound<'_, PyAny>,
+        samples: usize,
+        steps: Option<usize>,
+        depth_range: Option<(f32, f32)>,
+        seed: Option<u64>,
+    ) -> PyResult<Vec<PyPlan>> {
+        if samples == 0 {
+            return Err(invalid(py, "samples must be at least 1"));
+        }
+        let range = self.range(py, depth_range)?;
+        let size = self.lock(py)?.model().networks.image_size();
+        let observation = self.observation(rgb, depth, range, size, "")?;
+        self.plan_observations(py, std::slice::from_ref(&observation), steps, seed, Some(samples))
     }
 
     /// Plans one motion per observation in one batch of network calls: `rgb` and `depth`
     /// are stacked arrays (uint8 [B, H, W, 3], float32 [B, H, W]) or lists of single ones.
-    #[pyo3(signature = (rgb, depth, steps = None, depth_range = None))]
+    #[pyo3(signature = (rgb, depth, steps = None, depth_range = None, seed = None))]
     fn plan_batch(
         &self,
         py: Python<'_>,
@@ -294,6 +335,7 @@ impl PyPlanner {
         depth: &Bound<'_, PyAny>,
         steps: Option<usize>,
         depth_range: Option<(f32, f32)>,
+        seed: Option<u64>,
     ) -> PyResult<Vec<PyPlan>> {
         let range = self.range(py, depth_range)?;
         let size = self.lock(py)?.model().networks.image_size();
@@ -311,7 +353,7 @@ impl PyPlanner {
             .enumerate()
             .map(|(i, (r, d))| self.observation(r, d, range, size, &format!("[{i}]")))
             .collect::<PyResult<Vec<_>>>()?;
-        self.plan_observations(py, &observations, steps)
+        self.plan_observations(py, &observations, steps, seed, None)
     }
 
     /// Retrieves from the demonstrations of the dataset at `dataset_dir` from now on,

@@ -2,27 +2,23 @@
 //! (presets, recipes, checkpoints beside the model, the model directory swapped into
 //! place when complete).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use read_dataset::Dataset;
+use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
+use read_planner::training_files::{
+    CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output, save_trained,
+};
 use read_planner::{
-    Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, RetrievalDatabase, Selection,
-    TrainConfig, Trainer, TrainingSet,
+    Method, ModelDir, ModelInput, Progress, Recipe, ScheduleKind, Selection, TrainOptions, Trainer,
+    TrainingSet, check_something_to_train,
 };
 
-use crate::error::{IntoPyResult, file, invalid};
-
-/// `.<name>.<suffix>` beside `path`: where `read-cli train` keeps the checkpoint and the
-/// lock of a model directory, so the two exclude and resume each other.
-fn sibling(path: &Path, suffix: &str) -> PathBuf {
-    let name = path.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy());
-    let parent = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    parent.join(format!(".{name}.{suffix}"))
-}
+use crate::error::{IntoPyResult, invalid};
 
 /// A value that crosses `Python::detach`, which requires `Send`, although it never leaves
 /// this thread: `detach` runs its closure on the calling thread. For the trainer, which
@@ -40,22 +36,33 @@ where
     s.parse().map_err(|e| invalid(py, format!("{what}: {e}")))
 }
 
-/// Trains `method` ("read", "read-o" or "read-l") on the dataset at `data` and writes the
-/// model directory `out`, as `read-cli train` does with the same options: `preset` gives
-/// the network sizes (and, without `recipe`, the schedule); `recipe` ("quick",
-/// "standard", "full") is the schedule `cargo xtask ablate` trains with; the other
-/// options override single fields. A checkpoint is written beside `out` every
+/// Trains `method` (READ, a variant or a baseline: "read", "read-o", "read-l", "r2-diff",
+/// "deterministic", "ddpm", "vpsde", "vpsde-cg") on the dataset at `data` and writes the
+/// model directory `out`, as `read-cli train` does with the same options (read-planner's
+/// `TrainOptions` and `training_files`, shared by both): `preset` gives the network sizes
+/// (and, without `recipe`, the schedule); `recipe` ("quick", "standard", "full") is the
+/// schedule `cargo xtask ablate` trains with; the other options override single fields
+/// (`steps`: reverse-network steps, `read-cli train --train-steps`). With `validation` (a
+/// held-out split of the same task), the run validates every `validate_every` steps,
+/// executes the validation plans in read-sim with `validation_success`, keeps the weights
+/// `select` chooses ("last", "best", "best-success") and the other candidate in
+/// `out/best` or `out/last`. A checkpoint is written beside `out` every
 /// `checkpoint_every` steps; after an interruption (Ctrl-C included, which saves one), the
 /// same call with `resume=True` continues (an exception from `callback` stops it the same
-/// way) and ends with the weights of an uninterrupted
-/// run. `progress` writes the step and loss to stderr about a hundred times per run;
-/// `callback(step, total_steps, loss)` is called instead when given. Returns a summary dict.
+/// way) and ends with the weights of an uninterrupted run. `progress` writes the step and
+/// loss to stderr about a hundred times per run; `callback(step, total_steps, loss)` is
+/// called instead when given. Returns a summary dict.
 #[pyfunction]
 #[pyo3(signature = (
     method, data, out, *, preset = "small", recipe = None, steps = None, vae_steps = None,
-    batch_size = None, learning_rate = None, inference_steps = None, neighbours = None,
-    seed = 0, checkpoint_every = None, checkpoint = None, resume = false,
-    discard_checkpoint = false, progress = true, callback = None
+    batch_size = None, learning_rate = None, lr_schedule = None, warmup_steps = None,
+    final_lr_fraction = None, ema = None, inference_steps = None, neighbours = None,
+    lambda_ = None, theta_max = None, theta0 = None, solver = None, validation = None,
+    validation_success = false, validate_every = None, select = None,
+    clean_start_fraction = None, augment_shift = None, depth_loss_weight = None,
+    guidance_weight = None, vae_from = None, seed = 0, checkpoint_every = None,
+    checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
+    callback = None
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn train<'py>(
@@ -69,8 +76,25 @@ pub fn train<'py>(
     vae_steps: Option<u64>,
     batch_size: Option<usize>,
     learning_rate: Option<f64>,
+    lr_schedule: Option<&str>,
+    warmup_steps: Option<u64>,
+    final_lr_fraction: Option<f64>,
+    ema: Option<f64>,
     inference_steps: Option<usize>,
     neighbours: Option<usize>,
+    lambda_: Option<f64>,
+    theta_max: Option<f64>,
+    theta0: Option<f64>,
+    solver: Option<&str>,
+    validation: Option<PathBuf>,
+    validation_success: bool,
+    validate_every: Option<u64>,
+    select: Option<&str>,
+    clean_start_fraction: Option<f64>,
+    augment_shift: Option<u32>,
+    depth_loss_weight: Option<f64>,
+    guidance_weight: Option<f32>,
+    vae_from: Option<PathBuf>,
     seed: u64,
     checkpoint_every: Option<u64>,
     checkpoint: Option<PathBuf>,
@@ -81,91 +105,81 @@ pub fn train<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let method: Method = parse(py, method, "method")?;
     let preset: Preset = parse(py, preset, "preset")?;
-    let mut config = PlannerConfig::new(method, preset);
-    if let Some(n) = inference_steps {
-        config.inference_steps = n;
-    }
-    if let Some(k) = neighbours {
-        config.neighbours = k;
-    }
-    let mut schedule = match recipe {
-        Some(name) => {
-            let recipe: Recipe = parse(py, name, "recipe")?;
-            // A recipe validates only when given a validation set, which train() does not take.
-            TrainConfig { validate_every: 0, selection: Selection::Last, ..recipe.train_config() }
-        }
-        None => TrainConfig::preset(preset),
+    let options = TrainOptions {
+        recipe: recipe.map(|r| parse::<Recipe>(py, r, "recipe")).transpose()?,
+        inference_steps,
+        neighbours,
+        lambda: lambda_,
+        theta_max,
+        theta0,
+        solver: solver.map(|s| parse(py, s, "solver")).transpose()?,
+        steps,
+        vae_steps,
+        batch_size,
+        learning_rate,
+        lr_schedule: match lr_schedule {
+            None => None,
+            Some("step") => Some(ScheduleKind::Step),
+            Some("cosine") => Some(ScheduleKind::Cosine),
+            Some(other) => {
+                return Err(invalid(
+                    py,
+                    format!("lr_schedule `{other}`: use \"step\" or \"cosine\""),
+                ));
+            }
+        },
+        warmup_steps,
+        final_lr_fraction,
+        ema,
+        validate_every,
+        select: match select {
+            None => None,
+            Some("last") => Some(Selection::Last),
+            Some("best") => Some(Selection::BestValidation),
+            Some("best-success") => Some(Selection::BestSuccess),
+            Some(other) => {
+                return Err(invalid(
+                    py,
+                    format!("select `{other}`: use \"last\", \"best\" or \"best-success\""),
+                ));
+            }
+        },
+        clean_start_fraction,
+        augment_shift,
+        depth_loss_weight,
+        guidance_weight,
+        checkpoint_every,
     };
-    schedule.seed = seed;
-    if let Some(n) = steps {
-        schedule.steps = n;
+    if validation_success && validation.is_none() {
+        return Err(invalid(py, "validation_success=True needs validation=\"DIR\""));
     }
-    if let Some(n) = vae_steps {
-        schedule.vae_steps = n;
-    }
-    if let Some(b) = batch_size {
-        schedule.batch_size = b;
-    }
-    if let Some(lr) = learning_rate {
-        schedule.learning_rate = lr;
-    }
-    if let Some(every) = checkpoint_every {
-        schedule.checkpoint_every = every;
-    }
+    let spelling = Spelling::Python;
+    options
+        .check(method, vae_from.is_some(), validation.is_some(), validation_success, spelling)
+        .py(py)?;
+    let (config, schedule) = options.resolve(method, preset, seed, validation.is_some());
     config.validate().py_with(py, || "invalid planner settings".into())?;
     schedule.validate().py_with(py, || "invalid training settings".into())?;
-    if schedule.steps == 0 && (schedule.vae_steps == 0 || method == Method::ReadO) {
-        return Err(invalid(
-            py,
-            "nothing would be trained (steps and vae_steps are 0): give at least one step",
-        ));
-    }
+    check_something_to_train(&config, &schedule, spelling).py(py)?;
     if resume && discard_checkpoint {
         return Err(invalid(py, "resume and discard_checkpoint contradict each other"));
     }
-    match out.file_name() {
-        Some(name) if name != "." && name != ".." => {}
-        _ => {
-            return Err(invalid(
-                py,
-                format!("out {}: give the model directory a name", out.display()),
-            ));
+    let checkpoint = checkpoint.unwrap_or_else(|| default_checkpoint(&out));
+    let checkpoint_use = match (resume, discard_checkpoint) {
+        (true, _) => CheckpointUse::Resume,
+        (false, true) => CheckpointUse::Discard,
+        (false, false) => CheckpointUse::Fresh,
+    };
+    let mut inputs = vec![("data", data.as_path())];
+    inputs.extend(validation.as_deref().map(|p| ("validation", p)));
+    inputs.extend(vae_from.as_deref().map(|p| ("vae_from", p)));
+    // Held until the model is saved: the locks on out and the checkpoint.
+    let guard = prepare_output(&out, &checkpoint, &inputs, checkpoint_use, spelling).py(py)?;
+    let stderr = py.import("sys")?.getattr("stderr")?;
+    if progress {
+        for line in guard.notes() {
+            stderr.call_method1("write", (format!("{line}\n"),))?;
         }
-    }
-    let checkpoint = checkpoint.unwrap_or_else(|| sibling(&out, "checkpoint.safetensors"));
-    ModelDir::check_replaceable(&out, &[]).py_with(py, || format!("out {}", out.display()))?;
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .py_with(py, || format!("cannot create {}", parent.display()))?;
-    }
-    let _lock = read_fs::Lock::acquire(
-        &sibling(&out, "lock"),
-        &format!("the model directory {}", out.display()),
-    )
-    .py_with(py, || "another training writes the same out".into())?;
-    match (resume, checkpoint.exists()) {
-        (true, false) => {
-            return Err(file(
-                py,
-                format!(
-                    "resume: there is no checkpoint at {} (train without resume to start)",
-                    checkpoint.display()
-                ),
-            ));
-        }
-        (false, true) if !discard_checkpoint => {
-            return Err(invalid(
-                py,
-                format!(
-                    "{} holds the checkpoint of an interrupted run: continue it with \
-                     resume=True (same options), or start afresh with discard_checkpoint=True",
-                    checkpoint.display()
-                ),
-            ));
-        }
-        (false, true) => std::fs::remove_file(&checkpoint)
-            .py_with(py, || format!("cannot remove {}", checkpoint.display()))?,
-        _ => {}
     }
 
     let dataset = py
@@ -174,12 +188,50 @@ pub fn train<'py>(
     let set = py
         .detach(|| TrainingSet::from_dataset(&dataset))
         .py_with(py, || format!("cannot use {} for training", data.display()))?;
+    let held_out = match &validation {
+        None => None,
+        Some(dir) => Some(
+            py.detach(|| open_validation(dir, &dataset, "validation"))
+                .py_with(py, || format!("cannot validate on {}", dir.display()))?,
+        ),
+    };
+    let judge = match (&held_out, validation_success) {
+        (Some((split, _)), true) => {
+            Some(SimulatedJudge::new(TestSplit::new(split, None).py_with(py, || {
+                format!(
+                    "validation_success executes plans in read-sim, and {} is not a read-sim split",
+                    split.dir().display()
+                )
+            })?))
+        }
+        _ => None,
+    };
+    let source = match (&vae_from, resume) {
+        (Some(dir), false) => Some(
+            py.detach(|| ModelDir::load(dir))
+                .py_with(py, || format!("cannot load vae_from {}", dir.display()))?
+                .0,
+        ),
+        _ => None,
+    };
     let made = py.detach(|| {
-        SameThread(if resume {
-            Trainer::resume(&set, &config, &schedule, &checkpoint)
-        } else {
-            Trainer::new(&set, &config, &schedule)
-        })
+        SameThread((|| {
+            let mut trainer = if resume {
+                Trainer::resume(&set, &config, &schedule, &checkpoint)?
+            } else {
+                Trainer::new(&set, &config, &schedule)?
+            };
+            if let Some(source) = &source {
+                trainer.adopt_vae(source)?;
+            }
+            if let Some((_, held_out)) = &held_out {
+                trainer = trainer.with_validation(held_out)?;
+            }
+            if let Some(judge) = judge {
+                trainer = trainer.with_judge(Box::new(judge));
+            }
+            Ok::<_, read_planner::PlannerError>(trainer)
+        })())
     });
     let mut trainer = made.0.py_with(py, || {
         if resume {
@@ -192,7 +244,6 @@ pub fn train<'py>(
     let (started, first_step) = (Instant::now(), trainer.step());
     // Short runs between which Ctrl-C is noticed and progress reported.
     let chunk = (total / 100).max(1);
-    let stderr = py.import("sys")?.getattr("stderr")?;
     while trainer.step() < total {
         let until = trainer.step().saturating_add(chunk);
         let running = SameThread(&mut trainer);
@@ -229,21 +280,23 @@ pub fn train<'py>(
     let last_loss = trainer.losses().last().copied();
     let (seconds, steps_run) = (started.elapsed().as_secs_f64(), trainer.step() - first_step);
     let finishing = SameThread(trainer);
-    let (set, out_dir, settings, input) =
-        (&set, out.as_path(), &config.retrieval, ModelInput::of(&dataset));
+    let validated = held_out.is_some();
+    let (set, config_ref, out_dir, input, checkpoint_path) =
+        (&set, &config, out.as_path(), ModelInput::of(&dataset), checkpoint.as_path());
     let saved = py.detach(move || {
         let finishing = finishing;
-        let model = finishing.0.finish()?;
-        let database = RetrievalDatabase::build(&model.weights, set, settings)?;
-        ModelDir::save_with_input(out_dir, &model, &database, Some(input))?;
-        Ok::<_, read_planner::PlannerError>(database.len())
+        SameThread(save_trained(
+            finishing.0,
+            set,
+            config_ref,
+            validated,
+            out_dir,
+            &input,
+            checkpoint_path,
+        ))
     });
-    let database_len =
-        saved.py_with(py, || format!("cannot write the model to {}", out.display()))?;
-    if checkpoint.exists() {
-        std::fs::remove_file(&checkpoint)
-            .py_with(py, || format!("cannot remove {}", checkpoint.display()))?;
-    }
+    let saved = saved.0.py_with(py, || format!("cannot write the model to {}", out.display()))?;
+    drop(guard);
     let summary = PyDict::new(py);
     summary.set_item("out", out)?;
     summary.set_item("method", method.name())?;
@@ -252,7 +305,9 @@ pub fn train<'py>(
     summary.set_item("total_steps", total)?;
     summary.set_item("final_loss", last_loss)?;
     summary.set_item("seconds", seconds)?;
-    summary.set_item("database_len", database_len)?;
+    summary.set_item("database_len", saved.database_len)?;
     summary.set_item("inference_steps", config.inference_steps)?;
+    summary.set_item("chosen", saved.chosen)?;
+    summary.set_item("kept_beside", saved.other)?;
     Ok(summary)
 }

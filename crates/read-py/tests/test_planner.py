@@ -210,3 +210,20 @@ def test_read_cli_plan_writes_what_the_package_plans(tiny_model, test_dataset, r
             np.array(line["motion"]["camera"], dtype=np.float32), plan.motion_camera, atol=1e-4
         )
     assert not list(tmp_path.glob(".*tmp*")), "no temporary left behind"
+
+
+def test_seeds_and_samples_are_draws_of_the_noise(default_planner, scene64):
+    rgb, depth, _ = scene64.render()
+    plain = default_planner.plan(rgb, depth).motion_camera
+    assert np.array_equal(default_planner.plan(rgb, depth, seed=0).motion_camera, plain), \
+        "the model's seed is 0"
+    seven = default_planner.plan(rgb, depth, seed=7).motion_camera
+    assert not np.array_equal(seven, plain)
+    draws = default_planner.plan_samples(rgb, depth, 3, seed=6)
+    assert len(draws) == 3
+    np.testing.assert_allclose(draws[1].motion_camera, seven, atol=1e-4)
+    assert all(d.retrieved_index == draws[0].retrieved_index for d in draws)
+    # A call's seed does not stay with the planner.
+    assert np.array_equal(default_planner.plan(rgb, depth).motion_camera, plain)
+    with pytest.raises(read_rs.InvalidInputError, match="samples"):
+        default_planner.plan_samples(rgb, depth, 0)

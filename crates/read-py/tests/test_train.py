@@ -84,3 +84,42 @@ def test_a_recipe_is_the_schedule_xtask_trains_with(sim_dataset, tmp_path):
         read_rs.train("read", sim_dataset, tmp_path / "q", preset="tiny", recipe="quick",
                       progress=False, callback=stop)
     assert seen == [600 + 1200]
+
+
+def test_validation_chooses_the_weights_as_read_cli_does(sim_dataset, test_dataset, tmp_path):
+    # test_dataset's seeds (1000..) are disjoint from the training set's: a held-out split.
+    options = {**TINY, "steps": 4, "validate_every": 1, "inference_steps": 2}
+    summary = read_rs.train("read", sim_dataset, tmp_path / "m", validation=test_dataset,
+                            select="best", **options)
+    assert summary["chosen"] and "validation" in summary["chosen"], summary
+    assert (tmp_path / "m" / "validation.json").is_file()
+    assert summary["kept_beside"] in (None, "last")
+    if summary["kept_beside"]:
+        assert read_rs.Planner.load(tmp_path / "m" / "last").method == "read"
+    # The training data is no validation split, and best-success needs simulated validation.
+    with pytest.raises(read_rs.InvalidInputError, match="shares seed"):
+        read_rs.train("read", sim_dataset, tmp_path / "n", validation=sim_dataset, **options)
+    with pytest.raises(read_rs.InvalidInputError, match='select="best-success" needs'):
+        read_rs.train("read", sim_dataset, tmp_path / "n", validation=test_dataset,
+                      select="best-success", **options)
+    with pytest.raises(read_rs.InvalidInputError, match="lambda_ sets READ's IR-SDE"):
+        read_rs.train("ddpm", sim_dataset, tmp_path / "n", lambda_=0.3, **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="lr_schedule"):
+        read_rs.train("read", sim_dataset, tmp_path / "n", lr_schedule="linear", **TINY)
+
+
+def test_the_same_run_from_python_and_read_cli_writes_the_same_weights(sim_dataset, tmp_path, read_cli):
+    import subprocess
+
+    options = dict(preset="tiny", steps=3, vae_steps=2, batch_size=2, ema=0.9, warmup_steps=1,
+                   clean_start_fraction=0.5, seed=4)
+    read_rs.train("read", sim_dataset, tmp_path / "py", progress=False, **options)
+    subprocess.run(
+        [read_cli, "train", "--method", "read", "--data", str(sim_dataset), "--out",
+         str(tmp_path / "cli"), "--preset", "tiny", "--train-steps", "3", "--vae-steps", "2",
+         "--batch-size", "2", "--ema", "0.9", "--warmup-steps", "1",
+         "--clean-start-fraction", "0.5", "--seed", "4", "--quiet"],
+        check=True, capture_output=True,
+    )
+    for name in ("config.json", "vae.safetensors", "reverse.safetensors", "database.safetensors"):
+        assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name

@@ -14,7 +14,7 @@ use super::infer::{BothFrames, check_size, load_model};
 use crate::output::{note, outln};
 
 /// Plan every episode of a dataset (any valid dataset, not only read-sim's) and write one
-/// JSON line per episode to --out: the episode and its seed, the refined and the
+/// JSON line per episode (per draw, with --samples) to --out: the episode and its seed, the refined and the
 /// retrieved motion in the camera frame (u, v, z, r6, grip) and the world (x, y, z, r6,
 /// grip; null for a pose with no world counterpart), the retrieval and the timing.
 ///
@@ -40,16 +40,25 @@ pub struct Args {
     batch_size: usize,
     /// Plan only the first LIMIT episodes.
     #[arg(long)]
-    limit: Option<usize>,    /// Seed of the inference noise: plans of one observation with different seeds are
+    limit: Option<usize>,
+    /// Seed of the inference noise: plans of one observation with different seeds are
     /// different draws of the diffusion [default: the model's, 0].
     #[arg(long)]
     seed: Option<u64>,
+    /// K: draw this many plans of each episode, 1 to 1000, one line each (`sample` 0 to
+    /// K - 1, in order after one another); draw k is the plan of seed S + k (S: --seed,
+    /// else the model's).
+    #[arg(long, default_value_t = 1, value_parser = crate::flags::samples)]
+    samples: usize,
 }
 
 #[derive(Serialize)]
 struct Line {
     episode: usize,
     seed: u64,
+    /// The draw, 0 to `--samples` - 1, and the seed of its inference noise.
+    sample: usize,
+    noise_seed: u64,
     motion: BothFrames,
     retrieved: Retrieved,
     timing_ms: f64,
@@ -65,8 +74,9 @@ struct Retrieved {
 
 /// Plans and writes.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
-    let loaded = load_model(&args.model, None, args.steps, args.seed)?;
-    let planner = &loaded.planner;
+    let mut loaded = load_model(&args.model, None, args.steps, args.seed)?;
+    let planner = &mut loaded.planner;
+    let base_seed = planner.model().config.seed;
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
     let what = format!("--data {}", args.data.display());
@@ -94,11 +104,20 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
                 chunk.iter().map(|&i| dataset.episode(i)).collect::<Result<Vec<_>, _>>()?;
             let observations =
                 views.iter().map(Observation::from_episode).collect::<Result<Vec<_>, _>>()?;
-            let plans = planner.plan_batch(&observations).context("planning failed")?;
-            for (view, plan) in views.iter().zip(plans) {
+            // Draw-major: the draws of one seed as one batch; lines episode by episode.
+            let mut draws = Vec::with_capacity(args.samples);
+            for k in 0..args.samples as u64 {
+                planner.set_noise_seed(base_seed.wrapping_add(k));
+                draws.push(planner.plan_batch(&observations).context("planning failed")?);
+            }
+            let lines = (0..views.len()).flat_map(|i| draws.iter().enumerate().map(move |(k, d)| (i, k, &d[i])));
+            for (i, sample, plan) in lines {
+                let view = &views[i];
                 let line = Line {
                     episode: view.index,
                     seed: view.record.seed,
+                    sample,
+                    noise_seed: base_seed.wrapping_add(sample as u64),
                     motion: BothFrames::new(&plan.motion, &camera),
                     retrieved: Retrieved {
                         index: plan.retrieved.index,

@@ -5,39 +5,26 @@
 //! --image/--depth` needs to turn a raw depth map into the network's input) recorded in its
 //! manifest. Everything is written into a staging directory beside `--out` and swapped into
 //! place, so `--out` is either absent, the old model or the complete new one. What `--out`
-//! may be, the locks and the checkpoint rules are in [`crate::outdir`].
+//! may be, the locks, the checkpoint rules, the validation split's checks and the saving
+//! are read-planner's [`read_planner::training_files`], which `read_rs.train` shares.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use anyhow::{Context, bail};
+use anyhow::Context;
 use read_dataset::Dataset;
 use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
+use read_planner::training_files::{
+    CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output,
+    save_trained,
+};
 use read_planner::{
-    LrSchedule, Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, RetrievalDatabase,
-    ReverseSolver, Selection, StepLr, TrainConfig, Trainer, TrainingSet, ValidationHistory,
-    WarmupCosine,
+    Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, ReverseSolver, ScheduleKind,
+    Selection, TrainConfig, TrainOptions, Trainer, TrainingSet, check_something_to_train,
 };
 
-use crate::outdir::{CheckpointUse, sibling};
 use crate::output::{note, outln};
-
-/// The validation curve and the choice of weights, in a model directory trained with
-/// `--validation`.
-pub const VALIDATION_FILE: &str = "validation.json";
-/// The last step's model, inside a model directory whose weights were chosen by validation
-/// from an earlier step (a complete model directory of its own).
-pub const LAST_MODEL_DIR: &str = "last";
-/// The best validation's model, inside a model directory that holds the last step's
-/// weights, when the two differ (a complete model directory of its own).
-pub const BEST_MODEL_DIR: &str = "best";
-/// What `train` writes into a model directory besides read-planner's files, so replacing a
-/// previous model deletes them too ([`ModelDir::check_replaceable`]).
-const MODEL_EXTRAS: [&str; 3] = [VALIDATION_FILE, LAST_MODEL_DIR, BEST_MODEL_DIR];
-
-/// The candidate not chosen as the model: its subdirectory name, its weights and database.
-type OtherModel<'a> = (&'a str, &'a read_planner::Model, &'a RetrievalDatabase);
 
 /// The learning-rate schedules, as clap values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -202,167 +189,63 @@ pub struct Args {
 }
 
 impl Args {
-    /// The planner and training configs: the preset's, with the flags on top.
-    fn configs(&self) -> (PlannerConfig, TrainConfig) {
-        let method = self.method;
-        let preset = self.preset;
-        let mut planner = PlannerConfig::new(method, preset);
-        if let Some(solver) = self.solver {
-            planner.solver = solver;
-            planner.inference_steps =
-                PlannerConfig::default_inference_steps(method, planner.solver);
+    /// The flags as read-planner's options (the same as `read_rs.train`'s keywords).
+    fn options(&self) -> TrainOptions {
+        TrainOptions {
+            recipe: self.recipe,
+            inference_steps: self.inference_steps,
+            neighbours: self.neighbours,
+            lambda: self.lambda,
+            theta_max: self.theta_max,
+            theta0: self.theta0,
+            solver: self.solver,
+            steps: self.steps,
+            vae_steps: self.vae_steps,
+            batch_size: self.batch_size,
+            learning_rate: self.learning_rate,
+            lr_schedule: self.lr_schedule.map(|s| match s {
+                ScheduleArg::Step => ScheduleKind::Step,
+                ScheduleArg::Cosine => ScheduleKind::Cosine,
+            }),
+            warmup_steps: self.warmup_steps,
+            final_lr_fraction: self.final_lr_fraction,
+            ema: self.ema,
+            validate_every: self.validate_every,
+            select: self.select.map(|s| match s {
+                SelectArg::Last => Selection::Last,
+                SelectArg::Best => Selection::BestValidation,
+                SelectArg::BestSuccess => Selection::BestSuccess,
+            }),
+            clean_start_fraction: self.clean_start_fraction,
+            augment_shift: self.augment_shift,
+            depth_loss_weight: self.depth_loss_weight,
+            guidance_weight: self.guidance_weight,
+            checkpoint_every: self.checkpoint_every,
         }
-        if let Some(n) = self.inference_steps {
-            planner.inference_steps = n;
-        }
-        if let Some(k) = self.neighbours {
-            planner.neighbours = k;
-        }
-        if let Some(w) = self.guidance_weight {
-            planner.baselines.guidance_weight = f64::from(w);
-        }
-        if let Some(lambda) = self.lambda {
-            planner.sde.lambda = lambda;
-        }
-        if let Some(theta_max) = self.theta_max {
-            planner.sde.theta1 = theta_max;
-        }
-        if let Some(theta0) = self.theta0 {
-            planner.sde.theta0 = theta0;
-        }
-        let base = match self.recipe {
-            Some(recipe) => {
-                let mut t = recipe.train_config();
-                if self.validation.is_none() {
-                    // A recipe validates only when it is given a validation set.
-                    t.validate_every = 0;
-                    t.selection = Selection::Last;
-                }
-                t
-            }
-            None => TrainConfig::preset(preset),
-        };
-        let mut train = TrainConfig { seed: self.seed, ..base };
-        if let Some(steps) = self.steps {
-            train.steps = steps;
-        }
-        if let Some(steps) = self.vae_steps {
-            train.vae_steps = steps;
-        }
-        if let Some(b) = self.batch_size {
-            train.batch_size = b;
-        }
-        if let Some(lr) = self.learning_rate {
-            train.learning_rate = lr;
-        }
-        if let Some(every) = self.checkpoint_every {
-            train.checkpoint_every = every;
-        }
-        let cosine = self.lr_schedule == Some(ScheduleArg::Cosine)
-            || (self.lr_schedule.is_none()
-                && (self.warmup_steps.is_some() || self.final_lr_fraction.is_some()));
-        if cosine {
-            train.schedule = LrSchedule::WarmupCosine(WarmupCosine {
-                warmup_steps: self.warmup_steps.unwrap_or(train.steps / 20),
-                final_fraction: self.final_lr_fraction.unwrap_or(0.05),
-            });
-        } else if self.lr_schedule == Some(ScheduleArg::Step) {
-            train.schedule = LrSchedule::Step(StepLr { step_size: 5_000, gamma: 0.99 });
-        }
-        if let Some(decay) = self.ema {
-            train.ema_decay = Some(decay);
-        }
-        if let Some(fraction) = self.clean_start_fraction {
-            train.clean_start_fraction = fraction;
-        }
-        if let Some(pixels) = self.augment_shift {
-            train.augment_shift = pixels;
-        }
-        if let Some(weight) = self.depth_loss_weight {
-            train.depth_loss_weight = weight;
-        }
-        if self.validation.is_some() {
-            train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
-                train.validate_every
-            } else {
-                (train.steps / 10).max(1)
-            });
-        } else if let Some(every) = self.validate_every {
-            train.validate_every = every;
-        }
-        match self.select {
-            Some(SelectArg::Last) => train.selection = Selection::Last,
-            Some(SelectArg::Best) => train.selection = Selection::BestValidation,
-            Some(SelectArg::BestSuccess) => train.selection = Selection::BestSuccess,
-            None => {}
-        }
-        (planner, train)
     }
 
-    /// Flags that would be silently ignored are errors: `--solver` only means something for
-    /// READ-O (READ always runs Alg. 1's loop, READ-L Euler-Maruyama in latent space).
+    /// The planner and training configs: the preset's (or the recipe's), with the flags on
+    /// top.
+    fn configs(&self) -> (PlannerConfig, TrainConfig) {
+        self.options().resolve(self.method, self.preset, self.seed, self.validation.is_some())
+    }
+
+    /// Flags that would be silently ignored are errors (`--solver` only means something
+    /// for READ-O, a baseline has no IR-SDE), as are choices that need other flags.
     fn check_flags(&self) -> anyhow::Result<()> {
-        let method = self.method;
-        if self.solver.is_some() && method != Method::ReadO {
-            bail!("--solver chooses READ-O's reverse loop; {method} has a fixed one");
-        }
-        if self.guidance_weight.is_some() && method != Method::VpsdeCg {
-            bail!("--guidance-weight is vpsde-cg's classifier-free guidance; {method} has none");
-        }
-        if method.is_baseline() {
-            let given = [
-                ("--neighbours", self.neighbours.is_some()),
-                ("--lambda", self.lambda.is_some()),
-                ("--theta-max", self.theta_max.is_some()),
-                ("--theta0", self.theta0.is_some()),
-                ("--vae-from", self.vae_from.is_some()),
-            ];
-            if let Some((flag, _)) = given.iter().find(|(_, given)| *given) {
-                bail!("{flag} sets READ's IR-SDE, neighbours or motion VAE; {method} has none");
-            }
-        }
-        if self.select == Some(SelectArg::BestSuccess) && !self.validation_success {
-            bail!("--select best-success needs --validation-success (and --validation DIR)");
-        }
+        self.options().check(
+            self.method,
+            self.vae_from.is_some(),
+            self.validation.is_some(),
+            self.validation_success,
+            Spelling::Cli,
+        )?;
         Ok(())
     }
 
     fn checkpoint_path(&self) -> PathBuf {
-        self.checkpoint.clone().unwrap_or_else(|| sibling(&self.out, "checkpoint.safetensors"))
+        self.checkpoint.clone().unwrap_or_else(|| default_checkpoint(&self.out))
     }
-}
-
-/// Writes `model` with `database` and the input normalisation `input` to `out`, with the
-/// validation curve and the other model when validation ran: built in a staging directory
-/// beside `out` and swapped into place ([`read_fs::replace_dir`]) only when complete.
-fn save_model(
-    out: &Path,
-    model: &read_planner::Model,
-    database: &RetrievalDatabase,
-    input: &ModelInput,
-    validation: Option<(&ValidationHistory, Option<OtherModel<'_>>)>,
-) -> anyhow::Result<()> {
-    // Checked again: the directory may have changed during the training.
-    ModelDir::check_replaceable(out, &MODEL_EXTRAS)
-        .with_context(|| format!("--out {}", out.display()))?;
-    let history = match validation {
-        Some((history, _)) => {
-            Some(serde_json::to_vec_pretty(history).context("cannot serialise the validations")?)
-        }
-        None => None,
-    };
-    let extra: Vec<(&str, &[u8])> =
-        history.as_deref().map(|json| (VALIDATION_FILE, json)).into_iter().collect();
-    read_fs::replace_dir(out, |staging| -> anyhow::Result<()> {
-        ModelDir::write_into(staging, model, database, Some(input.clone()), &extra)
-            .with_context(|| format!("cannot write the model to {}", out.display()))?;
-        if let Some((_, Some((name, other, other_database)))) = validation {
-            let dir = staging.join(name);
-            ModelDir::save_with_input(&dir, other, other_database, Some(input.clone()))
-                .with_context(|| format!("cannot write the {name} model to {}", out.display()))?;
-        }
-        Ok(())
-    })
 }
 
 /// Trains and writes the model.
@@ -371,13 +254,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let (config, schedule) = args.configs();
     config.validate().context("invalid planner settings")?;
     schedule.validate().context("invalid training settings")?;
-    if schedule.steps == 0 && (schedule.vae_steps == 0 || !config.method.uses_vae()) {
-        bail!(
-            "--train-steps 0{}: nothing would be trained (the model would be its random \
-             initialisation); give at least one training step",
-            if config.method.uses_vae() { " and --vae-steps 0" } else { "" }
-        );
-    }
+    check_something_to_train(&config, &schedule, Spelling::Cli)?;
     let checkpoint = args.checkpoint_path();
     let checkpoint_use = match (args.resume, args.discard_checkpoint) {
         (true, _) => CheckpointUse::Resume,
@@ -388,52 +265,24 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     inputs.extend(args.validation.as_deref().map(|p| ("--validation", p)));
     inputs.extend(args.vae_from.as_deref().map(|p| ("--vae-from", p)));
     // Held until the model is saved: the locks on --out and the checkpoint.
-    let _guard =
-        crate::outdir::prepare(&args.out, &checkpoint, &inputs, &MODEL_EXTRAS, checkpoint_use)?;
+    let guard = prepare_output(&args.out, &checkpoint, &inputs, checkpoint_use, Spelling::Cli)?;
+    for line in guard.notes() {
+        note!("{line}")?;
+    }
     let dataset = Dataset::open(&args.data)
         .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
     let set = TrainingSet::from_dataset(&dataset)
         .with_context(|| format!("cannot use {} for training", args.data.display()))?;
     let manifest = dataset.manifest();
-    if schedule.validate_every > 0 && args.validation.is_none() {
-        bail!("--validate-every and --select best need --validation DIR");
-    }
-    let held_out = match &args.validation {
+    let validation = match &args.validation {
         None => None,
         Some(dir) => Some(
-            Dataset::open(dir)
-                .with_context(|| format!("cannot open validation dataset {}", dir.display()))?,
+            open_validation(dir, &dataset, "--validation")
+                .with_context(|| format!("cannot validate on {}", dir.display()))?,
         ),
     };
-    let validation = match (&args.validation, &held_out) {
-        (Some(dir), Some(held_out)) => {
-            if held_out.manifest().task != manifest.task {
-                bail!(
-                    "--validation {} is task `{}`, --data is `{}`",
-                    dir.display(),
-                    held_out.manifest().task,
-                    manifest.task
-                );
-            }
-            let train_seeds: std::collections::HashSet<u64> =
-                manifest.episodes.iter().map(|e| e.seed).collect();
-            if let Some(e) = held_out.manifest().episodes.iter().find(|e| train_seeds.contains(&e.seed))
-            {
-                bail!(
-                    "--validation {} shares seed {} with --data: a validation split must be held out",
-                    dir.display(),
-                    e.seed
-                );
-            }
-            Some(
-                TrainingSet::from_dataset(held_out)
-                    .with_context(|| format!("cannot use {} for validation", dir.display()))?,
-            )
-        }
-        _ => None,
-    };
-    let judge = match (&held_out, args.validation_success) {
-        (Some(held_out), true) => {
+    let judge = match (&validation, args.validation_success) {
+        (Some((held_out, _)), true) => {
             let split = TestSplit::new(held_out, None).with_context(|| {
                 format!(
                     "--validation-success executes plans in read-sim, and {} is not a read-sim \
@@ -478,7 +327,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         trainer.adopt_vae(&source).with_context(|| format!("--vae-from {}", dir.display()))?;
         note!("motion VAE adopted from {}", dir.display())?;
     }
-    if let Some(held_out) = &validation {
+    if let Some((_, held_out)) = &validation {
         trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
     }
     if let Some(judge) = judge {
@@ -489,48 +338,19 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     trainer.run(u64::MAX, Some(&checkpoint), progress).context("training failed")?;
     let last_loss = trainer.losses().last().copied();
     let (seconds, steps) = (started.elapsed().as_secs_f64(), trainer.step() - first_step);
-    // The model not chosen, kept beside the chosen one when validation ran.
-    let other = match (validation.is_some(), schedule.selection) {
-        (false, _) => None,
-        (true, Selection::BestValidation | Selection::BestSuccess) => {
-            Some((LAST_MODEL_DIR, trainer.last_model().context("cannot copy the last model")?))
-        }
-        (true, Selection::Last) => trainer
-            .best_model()
-            .context("cannot copy the best validation's model")?
-            .map(|m| (BEST_MODEL_DIR, m)),
-    };
-    let (model, history) = trainer.finish_with_history().context("training did not finish")?;
-    if let Some(chosen) = &history.chosen
-        && validation.is_some()
-    {
-        note!("chosen weights: {}", chosen.reason)?;
-    }
-    // The other model is kept only when it is not the chosen one's step.
-    let best_step = history.best_by(schedule.selection).map(|r| r.step);
-    let last = other.filter(|_| best_step.is_some() && best_step != Some(schedule.steps));
-
-    let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval)
-        .context("cannot build the retrieval database")?;
-    let last = match last {
-        Some((name, other)) => {
-            let db = RetrievalDatabase::build(&other.weights, &set, &config.retrieval)
-                .with_context(|| format!("cannot build the {name} model's retrieval database"))?;
-            Some((name, other, db))
-        }
-        None => None,
-    };
-    save_model(
+    let saved = save_trained(
+        trainer,
+        &set,
+        &config,
+        validation.is_some(),
         &args.out,
-        &model,
-        &database,
         &ModelInput::of(&dataset),
-        validation.as_ref().map(|_| (&history, last.as_ref().map(|(n, m, d)| (*n, m, d)))),
-    )?;
-    // The run is complete and saved: its checkpoint can no longer be resumed from.
-    if checkpoint.exists() {
-        std::fs::remove_file(&checkpoint)
-            .with_context(|| format!("cannot remove {}", checkpoint.display()))?;
+        &checkpoint,
+    )
+    .with_context(|| format!("cannot write the model to {}", args.out.display()))?;
+    drop(guard);
+    if let Some(reason) = &saved.chosen {
+        note!("chosen weights: {reason}")?;
     }
     let loss = last_loss.map_or_else(|| "-".into(), |l| format!("{l:.5}"));
     outln!(
@@ -538,7 +358,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
          ({:.2} steps/s)",
         args.out.display(),
         config.method,
-        database.len(),
+        saved.database_len,
         config.inference_steps,
         steps as f64 / seconds.max(1e-9)
     )?;
@@ -622,7 +442,7 @@ mod tests {
     fn the_checkpoint_sits_beside_the_model() {
         assert_eq!(parse(&[]).checkpoint_path(), Path::new("./.m.checkpoint.safetensors"));
         assert_eq!(
-            sibling(Path::new("runs/rt"), "x"),
+            read_planner::training_files::sibling(Path::new("runs/rt"), "x"),
             Path::new("runs/.rt.x"),
             "hidden file in the model's parent"
         );

@@ -13,7 +13,12 @@ use read_dataset::Dataset;
 #[derive(clap::Args)]
 pub struct Args {
     /// The dataset directory (holding manifest.json).
-    dir: PathBuf,
+    #[arg(long, value_name = "DIR", required_unless_present = "dir", conflicts_with = "dir")]
+    data: Option<PathBuf>,
+    /// The dataset directory as a positional argument, the spelling before --data (kept
+    /// for one release).
+    #[arg(hide = true, value_name = "DIR")]
+    dir: Option<PathBuf>,
     /// The episode index.
     #[arg(long, default_value_t = 0)]
     episode: usize,
@@ -61,8 +66,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if args.scale == 0 || args.scale > 16 {
         bail!("--scale must be between 1 and 16, not {}", args.scale);
     }
-    let dataset = Dataset::open(&args.dir)
-        .with_context(|| format!("cannot open dataset {}", args.dir.display()))?;
+    let Some(dir) = args.data.as_ref().or(args.dir.as_ref()) else {
+        bail!("give the dataset: --data DIR");
+    };
+    let dataset =
+        Dataset::open(dir).with_context(|| format!("cannot open dataset {}", dir.display()))?;
     if args.episode >= dataset.len() {
         bail!(
             "episode {} does not exist: the dataset has {} episodes",
@@ -111,7 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     super::infer::save_png(&img, &args.out)?;
     crate::output::outln!(
         "{}: episode {} (seed {}) of {} {}, {} poses -> {}",
-        args.dir.display(),
+        dir.display(),
         args.episode,
         episode.record.seed,
         header.task,

@@ -171,13 +171,26 @@ class Planner:
         depth: npt.NDArray[np.float32],
         steps: Optional[int] = None,
         depth_range: Optional[tuple[float, float]] = None,
+        seed: Optional[int] = None,
     ) -> Plan: ...
+    def plan_samples(
+        self,
+        rgb: npt.NDArray[np.uint8],
+        depth: npt.NDArray[np.float32],
+        samples: int,
+        steps: Optional[int] = None,
+        depth_range: Optional[tuple[float, float]] = None,
+        seed: Optional[int] = None,
+    ) -> list[Plan]:
+        """`samples` draws of the diffusion's noise for one observation: draw k is
+        `plan(rgb, depth, seed=S + k)`, S = `seed` or the model's."""
     def plan_batch(
         self,
         rgb: Union[npt.NDArray[np.uint8], Sequence[npt.NDArray[np.uint8]]],
         depth: Union[npt.NDArray[np.float32], Sequence[npt.NDArray[np.float32]]],
         steps: Optional[int] = None,
         depth_range: Optional[tuple[float, float]] = None,
+        seed: Optional[int] = None,
     ) -> list[Plan]: ...
     def set_database(self, dataset_dir: _Path) -> None: ...
     @property
@@ -208,8 +221,25 @@ def train(
     vae_steps: Optional[int] = None,
     batch_size: Optional[int] = None,
     learning_rate: Optional[float] = None,
+    lr_schedule: Optional[str] = None,
+    warmup_steps: Optional[int] = None,
+    final_lr_fraction: Optional[float] = None,
+    ema: Optional[float] = None,
     inference_steps: Optional[int] = None,
     neighbours: Optional[int] = None,
+    lambda_: Optional[float] = None,
+    theta_max: Optional[float] = None,
+    theta0: Optional[float] = None,
+    solver: Optional[str] = None,
+    validation: Optional[_Path] = None,
+    validation_success: bool = False,
+    validate_every: Optional[int] = None,
+    select: Optional[str] = None,
+    clean_start_fraction: Optional[float] = None,
+    augment_shift: Optional[int] = None,
+    depth_loss_weight: Optional[float] = None,
+    guidance_weight: Optional[float] = None,
+    vae_from: Optional[_Path] = None,
     seed: int = 0,
     checkpoint_every: Optional[int] = None,
     checkpoint: Optional[_Path] = None,
@@ -218,4 +248,8 @@ def train(
     progress: bool = True,
     callback: Optional[Callable[[int, int, Optional[float]], Any]] = None,
 ) -> dict[str, Any]:
-    """Trains a model directory as read-cli train does; resumable from its checkpoint."""
+    """Trains a model directory as read-cli train does (the same options, checks and
+    files; `steps` is read-cli's --train-steps, `lambda_` its --lambda); resumable from
+    its checkpoint. With `validation`, validates every `validate_every` steps and keeps
+    the weights `select` chooses ("last", "best", "best-success"); the summary's `chosen`
+    says why, `kept_beside` names the other candidate's subdirectory."""

@@ -18,7 +18,9 @@ use read_planner::{Plan, Planner};
 pub use load::{check_size, load_model};
 pub use output::BothFrames;
 use input::{dataset_input, image_input};
-use output::{CAMERA_FIELDS, Fields, Report, RetrievedJson, TimingJson, WORLD_FIELDS, csv, millis};
+use output::{
+    CAMERA_FIELDS, Fields, Report, RetrievedJson, SampleJson, TimingJson, WORLD_FIELDS, csv, millis,
+};
 use overlay::overlay;
 pub use overlay::save_png;
 
@@ -90,10 +92,17 @@ pub struct Args {
     /// Retrieve from this dataset's demonstrations instead of the model's own database
     /// (a different task's demonstrations switch the task; the paper's section 4.3).
     #[arg(long)]
-    retrieve_from: Option<PathBuf>,    /// Seed of the inference noise: plans of one observation with different seeds are
+    retrieve_from: Option<PathBuf>,
+    /// Seed of the inference noise: plans of one observation with different seeds are
     /// different draws of the diffusion [default: the model's, 0].
     #[arg(long)]
     seed: Option<u64>,
+    /// K: draw this many plans of the observation, 1 to 1000; draw k is the plan of seed
+    /// S + k (S: --seed, else the model's). JSON lists every draw under `samples` (and
+    /// `motion` is draw 0); CSV names the rows refined_0, refined_1, ...; the overlay
+    /// draws them all.
+    #[arg(long, default_value_t = 1, value_parser = crate::flags::samples)]
+    samples: usize,
 }
 
 /// Plans and prints.
@@ -139,12 +148,17 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         }
         _ => bail!("give --data DIR [--episode K] or --image FILE.png --depth FILE.png"),
     };
-    let Plan { motion, retrieved, timing } =
-        planner.plan(&input.observation).context("planning failed")?;
+    let draws = if args.samples == 1 {
+        vec![planner.plan(&input.observation).context("planning failed")?]
+    } else {
+        planner.plan_samples(&input.observation, args.samples).context("planning failed")?
+    };
+    let Plan { motion, retrieved, timing } = draws[0].clone();
     let camera = *planner.database().camera();
-    let refined = BothFrames::new(&motion, &camera);
+    let refined: Vec<BothFrames> = draws.iter().map(|d| BothFrames::new(&d.motion, &camera)).collect();
     let retrieved_frames = BothFrames::new(&retrieved.motion, &camera);
-    let unconvertible = refined.world.iter().filter(|w| w.is_none()).count();
+    let unconvertible: usize =
+        refined.iter().map(|r| r.world.iter().filter(|w| w.is_none()).count()).sum();
     if unconvertible > 0 {
         crate::output::note!(
             "warning: {unconvertible} refined pose(s) have no world pose (degenerate rotation or \
@@ -152,10 +166,12 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
         )?;
     }
     if let Some(path) = &args.overlay {
-        let img = overlay(&input.rgb, &camera, &retrieved.motion, &motion, args.scale);
+        let motions: Vec<&read_motion::Motion> = draws.iter().map(|d| &d.motion).collect();
+        let img = overlay(&input.rgb, &camera, &retrieved.motion, &motions, args.scale);
         save_png(&img, path)?;
         crate::output::note!("overlay: {} (rings: retrieved, dots: refined)", path.display())?;
     }
+    let base_seed = planner.model().config.seed;
     let model = planner.model();
     let text = match args.format {
         Format::Json => {
@@ -165,7 +181,7 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 inference_steps: model.config.inference_steps,
                 input: input.source,
                 fields: Fields { camera: CAMERA_FIELDS, world: WORLD_FIELDS },
-                motion: refined,
+                motion: BothFrames::new(&motion, &camera),
                 retrieved: RetrievedJson {
                     index: retrieved.index,
                     score: retrieved.score,
@@ -182,6 +198,17 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                     total_ms: millis(timing.total()),
                     network_calls: timing.network_calls,
                 },
+                samples: (args.samples > 1).then(|| {
+                    refined
+                        .into_iter()
+                        .enumerate()
+                        .map(|(k, motion)| SampleJson {
+                            sample: k,
+                            seed: base_seed.wrapping_add(k as u64),
+                            motion,
+                        })
+                        .collect()
+                }),
             };
             let mut s = serde_json::to_string_pretty(&report)?;
             s.push('\n');

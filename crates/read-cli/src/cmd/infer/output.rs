@@ -74,13 +74,27 @@ pub struct Report {
     pub motion: BothFrames,
     pub retrieved: RetrievedJson,
     pub timing: TimingJson,
+    /// Every draw, with `--samples K` for K > 1 (draw 0 is `motion`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub samples: Option<Vec<SampleJson>>,
+}
+
+/// One draw of `--samples`: draw `sample`, the plan of noise seed `seed`.
+#[derive(Debug, Serialize)]
+pub struct SampleJson {
+    pub sample: usize,
+    pub seed: u64,
+    #[serde(flatten)]
+    pub motion: BothFrames,
 }
 
 pub fn millis(d: std::time::Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
-pub fn csv(retrieved: &BothFrames, refined: &BothFrames) -> String {
+/// One row per pose: the retrieved motion's, then each refined one's (`refined`, or
+/// `refined_k` for draw k when there are several).
+pub fn csv(retrieved: &BothFrames, refined: &[BothFrames]) -> String {
     let mut out = String::from("motion,pose");
     for f in CAMERA_FIELDS {
         out += &format!(",camera_{f}");
@@ -89,7 +103,12 @@ pub fn csv(retrieved: &BothFrames, refined: &BothFrames) -> String {
         out += &format!(",world_{f}");
     }
     out.push('\n');
-    for (name, motion) in [("retrieved", retrieved), ("refined", refined)] {
+    let mut motions = vec![("retrieved".to_string(), retrieved)];
+    match refined {
+        [one] => motions.push(("refined".into(), one)),
+        many => motions.extend(many.iter().enumerate().map(|(k, m)| (format!("refined_{k}"), m))),
+    }
+    for (name, motion) in motions {
         for (k, (c, w)) in motion.camera.iter().zip(&motion.world).enumerate() {
             let _ = write!(out, "{name},{k}");
             for x in c {
@@ -124,17 +143,22 @@ mod tests {
         )]);
         let motion = world.to_camera(&camera).unwrap();
         let frames = BothFrames::new(&motion, &camera);
+        let frames_copy = |f: &BothFrames| BothFrames { camera: f.camera.clone(), world: f.world.clone() };
         let w = frames.world[0].unwrap();
         for (a, b) in w[..3].iter().zip([0.1, 0.2, 0.3]) {
             assert!((a - b).abs() < 1e-9, "{w:?}");
         }
         assert_eq!(w[9], 0.25);
         assert_eq!(frames.camera[0], motion.poses()[0].to_array());
-        let text = csv(&frames, &frames);
+        let text = csv(&frames, std::slice::from_ref(&frames));
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 3);
         assert_eq!(lines[0].split(',').count(), 2 + 2 * POSE_DIM);
         assert!(lines[1].starts_with("retrieved,0,") && lines[2].starts_with("refined,0,"));
+        let again = BothFrames::new(&motion, &camera);
+        let text = csv(&frames, &[frames_copy(&frames), again]);
+        let names: Vec<&str> = text.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+        assert_eq!(names, ["retrieved", "refined_0", "refined_1"], "draws are numbered");
     }
 
 }

@@ -26,13 +26,13 @@ fn annulus(img: &mut RgbImage, (cx, cy): (f64, f64), inner: f64, outer: f64, col
     }
 }
 
-/// The image upscaled by `scale` with the retrieved motion as rings and the refined motion
-/// as white-edged dots, both coloured by time.
+/// The image upscaled by `scale` with the retrieved motion as rings and each refined
+/// motion as white-edged dots, all coloured by time.
 pub fn overlay(
     rgb: &RgbImage,
     camera: &Camera,
     retrieved: &Motion,
-    refined: &Motion,
+    refined: &[&Motion],
     scale: u32,
 ) -> RgbImage {
     let s = f64::from(scale);
@@ -52,11 +52,13 @@ pub fn overlay(
         annulus(&mut img, c, radius * 0.9, radius * 1.5, Rgb([0, 0, 0]));
         annulus(&mut img, c, radius, radius * 1.4, time_colour(i as f64 / n as f64));
     }
-    let n = refined.len().max(2) - 1;
-    for (i, p) in refined.poses().iter().enumerate() {
-        let c = at(p.u, p.v);
-        annulus(&mut img, c, 0.0, radius * 1.3, Rgb([255, 255, 255]));
-        annulus(&mut img, c, 0.0, radius, time_colour(i as f64 / n as f64));
+    for refined in refined {
+        let n = refined.len().max(2) - 1;
+        for (i, p) in refined.poses().iter().enumerate() {
+            let c = at(p.u, p.v);
+            annulus(&mut img, c, 0.0, radius * 1.3, Rgb([255, 255, 255]));
+            annulus(&mut img, c, 0.0, radius, time_colour(i as f64 / n as f64));
+        }
     }
     img
 }
@@ -89,7 +91,7 @@ mod tests {
             grip: 1.0,
         };
         let motion = Motion::new(vec![pose]).unwrap();
-        let img = overlay(&RgbImage::new(8, 6), &camera, &motion, &motion, 4);
+        let img = overlay(&RgbImage::new(8, 6), &camera, &motion, &[&motion], 4);
         assert_eq!(img.dimensions(), (32, 24));
         assert_eq!(*img.get_pixel(16, 12), time_colour(0.0));
         assert_eq!(*img.get_pixel(0, 0), Rgb([0, 0, 0]));

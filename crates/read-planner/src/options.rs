@@ -1,0 +1,258 @@
+//! A training run's options as a user gives them, every one optional: `read-cli train`'s
+//! flags and `read_rs.train`'s keyword arguments are both a [`TrainOptions`], resolved the
+//! same way into the planner and training configurations over the preset's (or the
+//! recipe's) values, and refused the same way where an option would be silently ignored.
+
+use crate::config::{
+    LrSchedule, Method, PlannerConfig, ReverseSolver, Selection, StepLr, TrainConfig, WarmupCosine,
+};
+use crate::error::{PlannerError, Result};
+use crate::recipe::Recipe;
+use crate::training_files::Spelling;
+use read_nets::Preset;
+
+/// The learning-rate schedule a user asks for by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ScheduleKind {
+    /// The authors' StepLR(5000, 0.99).
+    Step,
+    /// Linear warm-up over [`TrainOptions::warmup_steps`], then cosine decay to
+    /// [`TrainOptions::final_lr_fraction`].
+    Cosine,
+}
+
+/// Every option of a training run; `None` keeps the preset's, the recipe's or the paper's
+/// value.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrainOptions {
+    /// A named schedule ([`Recipe`]) in place of the preset's.
+    pub recipe: Option<Recipe>,
+    /// N, reverse-network calls per plan.
+    pub inference_steps: Option<usize>,
+    /// K, the neighbours each training motion is paired with.
+    pub neighbours: Option<usize>,
+    /// The IR-SDE's stationary standard deviation.
+    pub lambda: Option<f64>,
+    /// theta(1) of the IR-SDE.
+    pub theta_max: Option<f64>,
+    /// theta(0) of the IR-SDE.
+    pub theta0: Option<f64>,
+    /// READ-O's reverse solver (and with it READ-O's default N).
+    pub solver: Option<ReverseSolver>,
+    /// Reverse-network training steps.
+    pub steps: Option<u64>,
+    /// Motion-VAE pretraining steps.
+    pub vae_steps: Option<u64>,
+    /// Episodes per step.
+    pub batch_size: Option<usize>,
+    /// Adam's base learning rate.
+    pub learning_rate: Option<f64>,
+    /// The schedule; warm-up steps or a final fraction alone ask for the cosine one.
+    pub lr_schedule: Option<ScheduleKind>,
+    /// Warm-up steps of the cosine schedule [default: 5 % of the reverse steps].
+    pub warmup_steps: Option<u64>,
+    /// The cosine schedule's final rate as a fraction of the base rate [default: 0.05].
+    pub final_lr_fraction: Option<f64>,
+    /// Decay of an exponential moving average of the denoiser's weights.
+    pub ema: Option<f64>,
+    /// Reverse steps between validations [default with a validation split: the recipe's,
+    /// else a tenth of the steps].
+    pub validate_every: Option<u64>,
+    /// Which weights become the model.
+    pub select: Option<Selection>,
+    /// Fraction of samples drawn as Alg. 1's first call sees them.
+    pub clean_start_fraction: Option<f64>,
+    /// Random image shifts of up to this many pixels.
+    pub augment_shift: Option<u32>,
+    /// Weight of the depth's MSE in the task-space loss.
+    pub depth_loss_weight: Option<f64>,
+    /// VPSDE+CG's guidance weight.
+    pub guidance_weight: Option<f32>,
+    /// Steps between checkpoints.
+    pub checkpoint_every: Option<u64>,
+}
+
+impl TrainOptions {
+    /// The planner and training configs of `method` at `preset`: the preset's (or the
+    /// recipe's) with the options on top, `seed` the run's; `validated`: whether the run
+    /// has a validation split (a recipe validates only then). Not yet validated
+    /// ([`PlannerConfig::validate`], [`TrainConfig::validate`]).
+    pub fn resolve(
+        &self,
+        method: Method,
+        preset: Preset,
+        seed: u64,
+        validated: bool,
+    ) -> (PlannerConfig, TrainConfig) {
+        let mut planner = PlannerConfig::new(method, preset);
+        if let Some(solver) = self.solver {
+            planner.solver = solver;
+            planner.inference_steps = PlannerConfig::default_inference_steps(method, solver);
+        }
+        if let Some(n) = self.inference_steps {
+            planner.inference_steps = n;
+        }
+        if let Some(k) = self.neighbours {
+            planner.neighbours = k;
+        }
+        if let Some(w) = self.guidance_weight {
+            planner.baselines.guidance_weight = f64::from(w);
+        }
+        if let Some(lambda) = self.lambda {
+            planner.sde.lambda = lambda;
+        }
+        if let Some(theta_max) = self.theta_max {
+            planner.sde.theta1 = theta_max;
+        }
+        if let Some(theta0) = self.theta0 {
+            planner.sde.theta0 = theta0;
+        }
+        let base = match self.recipe {
+            Some(recipe) => {
+                let mut t = recipe.train_config();
+                if !validated {
+                    t.validate_every = 0;
+                    t.selection = Selection::Last;
+                }
+                t
+            }
+            None => TrainConfig::preset(preset),
+        };
+        let mut train = TrainConfig { seed, ..base };
+        if let Some(steps) = self.steps {
+            train.steps = steps;
+        }
+        if let Some(steps) = self.vae_steps {
+            train.vae_steps = steps;
+        }
+        if let Some(b) = self.batch_size {
+            train.batch_size = b;
+        }
+        if let Some(lr) = self.learning_rate {
+            train.learning_rate = lr;
+        }
+        if let Some(every) = self.checkpoint_every {
+            train.checkpoint_every = every;
+        }
+        let cosine = self.lr_schedule == Some(ScheduleKind::Cosine)
+            || (self.lr_schedule.is_none()
+                && (self.warmup_steps.is_some() || self.final_lr_fraction.is_some()));
+        if cosine {
+            train.schedule = LrSchedule::WarmupCosine(WarmupCosine {
+                warmup_steps: self.warmup_steps.unwrap_or(train.steps / 20),
+                final_fraction: self.final_lr_fraction.unwrap_or(0.05),
+            });
+        } else if self.lr_schedule == Some(ScheduleKind::Step) {
+            train.schedule = LrSchedule::Step(StepLr { step_size: 5_000, gamma: 0.99 });
+        }
+        if let Some(decay) = self.ema {
+            train.ema_decay = Some(decay);
+        }
+        if let Some(fraction) = self.clean_start_fraction {
+            train.clean_start_fraction = fraction;
+        }
+        if let Some(pixels) = self.augment_shift {
+            train.augment_shift = pixels;
+        }
+        if let Some(weight) = self.depth_loss_weight {
+            train.depth_loss_weight = weight;
+        }
+        if validated {
+            train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
+                train.validate_every
+            } else {
+                (train.steps / 10).max(1)
+            });
+        } else if let Some(every) = self.validate_every {
+            train.validate_every = every;
+        }
+        if let Some(selection) = self.select {
+            train.selection = selection;
+        }
+        (planner, train)
+    }
+
+    /// Refuses options that `method` would silently ignore (`solver` means something only
+    /// for READ-O; a baseline has no IR-SDE, neighbours or motion VAE), a best-success
+    /// choice without simulated validation, and validation options without a validation
+    /// split. `vae_from`: whether a motion VAE is adopted; `validated`: whether the run has
+    /// a validation split; `simulated`: whether validations execute their plans. Options
+    /// are named as `spelling` writes them.
+    pub fn check(
+        &self,
+        method: Method,
+        vae_from: bool,
+        validated: bool,
+        simulated: bool,
+        spelling: Spelling,
+    ) -> Result<()> {
+        let name = |option: &str| spelling.option(option);
+        let refuse = |reason: String| Err(PlannerError::InvalidOption(reason));
+        if self.solver.is_some() && method != Method::ReadO {
+            return refuse(format!(
+                "{} chooses READ-O's reverse loop; {method} has a fixed one",
+                name("solver")
+            ));
+        }
+        if self.guidance_weight.is_some() && method != Method::VpsdeCg {
+            return refuse(format!(
+                "{} is vpsde-cg's classifier-free guidance; {method} has none",
+                name("guidance_weight")
+            ));
+        }
+        if method.is_baseline() {
+            let given = [
+                ("neighbours", self.neighbours.is_some()),
+                ("lambda", self.lambda.is_some()),
+                ("theta_max", self.theta_max.is_some()),
+                ("theta0", self.theta0.is_some()),
+                ("vae_from", vae_from),
+            ];
+            if let Some((option, _)) = given.iter().find(|(_, given)| *given) {
+                return refuse(format!(
+                    "{} sets READ's IR-SDE, neighbours or motion VAE; {method} has none",
+                    name(option)
+                ));
+            }
+        }
+        let validates = self.validate_every.is_some_and(|every| every > 0)
+            || self.select == Some(Selection::BestValidation);
+        if validates && !validated {
+            return refuse(format!(
+                "{} and {} need {}",
+                name("validate_every"),
+                spelling.value("select", "best"),
+                spelling.value("validation", "DIR")
+            ));
+        }
+        if self.select == Some(Selection::BestSuccess) && !simulated {
+            return refuse(format!(
+                "{} needs {} (and {})",
+                spelling.value("select", "best-success"),
+                spelling.flag("validation_success"),
+                spelling.value("validation", "DIR")
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// Fails when `planner` and `train` would train nothing (no reverse steps, and no VAE
+/// steps or no VAE): the model would be its random initialisation.
+pub fn check_something_to_train(
+    planner: &PlannerConfig,
+    train: &TrainConfig,
+    spelling: Spelling,
+) -> Result<()> {
+    let uses_vae = planner.method.uses_vae();
+    if train.steps == 0 && (train.vae_steps == 0 || !uses_vae) {
+        let vae =
+            if uses_vae { format!(" and {} 0", spelling.option("vae_steps")) } else { "".into() };
+        return Err(PlannerError::InvalidOption(format!(
+            "{} 0{vae}: nothing would be trained (the model would be its random initialisation); \
+             give at least one training step",
+            spelling.option("train_steps")
+        )));
+    }
+    Ok(())
+}
