@@ -36,7 +36,7 @@ const TRAIN_FLAGS: [&str; 14] = [
     "read",
     "--preset",
     "small",
-    "--steps",
+    "--train-steps",
     "1200",
     "--vae-steps",
     "600",

@@ -233,7 +233,7 @@ impl EvalSpec {
 
     /// The `read-cli eval` flags beyond model, data and output.
     pub fn eval_flags(self) -> Vec<String> {
-        let mut flags = vec!["--steps".to_string(), self.steps.to_string()];
+        let mut flags = vec!["--inference-steps".to_string(), self.steps.to_string()];
         if self.training.method == Method::ReadO {
             let solver = match self.solver {
                 ReverseSolver::EulerMaruyama => "euler-maruyama",
@@ -443,10 +443,10 @@ mod tests {
     #[test]
     fn eval_flags_name_n_solver_and_start() {
         let cd = EvalSpec::standard(Method::ReadO).with_solver(ReverseSolver::ColdDiffusion);
-        assert_eq!(cd.eval_flags(), ["--steps", "100", "--solver", "cold-diffusion"]);
+        assert_eq!(cd.eval_flags(), ["--inference-steps", "100", "--solver", "cold-diffusion"]);
         assert_eq!(cd.slug(), "read-o-n100-cd");
         let cheat = cheat_spec(&[Method::Ddpm, Method::Read]).unwrap();
-        assert_eq!(cheat.eval_flags(), ["--steps", "0", "--truth-neighbour", "1"]);
+        assert_eq!(cheat.eval_flags(), ["--inference-steps", "0", "--truth-neighbour", "1"]);
         assert_eq!(cheat.slug(), "read-n0-truth1");
         // READ has no solver choice: asking for one changes nothing.
         let read = EvalSpec::standard(Method::Read);

@@ -83,8 +83,9 @@ pub struct Args {
     /// Network preset (tiny, small, paper).
     #[arg(long, default_value = "small")]
     preset: String,
-    /// Reverse-network training steps [default: the profile's recipe's].
-    #[arg(long)]
+    /// Reverse-network training steps [default: the profile's recipe's]. (`--steps`
+    /// before.)
+    #[arg(long = "train-steps", alias = "steps")]
     steps: Option<u64>,
     /// Motion-VAE pretraining steps [default: the recipe's].
     #[arg(long)]
@@ -258,7 +259,7 @@ impl Settings {
         let recipe = self.recipe.train_config();
         let mut flags = Vec::new();
         if self.steps != recipe.steps {
-            flags.extend(["--steps".into(), self.steps.to_string()]);
+            flags.extend(["--train-steps".into(), self.steps.to_string()]);
         }
         if self.vae_steps != recipe.vae_steps {
             flags.extend(["--vae-steps".into(), self.vae_steps.to_string()]);
@@ -553,7 +554,7 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                     "infer".into(),
                     "--model".into(),
                     s.model_dir(task, training, seed).display().to_string(),
-                    "--dataset".into(),
+                    "--data".into(),
                     s.data_dir(task, Split::Test).display().to_string(),
                     "--episode".into(),
                     episode.to_string(),
@@ -767,8 +768,8 @@ mod tests {
         let s = settings(&["--quick", "--seed", "3", "--tables", "1", "--train", "40"]);
         assert_eq!((s.profile, s.seeds.as_slice(), s.train), ("quick", [3].as_slice(), 40));
         assert_eq!(s.tables, BTreeSet::from([Table::T1]));
-        let s = settings(&["--quick", "--steps", "50", "--learning-rate", "0.001"]);
-        assert_eq!(s.schedule_overrides(), ["--steps", "50"], "1e-3 is the recipe's rate");
+        let s = settings(&["--quick", "--train-steps", "50", "--learning-rate", "0.001"]);
+        assert_eq!(s.schedule_overrides(), ["--train-steps", "50"], "1e-3 is the recipe's rate");
         let s = settings(&["--full", "--seeds", "4,5"]);
         assert_eq!(
             (s.train, s.seeds.as_slice(), s.recipe),
