@@ -366,6 +366,31 @@ fn eval_executes_every_plan_and_writes_the_report() {
         assert_eq!(r["seed"].as_u64().unwrap(), record.seed);
         assert!(r["plan_ms"].as_f64().unwrap() > 0.0);
     }
+    assert_eq!(report["batch_size"], 1);
+
+    // Planned as one batch: the same episodes in order, the plans equal up to the last
+    // bits of a batched call.
+    let batched_path = f.root.join("report-batched.json");
+    ok(&[
+        "eval".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--data".as_ref(),
+        f.test.as_os_str(),
+        "--json".as_ref(),
+        batched_path.as_os_str(),
+        "--batch-size".as_ref(),
+        "2".as_ref(),
+        "--quiet".as_ref(),
+    ]);
+    let batched = json(&std::fs::read_to_string(&batched_path).unwrap());
+    assert_eq!(batched["batch_size"], 2);
+    for (a, b) in results.iter().zip(batched["results"].as_array().unwrap()) {
+        assert_eq!(a["seed"], b["seed"]);
+        assert_eq!(a["retrieved_index"], b["retrieved_index"]);
+        let (x, y) = (a["plan_distance"].as_f64().unwrap(), b["plan_distance"].as_f64().unwrap());
+        assert!((x - y).abs() < 1e-3, "plan distance {x} one at a time, {y} batched");
+    }
 }
 
 fn episode_motion(dataset: &Dataset, index: usize) -> read_motion::Motion {

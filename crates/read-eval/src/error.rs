@@ -102,6 +102,9 @@ pub enum EvalError {
     /// A retrieval rank of 0 (ranks count from 1, the nearest motion).
     #[error("the nearest-to-truth rank counts from 1 (the nearest motion), not 0")]
     ZeroRank,
+    /// A batch size of 0.
+    #[error("episodes are planned in batches of at least 1, not 0")]
+    ZeroBatch,
 }
 
 /// The part of an episode's evaluation that failed.

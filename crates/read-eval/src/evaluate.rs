@@ -73,19 +73,28 @@ impl<'a> TestSplit<'a> {
     }
 }
 
-/// How episodes are checked and executed.
+/// How episodes are checked, planned and executed.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EvalOptions {
     /// How each re-created scene is checked against the stored episode.
     pub scene_check: SceneCheck,
     /// How plans are executed.
     pub execute: ExecuteConfig,
+    /// Episodes planned per batch of network calls, in split order. 1 (the default) plans
+    /// one at a time; a larger batch is faster, and its plans can differ from single ones
+    /// in the last bits (batched matrix products round differently), so an evaluation is
+    /// reproducible given its batch size.
+    pub batch_size: usize,
 }
 
 impl Default for EvalOptions {
-    /// The rendered check and read-sim's standard execution.
+    /// The rendered check, read-sim's standard execution, one episode at a time.
     fn default() -> Self {
-        EvalOptions { scene_check: SceneCheck::Render, execute: ExecuteConfig::standard() }
+        EvalOptions {
+            scene_check: SceneCheck::Render,
+            execute: ExecuteConfig::standard(),
+            batch_size: 1,
+        }
     }
 }
 
@@ -97,7 +106,12 @@ pub fn evaluate(
     options: &EvalOptions,
     on_episode: &mut dyn FnMut(&EpisodeResult),
 ) -> Result<Evaluation> {
-    evaluate_with(split, options, &mut |observation, _| planner.plan(observation), on_episode)
+    evaluate_with(
+        split,
+        options,
+        &mut |observations, _| planner.plan_batch(observations),
+        on_episode,
+    )
 }
 
 /// Evaluates a diffusion planner whose plans start from the motion `mode` selects: image
@@ -116,83 +130,100 @@ pub fn evaluate_diffusion(
         RetrievalMode::NearestToTruth { .. } => evaluate_with(
             split,
             options,
-            &mut |observation, expert| {
-                let mut plans = planner.plan_with(
-                    std::slice::from_ref(observation),
-                    mode,
-                    std::slice::from_ref(expert),
-                )?;
-                plans
-                    .pop()
-                    .ok_or_else(|| PlannerError::InvalidData("the planner returned no plan".into()))
-            },
+            &mut |observations, experts| planner.plan_with(observations, mode, experts),
             on_episode,
         ),
     }
 }
 
-/// Evaluates any way of planning: `plan` maps an episode's observation and its expert
-/// motion (for plans that start from the truth; a fair planner ignores it) to a plan.
+/// A way of planning a batch: the episodes' observations and expert motions to one plan
+/// each, in order.
+pub type PlanBatch<'a> =
+    dyn FnMut(&[Observation], &[Motion]) -> std::result::Result<Vec<Plan>, PlannerError> + 'a;
+
+/// Evaluates any way of planning: `plan` maps a batch of episodes' observations and their
+/// expert motions (for plans that start from the truth; a fair planner ignores them) to one
+/// plan each, in order.
 ///
-/// Episodes are planned one at a time, in split order: a batched plan can differ from a
-/// single one in the last bits (batched matrix products round differently), and an
-/// evaluation must not depend on a batch size.
+/// Episodes are planned in split order, [`EvalOptions::batch_size`] at a time (one by
+/// default: a batched plan can differ from a single one in the last bits, and an
+/// evaluation must not depend on a batch size it was not asked for); each plan is then
+/// executed in its re-created scene.
 pub fn evaluate_with(
     split: &TestSplit<'_>,
     options: &EvalOptions,
-    plan: &mut dyn FnMut(&Observation, &Motion) -> std::result::Result<Plan, PlannerError>,
+    plan: &mut PlanBatch<'_>,
     on_episode: &mut dyn FnMut(&EpisodeResult),
 ) -> Result<Evaluation> {
+    if options.batch_size == 0 {
+        return Err(EvalError::ZeroBatch);
+    }
     let dataset = split.dataset;
+    let at = |index: usize, seed: u64, step: Step| {
+        move |e: EvalError| EvalError::Episode { episode: index, seed, step, source: Box::new(e) }
+    };
     let mut results = Vec::with_capacity(split.count);
-    for index in 0..split.count {
-        let episode = dataset.episode(index)?;
-        let seed = episode.record.seed;
-        let at = |step: Step| {
-            move |e: EvalError| EvalError::Episode {
+    let indices: Vec<usize> = (0..split.count).collect();
+    for chunk in indices.chunks(options.batch_size) {
+        let mut scenes = Vec::with_capacity(chunk.len());
+        let mut observations = Vec::with_capacity(chunk.len());
+        let mut experts = Vec::with_capacity(chunk.len());
+        for &index in chunk {
+            let episode = dataset.episode(index)?;
+            let seed = episode.record.seed;
+            let scene = Scene::sample(split.task, seed, split.resolution)
+                .map_err(EvalError::from)
+                .and_then(|scene| {
+                    check_scene(&scene, dataset.camera(), &episode, options.scene_check)?;
+                    Ok(scene)
+                })
+                .map_err(at(index, seed, Step::Scene))?;
+            observations.push(Observation::from_episode(&episode)?);
+            let flat: Vec<f32> = episode.motion.iter().copied().collect();
+            experts.push(
+                Motion::from_flat(&flat, episode.motion.nrows())
+                    .map_err(|e| at(index, seed, Step::ExpertMotion)(e.into()))?,
+            );
+            scenes.push((index, seed, scene));
+        }
+        let (first, first_seed) = (scenes[0].0, scenes[0].1);
+        let plans = plan(&observations, &experts)
+            .map_err(|e| at(first, first_seed, Step::Planning)(e.into()))?;
+        if plans.len() != scenes.len() {
+            let e = PlannerError::InvalidData(format!(
+                "the planner returned {} plans for {} observations",
+                plans.len(),
+                scenes.len()
+            ));
+            return Err(at(first, first_seed, Step::Planning)(e.into()));
+        }
+        for (((index, seed, scene), expert), plan) in scenes.into_iter().zip(&experts).zip(plans) {
+            let started = Instant::now();
+            let outcome = execute(&scene, &plan.motion, &options.execute)
+                .map_err(|e| at(index, seed, Step::Executing)(e.into()))?;
+            let execute_ms = started.elapsed().as_secs_f64() * 1e3;
+            let distance = |m: &Motion| {
+                motion_distance(m, expert, dataset.camera())
+                    .map_err(|e| at(index, seed, Step::MotionDistance)(e.into()))
+            };
+            let result = EpisodeResult {
                 episode: index,
                 seed,
-                step,
-                source: Box::new(e),
-            }
-        };
-        let scene = Scene::sample(split.task, seed, split.resolution)
-            .map_err(EvalError::from)
-            .and_then(|scene| {
-                check_scene(&scene, dataset.camera(), &episode, options.scene_check)?;
-                Ok(scene)
-            })
-            .map_err(at(Step::Scene))?;
-        let observation = Observation::from_episode(&episode)?;
-        let flat: Vec<f32> = episode.motion.iter().copied().collect();
-        let expert = Motion::from_flat(&flat, episode.motion.nrows())
-            .map_err(|e| at(Step::ExpertMotion)(e.into()))?;
-        let plan = plan(&observation, &expert).map_err(|e| at(Step::Planning)(e.into()))?;
-        let started = Instant::now();
-        let outcome = execute(&scene, &plan.motion, &options.execute)
-            .map_err(|e| at(Step::Executing)(e.into()))?;
-        let execute_ms = started.elapsed().as_secs_f64() * 1e3;
-        let distance = |m: &Motion| {
-            motion_distance(m, &expert, dataset.camera())
-                .map_err(|e| at(Step::MotionDistance)(e.into()))
-        };
-        let result = EpisodeResult {
-            episode: index,
-            seed,
-            success: outcome.is_success(),
-            reason: outcome.reason(),
-            verdict: outcome.verdict.clone(),
-            invalid_poses: outcome.invalid_poses,
-            retrieved_index: plan.retrieved.index,
-            retrieved_score: plan.retrieved.score,
-            plan_distance: distance(&plan.motion)?,
-            retrieved_distance: distance(&plan.retrieved.motion)?,
-            plan_ms: plan.timing.total().as_secs_f64() * 1e3,
-            network_calls: plan.timing.network_calls,
-            execute_ms,
-        };
-        on_episode(&result);
-        results.push(result);
+                success: outcome.is_success(),
+                reason: outcome.reason(),
+                verdict: outcome.verdict.clone(),
+                invalid_poses: outcome.invalid_poses,
+                retrieved_index: plan.retrieved.index,
+                retrieved_score: plan.retrieved.score,
+                plan_distance: distance(&plan.motion)?,
+                retrieved_distance: distance(&plan.retrieved.motion)?,
+                plan_ms: plan.timing.total().as_secs_f64() * 1e3,
+                network_calls: plan.timing.network_calls,
+                execute_ms,
+            };
+            on_episode(&result);
+            results.push(result);
+        }
     }
     Ok(Evaluation::from_results(split.task.name(), results))
 }

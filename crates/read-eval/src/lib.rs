@@ -58,7 +58,9 @@ mod report;
 mod scene;
 
 pub use error::{EvalError, Result, Step};
-pub use evaluate::{EvalOptions, TestSplit, evaluate, evaluate_diffusion, evaluate_with};
+pub use evaluate::{
+    EvalOptions, PlanBatch, TestSplit, evaluate, evaluate_diffusion, evaluate_with,
+};
 pub use judge::SimulatedJudge;
 pub use report::{EpisodeResult, Evaluation, Summary, failure_kind, median};
 pub use scene::{SceneCheck, check_scene, same_camera};

@@ -83,10 +83,7 @@ fn the_experts_motions_succeed_and_a_motionless_planner_fails() {
 
     let mut seen = Vec::new();
     let expert =
-        evaluate_with(&split, &options, &mut |_, expert| Ok(expert_plan(expert)), &mut |r| {
-            seen.push(r.episode)
-        })
-        .unwrap();
+        evaluate_with(&split, &options, &mut expert_plans, &mut |r| seen.push(r.episode)).unwrap();
     assert_eq!(seen, [0, 1, 2], "the progress callback sees every episode in order");
     assert_eq!(expert.successes, 3, "{}", expert.summary());
     assert!(expert.failures.is_empty());
@@ -105,13 +102,53 @@ fn the_experts_motions_succeed_and_a_motionless_planner_fails() {
     assert!(idle.wilson95[0] < 1e-9 && idle.wilson95[1] > 0.0);
 }
 
+/// The expert's own motion for each episode of a batch.
+fn expert_plans(_: &[Observation], experts: &[Motion]) -> Result<Vec<Plan>, PlannerError> {
+    Ok(experts.iter().map(expert_plan).collect())
+}
+
+#[test]
+fn batches_plan_in_split_order_and_a_planner_must_answer_each_observation() {
+    let dir = tempfile::tempdir().unwrap();
+    write_split(dir.path(), 3, false);
+    let dataset = Dataset::open(dir.path()).unwrap();
+    let split = TestSplit::new(&dataset, None).unwrap();
+    let one =
+        evaluate_with(&split, &EvalOptions::default(), &mut expert_plans, &mut |_| {}).unwrap();
+    let mut batches = Vec::new();
+    let options = EvalOptions { batch_size: 2, ..EvalOptions::default() };
+    let mut plan = |o: &[Observation], e: &[Motion]| {
+        batches.push(o.len());
+        expert_plans(o, e)
+    };
+    let mut seen = Vec::new();
+    let two = evaluate_with(&split, &options, &mut plan, &mut |r| seen.push(r.episode)).unwrap();
+    assert_eq!(batches, [2, 1]);
+    assert_eq!(seen, [0, 1, 2]);
+    let outcomes = |e: &read_eval::Evaluation| -> Vec<(usize, bool, f64)> {
+        e.results.iter().map(|r| (r.episode, r.success, r.plan_distance)).collect()
+    };
+    assert_eq!(
+        outcomes(&one),
+        outcomes(&two),
+        "the same plans, batched or not, give the same results"
+    );
+
+    let zero = EvalOptions { batch_size: 0, ..EvalOptions::default() };
+    let e = evaluate_with(&split, &zero, &mut expert_plans, &mut |_| {}).unwrap_err();
+    assert!(matches!(e, EvalError::ZeroBatch), "{e}");
+    let mut short = |o: &[Observation], e: &[Motion]| expert_plans(&o[1..], &e[1..]);
+    let e = evaluate_with(&split, &options, &mut short, &mut |_| {}).unwrap_err();
+    assert!(e.to_string().starts_with("episode 0 "), "the batch's first episode: {e}");
+}
+
 #[test]
 fn scenes_that_do_not_match_their_seeds_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     write_split(dir.path(), 1, true);
     let dataset = Dataset::open(dir.path()).unwrap();
     let split = TestSplit::new(&dataset, None).unwrap();
-    let plan = &mut |_: &Observation, expert: &Motion| Ok(expert_plan(expert));
+    let plan = &mut expert_plans;
     let e = evaluate_with(&split, &EvalOptions::default(), plan, &mut |_| {}).unwrap_err();
     let EvalError::Episode { episode: 0, source, .. } = &e else { panic!("{e}") };
     assert!(matches!(**source, EvalError::SceneMismatch { .. }), "{e}");

@@ -86,6 +86,11 @@ pub struct Args {
     /// Evaluate only the first this many episodes.
     #[arg(long)]
     limit: Option<usize>,
+    /// Episodes planned per batch of network calls, 1 to 1024: faster than one at a time,
+    /// and a batched plan can differ from a single one in the last bits, so a report is
+    /// reproducible given its batch size (recorded in --json) [default: 1].
+    #[arg(long, default_value_t = 1, value_parser = crate::flags::batch_size)]
+    batch_size: usize,
     /// How the re-created scenes are checked against the dataset.
     #[arg(long, default_value = "render", value_parser = scene_check_parser())]
     scene_check: SceneCheck,
@@ -117,6 +122,8 @@ struct Report {
     data: PathBuf,
     retrieve_from: Option<PathBuf>,
     scene_check: SceneCheck,
+    /// Episodes planned per batch.
+    batch_size: usize,
     #[serde(flatten)]
     evaluation: Evaluation,
 }
@@ -169,7 +176,11 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         ProgressStyle::with_template("eval [{elapsed_precise}] {wide_bar} {pos}/{len} {msg}")
             .context("progress template")?,
     );
-    let options = EvalOptions { scene_check: args.scene_check, ..EvalOptions::default() };
+    let options = EvalOptions {
+        scene_check: args.scene_check,
+        batch_size: args.batch_size,
+        ..EvalOptions::default()
+    };
     let (mut done, mut successes) = (0, 0);
     let evaluation = evaluate_diffusion(planner, mode, &split, &options, &mut |result| {
         done += 1;
@@ -193,6 +204,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         data: args.data.clone(),
         retrieve_from: args.retrieve_from.clone(),
         scene_check: args.scene_check,
+        batch_size: args.batch_size,
         evaluation,
     };
     finish(&args, &report)
@@ -248,7 +260,11 @@ fn run_reference(
         )?;
     }
     let bar = if args.quiet { ProgressBar::hidden() } else { ProgressBar::new(split.len() as u64) };
-    let options = EvalOptions { scene_check: args.scene_check, ..EvalOptions::default() };
+    let options = EvalOptions {
+        scene_check: args.scene_check,
+        batch_size: args.batch_size,
+        ..EvalOptions::default()
+    };
     let evaluation = evaluate(&planner, split, &options, &mut |_| bar.inc(1))?;
     bar.finish_and_clear();
     let report = Report {
@@ -262,6 +278,7 @@ fn run_reference(
         data: args.data.clone(),
         retrieve_from: None,
         scene_check: args.scene_check,
+        batch_size: args.batch_size,
         evaluation,
     };
     finish(args, &report)
