@@ -15,7 +15,7 @@
 set -euo pipefail
 name=$1; task=$2; episodes=$3; shift 3
 root=${SCREEN:-targets/screen}
-cli=target/release/read-cli
+cli=${CARGO_TARGET_DIR:-target}/release/read-cli
 cargo build --release -p read-cli --quiet
 data=$root/data$episodes
 if [ ! -d "$data/$task/train" ]; then
