@@ -13,13 +13,17 @@
 //! Any [`read_planner::Planner`] can be evaluated ([`evaluate`]), including one that was
 //! never trained; [`evaluate_diffusion`] also starts READ's refinement from the i-th
 //! nearest motion to the truth (the paper's Tables 2a and 2b), and [`evaluate_with`]
-//! takes any function of the observation and the expert motion; [`SimulatedJudge`] lends
+//! takes any function of a batch of observations and their expert motions
+//! ([`PlanBatch`]); [`SimulatedJudge`] lends
 //! the same to a training run, which then chooses its weights by simulated success on the
 //! validation split (`read-cli train --validation-success`). `read-cli eval` is a thin
 //! command-line front end to this crate.
 //!
-//! Episodes are planned one at a time and in order, so a result does not depend on a
-//! batch size, and the whole evaluation is deterministic given the planner.
+//! Episodes are planned in order, one at a time by default, so a result does not depend on
+//! a batch size it was not asked for, and the whole evaluation is deterministic given the
+//! planner; [`EvalOptions::batch_size`] plans several per batch of network calls (1.7
+//! times the episodes per second at 16, docs/performance.md), whose plans can differ from
+//! single ones in the last bits.
 //!
 //! ## Example
 //!

@@ -16,7 +16,10 @@
 //!
 //! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`, and the
 //!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`, `vpsde-cg`) and
-//!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field.
+//!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field;
+//!   [`TrainOptions`]: a run's options as a user gives them (`read-cli train`'s flags,
+//!   `read_rs.train`'s keywords), resolved over a preset or a [`Recipe`] and refused where
+//!   a method would ignore them.
 //! - [`baselines`]: five of the seven baselines of the paper's Table 1 on READ's own
 //!   reverse network (so a row measures the method, not the network): Deterministic
 //!   regression, DDPM (1000 ancestral steps from noise), VPSDE (probability-flow ODE by
@@ -44,6 +47,8 @@
 //!   cold-diffusion loop) in task space for READ-O, Euler-Maruyama in latent space for
 //!   READ-L, and each baseline's sampler. Image features are computed once per plan and
 //!   reused by retrieval and all N steps; N = 0 is retrieval alone (for READ's family).
+//!   [`DiffusionPlanner::plan_samples`] draws several plans of one scene from the
+//!   diffusion's noise in one batch (draw k is the plan of noise seed `seed + k`).
 //! - [`ReferencePlanner`]: the rows a learned method must beat, with no network at all: the
 //!   mean training motion, a random training demonstration, and the demonstration of the
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
