@@ -99,7 +99,7 @@ pub use layers::{
 };
 pub use reverse::{PoseHeads, ReverseNet};
 pub use rng::{standard_normal, uniform};
-pub use ste::{BilinearTaps, bilinear_taps, sample_bilinear};
+pub use ste::{BilinearTaps, bilinear_taps, sample_bilinear, sample_bilinear_slice};
 pub use transformer::{
     AttentionKind, DecoderLayer, EncoderLayer, MultiHeadAttention, TransformerDecoder,
     TransformerEncoder, attention,

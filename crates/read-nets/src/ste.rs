@@ -89,10 +89,70 @@ pub fn sample_bilinear(features: &Tensor, uv: &Tensor) -> Result<Tensor> {
     Ok(sampled.reshape((b, s, c))?)
 }
 
+/// [`sample_bilinear`] on plain slices, for sampling without building tensors (retrieval's
+/// re-rank samples thousands of trajectories per query): `map` is one channels-last
+/// `[h, w, c]` map, `uv` holds `S` coordinate pairs, and `out` receives `[S, c]`, the same
+/// values as [`sample_bilinear`] bit for bit (the same taps, products and summation order).
+pub fn sample_bilinear_slice(
+    map: &[f32],
+    [h, w, c]: [usize; 3],
+    uv: &[f32],
+    out: &mut [f32],
+) -> Result<()> {
+    let samples = uv.len() / 2;
+    if map.len() != h * w * c || uv.len() % 2 != 0 || out.len() != samples * c {
+        return Err(NetsError::InputShape {
+            name: "uv",
+            expected: format!("a [{h}, {w}, {c}] map, S x 2 coordinates and S x {c} outputs"),
+            actual: vec![map.len(), uv.len(), out.len()],
+        });
+    }
+    if let Some(index) = uv.iter().position(|x| !x.is_finite()) {
+        return Err(NetsError::NonFinite { name: "uv", index });
+    }
+    for (pair, sample) in uv.chunks_exact(2).zip(out.chunks_exact_mut(c)) {
+        let taps = bilinear_taps(pair[0], pair[1], h, w);
+        sample.fill(0.0);
+        for (&pixel, &weight) in taps.index.iter().zip(&taps.weight) {
+            let row = &map[pixel * c..(pixel + 1) * c];
+            for (acc, &x) in sample.iter_mut().zip(row) {
+                *acc += x * weight;
+            }
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use candle_core::{DType, Var};
+
+    #[test]
+    fn the_slice_sampler_gives_the_tensor_samplers_values_bit_for_bit() {
+        let (h, w, c) = (7, 9, 5);
+        let features = map(h, w, c, DType::F32);
+        let coords: Vec<f32> = (0..2 * 40).map(|i| ((i * 53 % 97) as f32) / 40.0 - 1.2).collect();
+        let uv = Tensor::from_vec(coords.clone(), (1, 40, 2), &Device::Cpu).unwrap();
+        let expected = sample_bilinear(&features, &uv)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1::<f32>()
+            .unwrap();
+        let flat = features.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+        let mut out = vec![0.0; 40 * c];
+        sample_bilinear_slice(&flat, [h, w, c], &coords, &mut out).unwrap();
+        assert_eq!(
+            out.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+            expected.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        );
+        let mut short = vec![0.0; 3];
+        assert!(sample_bilinear_slice(&flat, [h, w, c], &coords, &mut short).is_err());
+        let nan = [0.1, f32::NAN];
+        let mut one = vec![0.0; c];
+        assert!(sample_bilinear_slice(&flat, [h, w, c], &nan, &mut one).is_err());
+    }
 
     fn map(h: usize, w: usize, c: usize, dtype: DType) -> Tensor {
         let values: Vec<f64> =

@@ -81,13 +81,28 @@ struct DatabaseMeta {
 }
 
 /// Samples one image's feature map along database trajectories, in batches.
-struct MapSampler<'a> {
-    features: &'a ImageFeatures,
-    steps: usize,
-    device: &'a Device,
+struct MapSampler {
+    /// One image's spatial feature map, channels-last `[h, w, c]`, flat.
+    map: Vec<f32>,
+    dims: [usize; 3],
 }
 
-impl TrajectorySampler for MapSampler<'_> {
+impl MapSampler {
+    fn new(features: &ImageFeatures) -> Result<Self> {
+        let spatial = features.spatial()?;
+        let (b, h, w, c) = spatial.dims4()?;
+        if b != 1 {
+            return Err(PlannerError::InvalidInput {
+                name: "features",
+                reason: format!("a batch of {b} images; retrieval takes one"),
+            });
+        }
+        let map = spatial.flatten_all()?.to_dtype(candle_core::DType::F32)?.to_vec1::<f32>()?;
+        Ok(MapSampler { map, dims: [h, w, c] })
+    }
+}
+
+impl TrajectorySampler for MapSampler {
     fn sample_along(&mut self, trajectory_uv: &[f32], out: &mut [f32]) -> Result<(), SamplerError> {
         self.sample_along_batch(&[trajectory_uv], out)
     }
@@ -97,20 +112,21 @@ impl TrajectorySampler for MapSampler<'_> {
         trajectories_uv: &[&[f32]],
         out: &mut [f32],
     ) -> Result<(), SamplerError> {
-        let run = || -> Result<Vec<f32>> {
-            let uv: Vec<f32> = trajectories_uv.concat();
-            let uv = Tensor::from_vec(uv, (1, trajectories_uv.len() * self.steps, 2), self.device)?;
-            Ok(self.features.along(&uv)?.flatten_all()?.to_vec1::<f32>()?)
-        };
-        let values = run().map_err(|e| SamplerError::from(e.to_string()))?;
-        if values.len() != out.len() {
+        let total: usize = trajectories_uv.iter().map(|uv| uv.len() / 2).sum();
+        if out.len() != total * self.dims[2] {
             return Err(SamplerError::from(format!(
-                "sampled {} values for {} slots",
-                values.len(),
-                out.len()
+                "{} slots for {total} samples of {} channels",
+                out.len(),
+                self.dims[2]
             )));
         }
-        out.copy_from_slice(&values);
+        let mut rest = out;
+        for uv in trajectories_uv {
+            let (head, tail) = rest.split_at_mut(uv.len() / 2 * self.dims[2]);
+            read_nets::sample_bilinear_slice(&self.map, self.dims, uv, head)
+                .map_err(|e| SamplerError::from(e.to_string()))?;
+            rest = tail;
+        }
         Ok(())
     }
 }
@@ -266,8 +282,7 @@ impl RetrievalDatabase {
     /// embedding, then the trajectory-aligned re-rank; the best entry.
     pub fn retrieve(&self, features: &ImageFeatures) -> Result<Retrieved> {
         let embedding = features.global_embedding()?.flatten_all()?.to_vec1::<f32>()?;
-        let device = Device::Cpu;
-        let mut sampler = MapSampler { features, steps: self.horizon, device: &device };
+        let mut sampler = MapSampler::new(features)?;
         let best = self.retriever.retrieve(&embedding, &mut sampler, 1)?;
         let n = best
             .first()
