@@ -100,7 +100,7 @@ pub fn sample_bilinear_slice(
     out: &mut [f32],
 ) -> Result<()> {
     let samples = uv.len() / 2;
-    if map.len() != h * w * c || uv.len() % 2 != 0 || out.len() != samples * c {
+    if map.len() != h * w * c || !uv.len().is_multiple_of(2) || out.len() != samples * c {
         return Err(NetsError::InputShape {
             name: "uv",
             expected: format!("a [{h}, {w}, {c}] map, S x 2 coordinates and S x {c} outputs"),
