@@ -113,6 +113,12 @@ pub struct Args {
     /// Processes run at once [default: the number of CPUs].
     #[arg(long)]
     jobs: Option<usize>,
+    /// Test episodes each evaluation plans per batch of network calls (`read-cli eval
+    /// --batch-size`): 16 evaluates about 1.7 times as fast (docs/performance.md), and a
+    /// batched plan can differ from a single one in the last bits, so the tables of a run
+    /// are reproducible given this value [default: 1, one at a time].
+    #[arg(long, default_value_t = 1)]
+    eval_batch_size: usize,
     /// Datasets, models, evaluations and logs [default: targets/ablate/PROFILE, the profile's name].
     #[arg(long)]
     work: Option<PathBuf>,
@@ -153,6 +159,8 @@ struct Settings {
     /// Training seeds, distinct, in the order given.
     seeds: Vec<u64>,
     jobs: usize,
+    /// Episodes per batch of each evaluation's plans.
+    eval_batch_size: usize,
     overlays: usize,
     work: PathBuf,
     out: PathBuf,
@@ -199,6 +207,9 @@ impl Settings {
         if ![64, 128, 256].contains(&args.resolution) {
             bail!("--resolution must be 64, 128 or 256, not {}", args.resolution);
         }
+        if !(1..=1024).contains(&args.eval_batch_size) {
+            bail!("--eval-batch-size must be between 1 and 1024, not {}", args.eval_batch_size);
+        }
         if !["tiny", "small", "paper"].contains(&args.preset.as_str()) {
             bail!("--preset must be tiny, small or paper, not `{}`", args.preset);
         }
@@ -234,6 +245,7 @@ impl Settings {
                 (seeds, seed) => experiments::seeds(seeds, seed)?,
             },
             jobs,
+            eval_batch_size: args.eval_batch_size,
             overlays: args.overlays,
             work: args
                 .work
@@ -251,6 +263,16 @@ impl Settings {
             bail!("--validation must be at least 1: models are chosen on the validation split");
         }
         Ok(settings)
+    }
+
+    /// `read-cli eval`'s batch flag, given only when it is not the default, so that the
+    /// evaluations of earlier runs (one at a time) are reused.
+    fn eval_batch_flags(&self) -> Vec<String> {
+        if self.eval_batch_size == 1 {
+            Vec::new()
+        } else {
+            vec!["--batch-size".into(), self.eval_batch_size.to_string()]
+        }
     }
 
     /// The `read-cli train` flags for the schedule values given on ablate's command line
@@ -510,6 +532,7 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 out.display().to_string(),
             ];
             args.extend(spec.eval_flags());
+            args.extend(s.eval_batch_flags());
             args.push("--quiet".into());
             let deps = vec![model_job[&(task, spec.training.slug(), seed)]];
             let log = format!("seed{seed}/eval-{}", spec.slug());
@@ -534,6 +557,7 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
                 out.display().to_string(),
                 "--quiet".into(),
             ];
+            args.extend(s.eval_batch_flags());
             let mut log = format!("eval-{}", reference_slug(kind));
             if let Some(seed) = seed {
                 args.extend(["--reference-seed".into(), seed.to_string()]);
@@ -776,5 +800,34 @@ mod tests {
             (1000, [4, 5].as_slice(), Recipe::Full)
         );
         assert_eq!(settings(&["--quick"]).seeds, [0]);
+    }
+
+    #[test]
+    fn evaluations_plan_one_at_a_time_unless_asked_for_batches() {
+        let eval_args = |flags: &[&str]| -> Vec<Vec<String>> {
+            let s = settings(flags);
+            let needs = requirements(&s.tables, &s.methods, &s.sweeps).unwrap();
+            jobs(&s, &needs, Path::new("read-cli"))
+                .into_iter()
+                .filter(|j| j.args.first().is_some_and(|a| a == "eval"))
+                .map(|j| j.args)
+                .collect()
+        };
+        let single = eval_args(&["--quick"]);
+        assert!(!single.is_empty());
+        assert!(single.iter().all(|a| !a.contains(&"--batch-size".to_string())));
+        let batched = eval_args(&["--quick", "--eval-batch-size", "16"]);
+        assert_eq!(batched.len(), single.len());
+        for args in &batched {
+            let at = args.iter().position(|a| a == "--batch-size").expect("every eval batches");
+            assert_eq!(args[at + 1], "16");
+        }
+        if let Err(e) = Settings::resolve(
+            &Cli::try_parse_from(["ablate", "--quick", "--eval-batch-size", "0"]).unwrap().args,
+        ) {
+            assert!(e.to_string().contains("--eval-batch-size"), "{e}");
+        } else {
+            panic!("a batch of 0 episodes is refused");
+        }
     }
 }
