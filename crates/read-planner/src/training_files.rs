@@ -6,7 +6,8 @@
 //!   temporaries of dead runs removed, and the checkpoint rule (a new run never throws an
 //!   interrupted run's checkpoint away unasked).
 //! - [`open_validation`]: a held-out split of the same task whose seeds are disjoint from
-//!   the training data's.
+//!   the training data's; [`start_trainer`]: the trainer, resumed or new (with an adopted
+//!   motion VAE), validating and judged.
 //! - [`save_trained`]: the chosen model with its database and input normalisation, the
 //!   validation record and the model not chosen, staged and swapped into place, then the
 //!   checkpoint removed.
@@ -19,9 +20,11 @@ use std::path::{Path, PathBuf};
 use read_dataset::Dataset;
 use read_fs::{Lock, remove_stale_temporaries, resolve};
 
-use crate::config::{PlannerConfig, Selection};
+use crate::config::{PlannerConfig, Selection, TrainConfig};
 use crate::error::{PlannerError, Result, io_error};
-use crate::{ModelDir, ModelInput, RetrievalDatabase, Trainer, TrainingSet};
+use crate::{
+    Model, ModelDir, ModelInput, RetrievalDatabase, Trainer, TrainingSet, ValidationJudge,
+};
 
 /// The validation curve and the choice of weights, in a model directory trained with a
 /// validation split.
@@ -45,6 +48,18 @@ pub enum CheckpointUse {
     Discard,
     /// Start afresh, and refuse if one is there.
     Fresh,
+}
+
+impl CheckpointUse {
+    /// From the two yes/no options (`resume`, `discard`); resuming wins, and callers refuse
+    /// the two together.
+    pub fn of(resume: bool, discard: bool) -> Self {
+        match (resume, discard) {
+            (true, _) => CheckpointUse::Resume,
+            (false, true) => CheckpointUse::Discard,
+            (false, false) => CheckpointUse::Fresh,
+        }
+    }
 }
 
 /// How the caller's user writes the options, for the messages: `read-cli train`'s flags
@@ -273,6 +288,37 @@ pub fn open_validation(
     }
     let set = TrainingSet::from_dataset(&held_out)?;
     Ok((held_out, set))
+}
+
+/// The trainer of a run on `set`: resumed from the checkpoint `resume_from`, or new with
+/// the motion VAE of `vae_from` adopted when given (a resumed run has it already);
+/// validating on `validation` and judged by `judge` when given.
+pub fn start_trainer<'a>(
+    set: &'a TrainingSet,
+    config: &PlannerConfig,
+    schedule: &TrainConfig,
+    resume_from: Option<&Path>,
+    vae_from: Option<&Model>,
+    validation: Option<&'a TrainingSet>,
+    judge: Option<Box<dyn ValidationJudge + 'a>>,
+) -> Result<Trainer<'a>> {
+    let mut trainer = match resume_from {
+        Some(checkpoint) => Trainer::resume(set, config, schedule, checkpoint)?,
+        None => {
+            let mut trainer = Trainer::new(set, config, schedule)?;
+            if let Some(source) = vae_from {
+                trainer.adopt_vae(source)?;
+            }
+            trainer
+        }
+    };
+    if let Some(validation) = validation {
+        trainer = trainer.with_validation(validation)?;
+    }
+    if let Some(judge) = judge {
+        trainer = trainer.with_judge(judge);
+    }
+    Ok(trainer)
 }
 
 /// What [`save_trained`] wrote.

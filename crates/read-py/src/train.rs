@@ -12,9 +12,10 @@ use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
 use read_planner::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output, save_trained,
+    start_trainer,
 };
 use read_planner::{
-    Method, ModelDir, ModelInput, Progress, Recipe, ScheduleKind, Selection, TrainOptions, Trainer,
+    Method, ModelDir, ModelInput, Progress, Recipe, ScheduleKind, Selection, TrainOptions,
     TrainingSet, check_something_to_train,
 };
 
@@ -165,11 +166,7 @@ pub fn train<'py>(
         return Err(invalid(py, "resume and discard_checkpoint contradict each other"));
     }
     let checkpoint = checkpoint.unwrap_or_else(|| default_checkpoint(&out));
-    let checkpoint_use = match (resume, discard_checkpoint) {
-        (true, _) => CheckpointUse::Resume,
-        (false, true) => CheckpointUse::Discard,
-        (false, false) => CheckpointUse::Fresh,
-    };
+    let checkpoint_use = CheckpointUse::of(resume, discard_checkpoint);
     let mut inputs = vec![("data", data.as_path())];
     inputs.extend(validation.as_deref().map(|p| ("validation", p)));
     inputs.extend(vae_from.as_deref().map(|p| ("vae_from", p)));
@@ -215,23 +212,15 @@ pub fn train<'py>(
         _ => None,
     };
     let made = py.detach(|| {
-        SameThread((|| {
-            let mut trainer = if resume {
-                Trainer::resume(&set, &config, &schedule, &checkpoint)?
-            } else {
-                Trainer::new(&set, &config, &schedule)?
-            };
-            if let Some(source) = &source {
-                trainer.adopt_vae(source)?;
-            }
-            if let Some((_, held_out)) = &held_out {
-                trainer = trainer.with_validation(held_out)?;
-            }
-            if let Some(judge) = judge {
-                trainer = trainer.with_judge(Box::new(judge));
-            }
-            Ok::<_, read_planner::PlannerError>(trainer)
-        })())
+        SameThread(start_trainer(
+            &set,
+            &config,
+            &schedule,
+            resume.then_some(checkpoint.as_path()),
+            source.as_ref(),
+            held_out.as_ref().map(|(_, held_out)| held_out),
+            judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge>),
+        ))
     });
     let mut trainer = made.0.py_with(py, || {
         if resume {

@@ -17,11 +17,11 @@ use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
 use read_planner::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output,
-    save_trained,
+    save_trained, start_trainer,
 };
 use read_planner::{
     Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, ReverseSolver, ScheduleKind,
-    Selection, TrainConfig, TrainOptions, Trainer, TrainingSet, check_something_to_train,
+    Selection, TrainConfig, TrainOptions, TrainingSet, check_something_to_train,
 };
 
 use crate::output::{note, outln};
@@ -256,11 +256,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     schedule.validate().context("invalid training settings")?;
     check_something_to_train(&config, &schedule, Spelling::Cli)?;
     let checkpoint = args.checkpoint_path();
-    let checkpoint_use = match (args.resume, args.discard_checkpoint) {
-        (true, _) => CheckpointUse::Resume,
-        (false, true) => CheckpointUse::Discard,
-        (false, false) => CheckpointUse::Fresh,
-    };
+    let checkpoint_use = CheckpointUse::of(args.resume, args.discard_checkpoint);
     let mut inputs: Vec<(&str, &Path)> = vec![("--data", &args.data)];
     inputs.extend(args.validation.as_deref().map(|p| ("--validation", p)));
     inputs.extend(args.vae_from.as_deref().map(|p| ("--vae-from", p)));
@@ -306,32 +302,38 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         set.horizon()
     )?;
 
-    let mut trainer = if args.resume {
-        let trainer = Trainer::resume(&set, &config, &schedule, &checkpoint)
-            .with_context(|| format!("cannot resume from {}", checkpoint.display()))?;
+    let vae_source = match (&args.vae_from, args.resume) {
+        (Some(dir), false) => Some(
+            ModelDir::load(dir)
+                .with_context(|| format!("cannot load --vae-from {}", dir.display()))?
+                .0,
+        ),
+        _ => None,
+    };
+    let resume_from = args.resume.then_some(checkpoint.as_path());
+    let mut trainer = start_trainer(
+        &set,
+        &config,
+        &schedule,
+        resume_from,
+        vae_source.as_ref(),
+        validation.as_ref().map(|(_, held_out)| held_out),
+        judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge>),
+    )
+    .with_context(|| match resume_from {
+        Some(path) => format!("cannot resume from {}", path.display()),
+        None => "cannot set up training".into(),
+    })?;
+    if args.resume {
         note!(
             "resuming at step {} of {} from {}",
             trainer.step(),
             trainer.total_steps(),
             checkpoint.display()
         )?;
-        trainer
-    } else {
-        Trainer::new(&set, &config, &schedule).context("cannot set up training")?
-    };
-    if let Some(dir) = &args.vae_from
-        && !args.resume
-    {
-        let (source, _) = ModelDir::load(dir)
-            .with_context(|| format!("cannot load --vae-from {}", dir.display()))?;
-        trainer.adopt_vae(&source).with_context(|| format!("--vae-from {}", dir.display()))?;
+    }
+    if let (Some(dir), Some(_)) = (&args.vae_from, &vae_source) {
         note!("motion VAE adopted from {}", dir.display())?;
-    }
-    if let Some((_, held_out)) = &validation {
-        trainer = trainer.with_validation(held_out).context("cannot set up validation")?;
-    }
-    if let Some(judge) = judge {
-        trainer = trainer.with_judge(Box::new(judge));
     }
     let progress = if args.quiet { Progress::Hidden } else { Progress::Bar };
     let (started, first_step) = (std::time::Instant::now(), trainer.step());
