@@ -17,6 +17,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{LatentReverseConfig, MotionVaeConfig, ReverseNetConfig, Validate};
 use crate::error::{NetsError, Result};
+use crate::byol::ByolNet;
+use crate::energy::EnergyNet;
 use crate::guided::GuidedReverseNet;
 use crate::init::seeded_var_builder;
 use crate::latent::LatentReverseNet;
@@ -49,6 +51,22 @@ impl Network for GuidedReverseNet {
     const KIND: &'static str = "guided_reverse_net";
     fn build(cfg: &Self::Config, vb: VarBuilder<'_>) -> Result<Self> {
         GuidedReverseNet::new(cfg, vb)
+    }
+}
+
+impl Network for EnergyNet {
+    type Config = ReverseNetConfig;
+    const KIND: &'static str = "energy_net";
+    fn build(cfg: &Self::Config, vb: VarBuilder<'_>) -> Result<Self> {
+        EnergyNet::new(cfg, vb)
+    }
+}
+
+impl Network for ByolNet {
+    type Config = ReverseNetConfig;
+    const KIND: &'static str = "byol_net";
+    fn build(cfg: &Self::Config, vb: VarBuilder<'_>) -> Result<Self> {
+        ByolNet::new(cfg, vb)
     }
 }
 

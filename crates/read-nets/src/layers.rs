@@ -61,6 +61,14 @@ impl Dense {
         Ok(Dense { weight, bias: Some(bias) })
     }
 
+    /// A layer `in_dim -> out_dim` without bias (weight `weight [out, in]`): for an output
+    /// whose constant offset nothing determines, such as an energy under a softmax.
+    pub fn without_bias(in_dim: usize, out_dim: usize, vb: VarBuilder<'_>) -> Result<Self> {
+        let bound = 1.0 / (in_dim as f64).sqrt();
+        let weight = vb.get_with_hints((out_dim, in_dim), "weight", uniform(bound))?;
+        Ok(Dense { weight, bias: None })
+    }
+
     /// The weight matrix `[out, in]`.
     pub fn weight(&self) -> &Tensor {
         &self.weight

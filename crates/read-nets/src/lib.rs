@@ -15,6 +15,10 @@
 //!   skip connection from the input poses.
 //! - [`GuidedReverseNet`]: the reverse network with the retrieved motion as a third token
 //!   stream, droppable, for the VPSDE+CG baseline's classifier-free guidance.
+//! - [`EnergyNet`]: the reverse network's backbone with a scalar energy head, `E(I, M)`,
+//!   for the DMO-EBM baseline.
+//! - [`ByolNet`] and [`byol_loss`]: the image encoder with BYOL's projector and predictor,
+//!   the self-supervised embedding of the VINN baseline.
 //! - [`MotionVae`]: the ACTOR-style transformer VAE (Enc^M, Dec^M) and its weighted loss.
 //! - [`LatentReverseNet`]: READ-L's reverse network over VAE latents with pooled image
 //!   tokens.
@@ -64,9 +68,11 @@
 //! ```
 #![deny(missing_docs)]
 
+mod byol;
 mod checkpoint;
 mod config;
 mod encoding;
+mod energy;
 mod error;
 pub mod fused;
 mod guided;
@@ -89,7 +95,9 @@ pub use config::{
     ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,
     ReverseNetConfig, TransformerConfig, Validate,
 };
+pub use byol::{ByolNet, byol_loss};
 pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
+pub use energy::EnergyNet;
 pub use error::{NetsError, Result};
 pub use guided::{Conditioning, GuidedReverseNet};
 pub use init::seeded_var_builder;

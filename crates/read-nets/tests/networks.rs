@@ -286,3 +286,47 @@ fn assert_dropped(varmap: &candle_nn::VarMap, loss: &candle_core::Tensor, droppe
         }
     }
 }
+
+#[test]
+fn every_energy_net_parameter_gets_a_gradient_and_candidates_are_independent() {
+    use read_nets::EnergyNet;
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<EnergyNet>::new(&cfg, &Device::Cpu, 21).unwrap();
+    let imgs = images(2, cfg.image.image_size, 22);
+    let s = cfg.horizon;
+    let motions = poses(6, s, 23).reshape((2, 3, s, 10)).unwrap();
+    let e = t.network.energy(&imgs, &motions).unwrap();
+    assert_eq!(e.dims(), &[2, 3]);
+    // An InfoNCE-like objective: the first candidate of each image should win.
+    let loss = candle_nn::loss::cross_entropy(&e.neg().unwrap(), &candle_core::Tensor::new(&[0u32, 0], &Device::Cpu).unwrap()).unwrap();
+    assert_every_parameter_learns(&t.varmap, &loss);
+    // Each candidate's energy depends on its own motion and its own image only.
+    let one = t.network.energy(&imgs.narrow(0, 1, 1).unwrap(), &motions.narrow(0, 1, 1).unwrap().narrow(1, 2, 1).unwrap()).unwrap();
+    let all = e.to_vec2::<f32>().unwrap();
+    let one = one.to_vec2::<f32>().unwrap()[0][0];
+    assert!((one - all[1][2]).abs() < 1e-5, "{one} vs {}", all[1][2]);
+    assert!((all[1][0] - all[1][1]).abs() > 0.0);
+    // Wrong shapes are named.
+    let e = t.network.energy(&imgs, &poses(2, s, 3)).unwrap_err().to_string();
+    assert!(e.contains("motions"), "{e}");
+}
+
+#[test]
+fn every_byol_parameter_gets_a_gradient_and_the_loss_is_zero_for_equal_directions() {
+    use read_nets::{ByolNet, byol_loss};
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let online = Trainable::<ByolNet>::new(&cfg, &Device::Cpu, 31).unwrap();
+    let target = Trainable::<ByolNet>::new(&cfg, &Device::Cpu, 32).unwrap();
+    let (a, b) = (images(3, cfg.image.image_size, 33), images(3, cfg.image.image_size, 34));
+    assert_eq!(online.network.represent(&a).unwrap().dims(), &[3, cfg.image.out_channels]);
+    let loss = (byol_loss(&online.network.predict(&a).unwrap(), &target.network.project(&b).unwrap()).unwrap()
+        + byol_loss(&online.network.predict(&b).unwrap(), &target.network.project(&a).unwrap()).unwrap())
+    .unwrap();
+    assert_every_parameter_learns(&online.varmap, &loss);
+    // The loss is 2 - 2 cos: 0 for parallel vectors, 2 for orthogonal, 4 for opposite.
+    let dev = Device::Cpu;
+    let x = candle_core::Tensor::new(&[[1.0f32, 0.0], [0.0, 2.0], [3.0, 0.0]], &dev).unwrap();
+    let y = candle_core::Tensor::new(&[[2.0f32, 0.0], [1.0, 0.0], [-1.0, 0.0]], &dev).unwrap();
+    let l = byol_loss(&x, &y).unwrap().to_scalar::<f32>().unwrap();
+    assert!((l - (0.0 + 2.0 + 4.0) / 3.0).abs() < 1e-5, "{l}");
+}

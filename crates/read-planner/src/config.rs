@@ -42,11 +42,19 @@ pub enum Method {
     /// VPSDE conditioned on the retrieved motion, with classifier-free guidance (baseline).
     #[serde(rename = "vpsde-cg")]
     VpsdeCg,
+    /// A BYOL image embedding and locally weighted regression over the k nearest
+    /// demonstrations (baseline).
+    #[serde(rename = "vinn")]
+    Vinn,
+    /// An energy model E(I, M) trained contrastively; the retrieved motion descends it
+    /// (baseline).
+    #[serde(rename = "dmo-ebm")]
+    DmoEbm,
 }
 
 impl Method {
     /// All methods, in the paper's table order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 10] = [
         Method::Read,
         Method::ReadO,
         Method::ReadL,
@@ -55,6 +63,8 @@ impl Method {
         Method::Ddpm,
         Method::Vpsde,
         Method::VpsdeCg,
+        Method::Vinn,
+        Method::DmoEbm,
     ];
 
     /// READ and its two variants.
@@ -71,6 +81,8 @@ impl Method {
             Method::Ddpm => "ddpm",
             Method::Vpsde => "vpsde",
             Method::VpsdeCg => "vpsde-cg",
+            Method::Vinn => "vinn",
+            Method::DmoEbm => "dmo-ebm",
         }
     }
 
@@ -92,6 +104,12 @@ impl Method {
             Method::Vpsde => "Baseline: VP-SDE, probability-flow ODE by adaptive RKF45",
             Method::VpsdeCg => {
                 "Baseline: VP-SDE conditioned on the retrieved motion, classifier-free guidance"
+            }
+            Method::Vinn => {
+                "Baseline: BYOL image embedding, weighted mean of the k nearest demonstrations"
+            }
+            Method::DmoEbm => {
+                "Baseline: contrastive energy model; the retrieved motion descends the energy"
             }
         }
     }

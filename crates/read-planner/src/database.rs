@@ -290,6 +290,32 @@ impl RetrievalDatabase {
         Ok(Retrieved { index: n.index, motion: self.motion(n.index)?, score: n.distance })
     }
 
+    /// The `k` entries whose global embeddings are nearest to `embedding` (`[C]`), nearest
+    /// first, each with its mean squared embedding difference (VINN's distance: the
+    /// authors' mean over the embedding's dimensions). Through the shortlist index, so an
+    /// HNSW database answers approximately.
+    pub fn nearest_embeddings(&self, embedding: &[f32], k: usize) -> Result<Vec<(usize, f32)>> {
+        if embedding.len() != self.feature_dim {
+            return Err(PlannerError::InvalidInput {
+                name: "embedding",
+                reason: format!("{} values, the database holds {}", embedding.len(), self.feature_dim),
+            });
+        }
+        let found = self.retriever.index().search(embedding, k.min(self.len()))?;
+        let mut out: Vec<(usize, f32)> = found
+            .iter()
+            .map(|n| {
+                let stored =
+                    &self.embeddings[n.index * self.feature_dim..(n.index + 1) * self.feature_dim];
+                let d = stored.iter().zip(embedding).map(|(a, b)| (a - b) * (a - b)).sum::<f32>()
+                    / self.feature_dim as f32;
+                (n.index, d)
+            })
+            .collect();
+        out.sort_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        Ok(out)
+    }
+
     /// The `rank`-th nearest database motion to `truth` in motion space (rank 1 is the
     /// "Cheat" retrieval of Table 2b; ranks 1, 3, 10 are Table 2a's i-th NN).
     pub fn nearest_in_motion_space(&self, truth: &Motion, rank: usize) -> Result<Retrieved> {

@@ -10,7 +10,8 @@ use crate::model::Weights;
 /// The encoder output of a batch of images.
 #[derive(Debug, Clone)]
 pub enum ImageFeatures {
-    /// Enc^I's full-resolution map `[B, H, W, C]` (READ, READ-O).
+    /// Enc^I's full-resolution map `[B, H, W, C]` (READ, READ-O and every baseline but
+    /// READ-L; VINN's pixel mean of it is its BYOL representation).
     Map(Tensor),
     /// READ-L's pooled image tokens `[B, G^2, C]` on a `G x G` grid.
     Tokens {
@@ -26,6 +27,12 @@ impl ImageFeatures {
     pub fn encode(weights: &Weights, images: &Tensor) -> Result<Self> {
         if let Some(reverse) = weights.reverse() {
             return Ok(ImageFeatures::Map(reverse.encode_image(images)?));
+        }
+        if let Some(energy) = weights.energy() {
+            return Ok(ImageFeatures::Map(energy.encode_image(images)?));
+        }
+        if let Some(byol) = weights.byol() {
+            return Ok(ImageFeatures::Map(byol.encode_image(images)?));
         }
         let latent = weights
             .latent()

@@ -5,7 +5,9 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
-use read_nets::{GuidedReverseNet, LatentReverseNet, MotionVae, ReverseNet, Trainable};
+use read_nets::{
+    ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, ReverseNet, Trainable,
+};
 
 use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
 use crate::error::{PlannerError, Result};
@@ -45,6 +47,17 @@ pub enum Weights {
     Guided {
         /// Reverse(I, x, t | MR), read as the noise.
         reverse: Trainable<GuidedReverseNet>,
+    },
+    /// VINN: the BYOL-trained image encoder with its projector and predictor (the weights
+    /// of BYOL's target branch, the average the trainer keeps, are the ones saved).
+    Vinn {
+        /// The embedding network.
+        byol: Trainable<ByolNet>,
+    },
+    /// DMO-EBM: the energy network.
+    Energy {
+        /// E(I, M).
+        energy: Trainable<EnergyNet>,
     },
 }
 
@@ -133,6 +146,12 @@ impl Weights {
             Method::VpsdeCg => Weights::Guided {
                 reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
             },
+            Method::Vinn => {
+                Weights::Vinn { byol: Trainable::new(&networks.reverse, device, denoiser_seed)? }
+            }
+            Method::DmoEbm => Weights::Energy {
+                energy: Trainable::new(&networks.reverse, device, denoiser_seed)?,
+            },
             baseline => Weights::Baseline {
                 method: baseline,
                 reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
@@ -148,6 +167,8 @@ impl Weights {
             Weights::ReadL { .. } => Method::ReadL,
             Weights::Baseline { method, .. } => *method,
             Weights::Guided { .. } => Method::VpsdeCg,
+            Weights::Vinn { .. } => Method::Vinn,
+            Weights::Energy { .. } => Method::DmoEbm,
         }
     }
 
@@ -155,7 +176,7 @@ impl Weights {
     pub fn vae(&self) -> Option<&MotionVae> {
         match self {
             Weights::Read { vae, .. } | Weights::ReadL { vae, .. } => Some(&vae.network),
-            Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. } => None,
+            _ => None,
         }
     }
 
@@ -166,7 +187,23 @@ impl Weights {
             | Weights::ReadO { reverse }
             | Weights::Baseline { reverse, .. } => Some(&reverse.network),
             Weights::Guided { reverse } => Some(reverse.network.reverse()),
-            Weights::ReadL { .. } => None,
+            Weights::ReadL { .. } | Weights::Vinn { .. } | Weights::Energy { .. } => None,
+        }
+    }
+
+    /// The energy network (DMO-EBM).
+    pub fn energy(&self) -> Option<&EnergyNet> {
+        match self {
+            Weights::Energy { energy } => Some(&energy.network),
+            _ => None,
+        }
+    }
+
+    /// The BYOL embedding network (VINN).
+    pub fn byol(&self) -> Option<&ByolNet> {
+        match self {
+            Weights::Vinn { byol } => Some(&byol.network),
+            _ => None,
         }
     }
 
@@ -190,8 +227,14 @@ impl Weights {
             ) => Ok(&reverse.varmap),
             (Weights::ReadL { latent, .. }, Phase::Denoiser) => Ok(&latent.varmap),
             (Weights::Guided { reverse }, Phase::Denoiser) => Ok(&reverse.varmap),
+            (Weights::Vinn { byol }, Phase::Denoiser) => Ok(&byol.varmap),
+            (Weights::Energy { energy }, Phase::Denoiser) => Ok(&energy.varmap),
             (
-                Weights::ReadO { .. } | Weights::Baseline { .. } | Weights::Guided { .. },
+                Weights::ReadO { .. }
+                | Weights::Baseline { .. }
+                | Weights::Guided { .. }
+                | Weights::Vinn { .. }
+                | Weights::Energy { .. },
                 Phase::Vae,
             ) => {
                 Err(PlannerError::InvalidData(format!("{} has no VAE to pretrain", self.method())))

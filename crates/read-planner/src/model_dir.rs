@@ -36,7 +36,8 @@ use read_dataset::{Dataset, DepthRange};
 use read_fs::{open_regular, read_bounded, replace_dir, write_atomic};
 use read_motion::Camera;
 use read_nets::{
-    GuidedReverseNet, LatentReverseNet, MotionVae, NetsError, Network, ReverseNet, Trainable,
+    ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, NetsError, Network,
+    ReverseNet, Trainable,
     load_checkpoint, save_checkpoint,
 };
 use serde::{Deserialize, Serialize};
@@ -63,8 +64,11 @@ const VAE_STEM: &str = "vae";
 const REVERSE_STEM: &str = "reverse";
 const LATENT_STEM: &str = "latent_reverse";
 const GUIDED_STEM: &str = "guided_reverse";
+const ENERGY_STEM: &str = "energy";
+const BYOL_STEM: &str = "byol";
 /// Every network stem a model directory may hold.
-const STEMS: [&str; 4] = [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM];
+const STEMS: [&str; 6] =
+    [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM, ENERGY_STEM, BYOL_STEM];
 /// The largest `config.json` read: a real one is a few kilobytes.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 
@@ -133,6 +137,8 @@ fn stems_of(method: Method) -> &'static [&'static str] {
         // The baselines train READ's task-space reverse network alone.
         Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde => &[REVERSE_STEM],
         Method::VpsdeCg => &[GUIDED_STEM],
+        Method::DmoEbm => &[ENERGY_STEM],
+        Method::Vinn => &[BYOL_STEM],
     }
 }
 
@@ -337,6 +343,20 @@ impl ModelDir {
                     &reverse.varmap,
                 )?;
             }
+            Weights::Energy { energy } => {
+                save_checkpoint::<EnergyNet>(
+                    &dir.join(ENERGY_STEM),
+                    &model.networks.reverse,
+                    &energy.varmap,
+                )?;
+            }
+            Weights::Vinn { byol } => {
+                save_checkpoint::<ByolNet>(
+                    &dir.join(BYOL_STEM),
+                    &model.networks.reverse,
+                    &byol.varmap,
+                )?;
+            }
             Weights::ReadL { vae, latent } => {
                 save_checkpoint::<MotionVae>(
                     &dir.join(VAE_STEM),
@@ -500,6 +520,12 @@ impl ModelDir {
             Method::VpsdeCg => Weights::Guided {
                 reverse: load_net::<GuidedReverseNet>(dir, GUIDED_STEM, &networks.reverse)?,
             },
+            Method::DmoEbm => Weights::Energy {
+                energy: load_net::<EnergyNet>(dir, ENERGY_STEM, &networks.reverse)?,
+            },
+            Method::Vinn => {
+                Weights::Vinn { byol: load_net::<ByolNet>(dir, BYOL_STEM, &networks.reverse)? }
+            }
             method @ (Method::R2Diff | Method::Deterministic | Method::Ddpm | Method::Vpsde) => {
                 Weights::Baseline {
                     method,

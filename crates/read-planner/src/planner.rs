@@ -280,7 +280,7 @@ impl DiffusionPlanner {
         let started = Instant::now();
         let retrieved = match mode {
             RetrievalMode::Image => (0..b)
-                .map(|i| self.database.retrieve(&features.narrow(i, 1)?))
+                .map(|i| self.retrieve(&features.narrow(i, 1)?))
                 .collect::<Result<Vec<_>>>()?,
             RetrievalMode::NearestToTruth { rank } => {
                 if truths.len() != b {
@@ -312,8 +312,8 @@ impl DiffusionPlanner {
     /// draw `k` is the plan this planner makes with the noise seed `seed + k` (`seed`:
     /// [`crate::PlannerConfig::seed`], [`DiffusionPlanner::set_noise_seed`]), up to the
     /// rounding of a batched call. The image is encoded and retrieved once and the draws
-    /// are refined as one batch. A plan without noise (retrieval alone, the deterministic
-    /// baseline) gives `samples` equal plans.
+    /// are refined as one batch. A plan without noise (retrieval alone, the Deterministic,
+    /// VINN and DMO-EBM baselines) gives `samples` equal plans.
     pub fn plan_samples(&self, observation: &Observation, samples: usize) -> Result<Vec<Plan>> {
         if samples == 0 {
             return Ok(Vec::new());
@@ -326,7 +326,7 @@ impl DiffusionPlanner {
         let encode = started.elapsed();
 
         let started = Instant::now();
-        let retrieved = self.database.retrieve(&features)?;
+        let retrieved = self.retrieve(&features)?;
         let retrieval = started.elapsed();
 
         let started = Instant::now();
@@ -337,6 +337,43 @@ impl DiffusionPlanner {
         let (refined, calls) = self.refine(&features.repeat(samples)?, &retrieved, &seeds)?;
         let refinement = started.elapsed();
         Ok(assemble(refined, retrieved, calls, [encode, retrieval, refinement]))
+    }
+
+    /// Image retrieval for one image's features: VINN's nearest embedding, the
+    /// trajectory-aligned retrieval for every other method.
+    fn retrieve(&self, features: &ImageFeatures) -> Result<Retrieved> {
+        if self.model.config.method != Method::Vinn {
+            return self.database.retrieve(features);
+        }
+        let embedding = features.global_embedding()?.flatten_all()?.to_vec1::<f32>()?;
+        let (index, score) =
+            *self.database.nearest_embeddings(&embedding, 1)?.first().ok_or_else(|| {
+                PlannerError::InvalidData("retrieval found nothing".into())
+            })?;
+        Ok(Retrieved { index, motion: self.database.motion(index)?, score })
+    }
+
+    /// VINN's plans: for each image, the softmin-weighted mean of its k nearest
+    /// demonstrations' motions by embedding distance.
+    fn vinn_regression(&self, features: &ImageFeatures) -> Result<Vec<Motion>> {
+        let settings = &self.model.config.baselines.vinn;
+        let s = self.model.networks.horizon();
+        let embeddings = features.global_embedding()?.to_vec2::<f32>()?;
+        embeddings
+            .iter()
+            .map(|e| {
+                let found = self.database.nearest_embeddings(e, settings.neighbours)?;
+                let distances: Vec<f32> = found.iter().map(|n| n.1).collect();
+                let motions = found
+                    .iter()
+                    .map(|n| self.database.motion(n.0).map(|m| m.to_flat()))
+                    .collect::<Result<Vec<_>>>()?;
+                let refs: Vec<&[f32]> = motions.iter().map(Vec::as_slice).collect();
+                let mean =
+                    baselines::locally_weighted_mean(&distances, &refs, settings.temperature)?;
+                Ok(Motion::from_flat_unchecked(&mean, s)?)
+            })
+            .collect()
     }
 
     /// Refines the retrieved motions (or, for a baseline, plans): `[B]` motions out, with
@@ -364,6 +401,18 @@ impl DiffusionPlanner {
             let (out, calls) =
                 baselines::plan(&self.model.config, &denoiser, &mr, query.as_ref(), &mut rngs)?;
             return Ok((to_motions(&out, s)?, calls));
+        }
+        if let Weights::Vinn { .. } = &self.model.weights {
+            return Ok((self.vinn_regression(features)?, vec![0; b]));
+        }
+        if let Weights::Energy { energy } = &self.model.weights {
+            let ImageFeatures::Map(map) = features else {
+                return Err(PlannerError::InvalidData("dmo-ebm needs a feature map".into()));
+            };
+            let steps = self.model.config.inference_steps;
+            let settings = &self.model.config.baselines.ebm;
+            let (out, _, calls) = baselines::descend(&energy.network, map, &mr, steps, settings)?;
+            return Ok((to_motions(&out, s)?, vec![calls; b]));
         }
         if let Weights::Guided { reverse } = &self.model.weights {
             let ImageFeatures::Map(features) = features else {
@@ -412,7 +461,13 @@ impl DiffusionPlanner {
                 let denoiser = LatentReverse { network, tokens };
                 refine::latent_euler_maruyama(&denoiser, vae, &self.sde, &mr, &times, &mut rngs)?
             }
-            (Weights::Baseline { .. } | Weights::Guided { .. }, _) => {
+            (
+                Weights::Baseline { .. }
+                | Weights::Guided { .. }
+                | Weights::Vinn { .. }
+                | Weights::Energy { .. },
+                _,
+            ) => {
                 return Err(PlannerError::InvalidData("a baseline reached READ's loop".into()));
             }
         };

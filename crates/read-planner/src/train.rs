@@ -12,12 +12,13 @@ use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
-use candle_core::{Device, Tensor};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::VarBuilder;
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use read_motion::distance::FEATURES_PER_POSE;
-use read_nets::{POSE_DIM, PoseKey, standard_normal};
+use read_nets::{ByolNet, POSE_DIM, PoseKey, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -173,6 +174,26 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
+        if matches!(config.method, Method::Vinn | Method::DmoEbm) && train.augment_shift > 0 {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.augment_shift".into(),
+                reason: format!(
+                    "{} does not shift its training images ({})",
+                    config.method,
+                    if config.method == Method::Vinn {
+                        "BYOL crops, jitters and blurs them instead"
+                    } else {
+                        "its negatives are other motions and perturbed ones"
+                    }
+                ),
+            });
+        }
+        // BYOL's target network is the trainer's weight average.
+        let mut train = *train;
+        if config.method == Method::Vinn && train.ema_decay.is_none() {
+            train.ema_decay = Some(config.baselines.vinn.target_decay);
+        }
+        let train = &train;
         let mut config = config.clone();
         if config.method == Method::R2Diff {
             config.baselines.r2diff.fitted =
@@ -477,6 +498,19 @@ impl<'a> Trainer<'a> {
         }
         self.ema_updates += 1;
         Ok(())
+    }
+
+    /// VINN's BYOL target branch: the network with the weight average's values (the
+    /// online weights before the average exists).
+    fn byol_target(&self) -> Result<ByolNet> {
+        let named = match &self.ema {
+            Some(ema) => ema.clone(),
+            None => self.denoiser_tensors()?,
+        };
+        let tensors: HashMap<String, Tensor> =
+            named.into_iter().map(|(k, t)| (k, t.detach())).collect();
+        let vb = VarBuilder::from_tensors(tensors, DType::F32, &self.device);
+        Ok(ByolNet::new(&self.model.networks.reverse, vb)?)
     }
 
     /// The denoiser weights the model plans with now: the average if the run keeps one.
@@ -923,6 +957,33 @@ impl<'a> Trainer<'a> {
                     &clean,
                     &retrieved,
                     t,
+                    rng,
+                )?
+            }
+            Weights::Vinn { byol } => {
+                let target = self.byol_target()?;
+                let flat = images.flatten_all()?.to_vec1::<f32>()?;
+                let settings = &self.model.config.baselines.vinn;
+                let (first, second) = baselines::two_views(&flat, image_size, settings, rng, dev)?;
+                baselines::byol_objective(&byol.network, &target, &first, &second)?
+            }
+            Weights::Energy { energy } => {
+                let settings = &self.model.config.baselines.ebm;
+                let same_set = std::ptr::eq(pairs.clean, pairs.retrieved);
+                let others = baselines::other_motions(
+                    indices,
+                    pairs.retrieved.len(),
+                    settings.other_negatives,
+                    same_set,
+                    rng,
+                )?;
+                let others = pairs.retrieved.motions_tensor(&others, dev)?;
+                baselines::contrastive_loss(
+                    &energy.network,
+                    settings,
+                    &images,
+                    &clean_motions()?,
+                    &others,
                     rng,
                 )?
             }

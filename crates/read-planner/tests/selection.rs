@@ -281,7 +281,18 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
     let (set, val) = sets();
     // DDPM and R2-Diff draw their training samples as Deterministic and VPSDE do, and
     // their validations plan with 1000 calls: left out to keep this test fast.
-    for method in Method::ALL.into_iter().filter(|m| !matches!(m, Method::Ddpm | Method::R2Diff)) {
+    // VINN (BYOL's own augmentations) and DMO-EBM (negatives drawn from other motions)
+    // refuse shifts.
+    for method in [Method::Vinn, Method::DmoEbm] {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let schedule = TrainConfig { augment_shift: 2, ..schedule() };
+        let e = Trainer::new(&set, &config, &schedule).unwrap_err().to_string();
+        assert!(e.contains("augment_shift"), "{method}: {e}");
+    }
+    let shifted_methods = Method::ALL
+        .into_iter()
+        .filter(|m| !matches!(m, Method::Ddpm | Method::R2Diff | Method::Vinn | Method::DmoEbm));
+    for method in shifted_methods {
         let mut config = PlannerConfig::new(method, Preset::Tiny);
         if !method.is_baseline() {
             config.inference_steps = 2;

@@ -229,13 +229,17 @@ fn each_baselines_evaluation_loss_falls_with_training() {
     // schedule noises a motion only as far as its nearest neighbour (here alpha_bar stays
     // above 0.9: 0.947), so its noise is nearly invisible in its input and can only be predicted
     // once the clean motion is known precisely from the image: its loss falls slowest
-    // (measured: 0.23 -> 0.07, 4.08 -> 2.39, 4.08 -> 2.97, 4.08 -> 3.82).
+    // (measured: 0.23 -> 0.07, 4.08 -> 2.39, 4.08 -> 2.97, 4.08 -> 3.82; VPSDE+CG 4.11 -> 2.69).
     for (method, ratio) in [
         (Method::Deterministic, 0.5),
         (Method::Ddpm, 0.8),
         (Method::Vpsde, 0.85),
         (Method::R2Diff, 0.97),
         (Method::VpsdeCg, 0.85),
+        // BYOL's loss (measured 2.76 -> 0.13) and DMO-EBM's InfoNCE over 16 candidates
+        // (from ln 16 = 2.77 to 1.68).
+        (Method::Vinn, 0.2),
+        (Method::DmoEbm, 0.75),
     ] {
         let config = PlannerConfig::new(method, Preset::Tiny);
         let schedule = loss_schedule(80);
@@ -261,6 +265,9 @@ fn baselines_resumed_match_an_uninterrupted_run() {
     check_resume(Method::R2Diff, 4, 3);
     check_resume(Method::Deterministic, 4, 3);
     check_resume(Method::VpsdeCg, 4, 3);
+    // VINN's BYOL target is the weight average, restored from the checkpoint.
+    check_resume(Method::Vinn, 4, 3);
+    check_resume(Method::DmoEbm, 4, 3);
 }
 
 #[test]

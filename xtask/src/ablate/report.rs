@@ -320,6 +320,8 @@ fn method_label(m: Method) -> String {
         Method::Ddpm => "DDPM",
         Method::Vpsde => "VPSDE",
         Method::VpsdeCg => "VPSDE+CG",
+        Method::Vinn => "VINN",
+        Method::DmoEbm => "DMO-EBM",
     }
     .into()
 }

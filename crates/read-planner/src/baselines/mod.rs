@@ -60,8 +60,10 @@
 //! The other two baselines of the paper (VINN, DMO-EBM) need networks of their own (a
 //! BYOL image embedding, an energy head) and are not built yet.
 
+mod ebm;
 mod objective;
 mod sample;
+mod vinn;
 
 use read_sde::{DdpmConfig, DdpmSchedule, Rkf45, Rkf45Config, VpSdeConfig};
 use serde::{Deserialize, Serialize};
@@ -70,7 +72,14 @@ use crate::config::Method;
 use crate::error::{PlannerError, Result, invalid};
 
 pub(crate) use objective::{fit_r2diff_schedule, guided_loss, loss};
+pub(crate) use ebm::{contrastive_loss, descend, other_motions};
+pub use ebm::EbmSettings;
 pub(crate) use sample::{GuidedPredictor, plan, plan_guided};
+pub(crate) use vinn::{byol_objective, two_views};
+pub use vinn::{VinnSettings, augmented_view, locally_weighted_mean};
+
+/// DMO-EBM's default number of descent steps (N).
+pub const DMO_EBM_DESCENT_STEPS: usize = 20;
 
 /// R2-Diff's schedule: 1000 steps from beta 1e-5, end beta fitted on the training data.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -117,6 +126,10 @@ pub struct BaselineSettings {
     /// 1 (the authors' evaluation setting) is the conditional prediction alone, w > 1
     /// pushes towards the retrieved motion.
     pub guidance_weight: f64,
+    /// VINN's regression and BYOL augmentations.
+    pub vinn: VinnSettings,
+    /// DMO-EBM's negatives and descent.
+    pub ebm: EbmSettings,
 }
 
 impl Default for BaselineSettings {
@@ -129,6 +142,8 @@ impl Default for BaselineSettings {
             r2diff: R2DiffSettings::default(),
             condition_rate: 0.9,
             guidance_weight: 1.0,
+            vinn: VinnSettings::default(),
+            ebm: EbmSettings::default(),
         }
     }
 }
@@ -147,12 +162,14 @@ impl BaselineSettings {
     }
 
     /// The network calls per plan a baseline makes by default: 1 (Deterministic), the
-    /// schedule's steps (DDPM, R2-Diff), 0 for VPSDE, whose adaptive solver picks its own.
+    /// schedule's steps (DDPM, R2-Diff), 20 descent steps (DMO-EBM), 0 for VPSDE, whose
+    /// adaptive solver picks its own, and for VINN, which only encodes the image.
     pub fn default_inference_steps(&self, method: Method) -> usize {
         match method {
             Method::Deterministic => 1,
             Method::Ddpm => self.ddpm.steps,
             Method::R2Diff => self.r2diff.steps,
+            Method::DmoEbm => DMO_EBM_DESCENT_STEPS,
             _ => 0,
         }
     }
@@ -192,6 +209,8 @@ impl BaselineSettings {
         if r.rank == 0 {
             return Err(invalid("baselines.r2diff.rank", "must be at least 1"));
         }
+        self.vinn.validate()?;
+        self.ebm.validate()?;
         if let Some(fitted) = r.fitted {
             fitted.validate()?;
             if (fitted.steps, fitted.beta_start) != (r.steps, r.beta_start) {
@@ -244,7 +263,9 @@ impl BaselineSettings {
                     ))
                 }
             }
-            Method::Read | Method::ReadO | Method::ReadL => Ok(()),
+            Method::Vinn => fixed(0, "it encodes the image and averages its neighbours"),
+            // N = 0 is the retrieved motion alone, as for READ.
+            Method::Read | Method::ReadO | Method::ReadL | Method::DmoEbm => Ok(()),
         }
     }
 
