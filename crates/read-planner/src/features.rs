@@ -23,8 +23,18 @@ pub enum ImageFeatures {
 }
 
 impl ImageFeatures {
-    /// Encodes `images [B, H, W, 4]` with the model's image encoder.
+    /// Encodes `images [B, H, W, 4]` with the model's image encoder (detached from the
+    /// weights' autograd graph: features are for planning and retrieval, not training).
     pub fn encode(weights: &Weights, images: &Tensor) -> Result<Self> {
+        Ok(match Self::encode_tracked(weights, images)? {
+            ImageFeatures::Map(map) => ImageFeatures::Map(map.detach()),
+            ImageFeatures::Tokens { tokens, grid } => {
+                ImageFeatures::Tokens { tokens: tokens.detach(), grid }
+            }
+        })
+    }
+
+    fn encode_tracked(weights: &Weights, images: &Tensor) -> Result<Self> {
         if let Some(reverse) = weights.reverse() {
             return Ok(ImageFeatures::Map(reverse.encode_image(images)?));
         }

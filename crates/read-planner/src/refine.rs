@@ -27,11 +27,11 @@ pub(crate) trait Codec {
 
 impl Codec for MotionVae {
     fn encode(&self, motions: &Tensor) -> Result<Tensor> {
-        Ok(MotionVae::encode(self, motions)?)
+        Ok(MotionVae::encode(self, motions)?.detach())
     }
 
     fn decode(&self, latents: &Tensor) -> Result<Tensor> {
-        Ok(MotionVae::decode(self, latents)?)
+        Ok(MotionVae::decode(self, latents)?.detach())
     }
 }
 
@@ -41,9 +41,12 @@ pub(crate) struct TaskSpaceReverse<'a> {
     pub features: &'a Tensor,
 }
 
+// Planning detaches every network output: the trained weights are variables, so without
+// it each step's result would keep the autograd graph of all the steps before it alive (a
+// 1000-step DDPM plan on the small preset grew past 24 GB).
 impl Denoiser for TaskSpaceReverse<'_> {
     fn predict_clean(&self, x: &Tensor, t: &Tensor) -> Result<Tensor> {
-        Ok(self.network.forward_with_features(self.features, x, t)?)
+        Ok(self.network.forward_with_features(self.features, x, t)?.detach())
     }
 }
 
@@ -55,7 +58,7 @@ pub(crate) struct LatentReverse<'a> {
 
 impl Denoiser for LatentReverse<'_> {
     fn predict_clean(&self, z: &Tensor, t: &Tensor) -> Result<Tensor> {
-        Ok(self.network.forward_with_tokens(self.tokens, z, t)?)
+        Ok(self.network.forward_with_tokens(self.tokens, z, t)?.detach())
     }
 }
 

@@ -46,7 +46,7 @@ impl NoisePredictor for GuidedPredictor<'_> {
         let eps = |conditioning| -> Result<Tensor> {
             let out =
                 self.network.forward_with_features(&features, x, t, &retrieved, conditioning)?;
-            Ok((out - x)?)
+            Ok((out - x)?.detach())
         };
         let conditional = eps(Conditioning::ImageAndRetrieval)?;
         if self.weight == 1.0 {
