@@ -15,10 +15,10 @@ use candle_nn::{VarBuilder, VarMap};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{LatentReverseConfig, MotionVaeConfig, ReverseNetConfig, Validate};
-use crate::error::{NetsError, Result};
 use crate::byol::ByolNet;
+use crate::config::{LatentReverseConfig, MotionVaeConfig, ReverseNetConfig, Validate};
 use crate::energy::EnergyNet;
+use crate::error::{NetsError, Result};
 use crate::guided::GuidedReverseNet;
 use crate::init::seeded_var_builder;
 use crate::latent::LatentReverseNet;

@@ -87,6 +87,7 @@ mod transformer;
 mod unet;
 mod vae;
 
+pub use byol::{ByolNet, byol_loss};
 pub use checkpoint::{
     CHECKPOINT_FORMAT_VERSION, CheckpointPaths, Network, Trainable, load_checkpoint,
     load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint,
@@ -95,7 +96,6 @@ pub use config::{
     ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,
     ReverseNetConfig, TransformerConfig, Validate,
 };
-pub use byol::{ByolNet, byol_loss};
 pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
 pub use energy::EnergyNet;
 pub use error::{NetsError, Result};

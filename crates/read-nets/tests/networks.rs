@@ -298,10 +298,20 @@ fn every_energy_net_parameter_gets_a_gradient_and_candidates_are_independent() {
     let e = t.network.energy(&imgs, &motions).unwrap();
     assert_eq!(e.dims(), &[2, 3]);
     // An InfoNCE-like objective: the first candidate of each image should win.
-    let loss = candle_nn::loss::cross_entropy(&e.neg().unwrap(), &candle_core::Tensor::new(&[0u32, 0], &Device::Cpu).unwrap()).unwrap();
+    let loss = candle_nn::loss::cross_entropy(
+        &e.neg().unwrap(),
+        &candle_core::Tensor::new(&[0u32, 0], &Device::Cpu).unwrap(),
+    )
+    .unwrap();
     assert_every_parameter_learns(&t.varmap, &loss);
     // Each candidate's energy depends on its own motion and its own image only.
-    let one = t.network.energy(&imgs.narrow(0, 1, 1).unwrap(), &motions.narrow(0, 1, 1).unwrap().narrow(1, 2, 1).unwrap()).unwrap();
+    let one = t
+        .network
+        .energy(
+            &imgs.narrow(0, 1, 1).unwrap(),
+            &motions.narrow(0, 1, 1).unwrap().narrow(1, 2, 1).unwrap(),
+        )
+        .unwrap();
     let all = e.to_vec2::<f32>().unwrap();
     let one = one.to_vec2::<f32>().unwrap()[0][0];
     assert!((one - all[1][2]).abs() < 1e-5, "{one} vs {}", all[1][2]);
@@ -319,9 +329,15 @@ fn every_byol_parameter_gets_a_gradient_and_the_loss_is_zero_for_equal_direction
     let target = Trainable::<ByolNet>::new(&cfg, &Device::Cpu, 32).unwrap();
     let (a, b) = (images(3, cfg.image.image_size, 33), images(3, cfg.image.image_size, 34));
     assert_eq!(online.network.represent(&a).unwrap().dims(), &[3, cfg.image.out_channels]);
-    let loss = (byol_loss(&online.network.predict(&a).unwrap(), &target.network.project(&b).unwrap()).unwrap()
-        + byol_loss(&online.network.predict(&b).unwrap(), &target.network.project(&a).unwrap()).unwrap())
-    .unwrap();
+    let loss =
+        (byol_loss(&online.network.predict(&a).unwrap(), &target.network.project(&b).unwrap())
+            .unwrap()
+            + byol_loss(
+                &online.network.predict(&b).unwrap(),
+                &target.network.project(&a).unwrap(),
+            )
+            .unwrap())
+        .unwrap();
     assert_every_parameter_learns(&online.varmap, &loss);
     // The loss is 2 - 2 cos: 0 for parallel vectors, 2 for orthogonal, 4 for opposite.
     let dev = Device::Cpu;

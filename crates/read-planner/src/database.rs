@@ -298,7 +298,11 @@ impl RetrievalDatabase {
         if embedding.len() != self.feature_dim {
             return Err(PlannerError::InvalidInput {
                 name: "embedding",
-                reason: format!("{} values, the database holds {}", embedding.len(), self.feature_dim),
+                reason: format!(
+                    "{} values, the database holds {}",
+                    embedding.len(),
+                    self.feature_dim
+                ),
             });
         }
         let found = self.retriever.index().search(embedding, k.min(self.len()))?;

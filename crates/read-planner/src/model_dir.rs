@@ -37,8 +37,7 @@ use read_fs::{open_regular, read_bounded, replace_dir, write_atomic};
 use read_motion::Camera;
 use read_nets::{
     ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, NetsError, Network,
-    ReverseNet, Trainable,
-    load_checkpoint, save_checkpoint,
+    ReverseNet, Trainable, load_checkpoint, save_checkpoint,
 };
 use serde::{Deserialize, Serialize};
 
@@ -67,8 +66,7 @@ const GUIDED_STEM: &str = "guided_reverse";
 const ENERGY_STEM: &str = "energy";
 const BYOL_STEM: &str = "byol";
 /// Every network stem a model directory may hold.
-const STEMS: [&str; 6] =
-    [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM, ENERGY_STEM, BYOL_STEM];
+const STEMS: [&str; 6] = [VAE_STEM, REVERSE_STEM, LATENT_STEM, GUIDED_STEM, ENERGY_STEM, BYOL_STEM];
 /// The largest `config.json` read: a real one is a few kilobytes.
 pub const MAX_CONFIG_BYTES: u64 = 1 << 20;
 

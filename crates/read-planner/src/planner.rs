@@ -312,8 +312,8 @@ impl DiffusionPlanner {
     /// draw `k` is the plan this planner makes with the noise seed `seed + k` (`seed`:
     /// [`crate::PlannerConfig::seed`], [`DiffusionPlanner::set_noise_seed`]), up to the
     /// rounding of a batched call. The image is encoded and retrieved once and the draws
-    /// are refined as one batch. A plan without noise (retrieval alone, the Deterministic,
-    /// VINN and DMO-EBM baselines) gives `samples` equal plans.
+    /// are refined as one batch. A plan without noise (retrieval alone, the Deterministic
+    /// and VINN baselines) gives `samples` equal plans.
     pub fn plan_samples(&self, observation: &Observation, samples: usize) -> Result<Vec<Plan>> {
         if samples == 0 {
             return Ok(Vec::new());
@@ -346,10 +346,11 @@ impl DiffusionPlanner {
             return self.database.retrieve(features);
         }
         let embedding = features.global_embedding()?.flatten_all()?.to_vec1::<f32>()?;
-        let (index, score) =
-            *self.database.nearest_embeddings(&embedding, 1)?.first().ok_or_else(|| {
-                PlannerError::InvalidData("retrieval found nothing".into())
-            })?;
+        let (index, score) = *self
+            .database
+            .nearest_embeddings(&embedding, 1)?
+            .first()
+            .ok_or_else(|| PlannerError::InvalidData("retrieval found nothing".into()))?;
         Ok(Retrieved { index, motion: self.database.motion(index)?, score })
     }
 
@@ -411,7 +412,8 @@ impl DiffusionPlanner {
             };
             let steps = self.model.config.inference_steps;
             let settings = &self.model.config.baselines.ebm;
-            let (out, _, calls) = baselines::descend(&energy.network, map, &mr, steps, settings)?;
+            let (out, _, calls) =
+                baselines::descend(&energy.network, map, &mr, steps, settings, &mut rngs)?;
             return Ok((to_motions(&out, s)?, vec![calls; b]));
         }
         if let Weights::Guided { reverse } = &self.model.weights {

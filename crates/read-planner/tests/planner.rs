@@ -98,8 +98,8 @@ fn samples_are_the_plans_of_consecutive_noise_seeds() {
                 assert!((x - y).abs() < 1e-4, "{method}: draw {k} {x} vs seed {} {y}", 5 + k);
             }
         }
-        if matches!(method, Method::Deterministic | Method::Vinn | Method::DmoEbm) {
-            // Regression, nearest-neighbour averaging and energy descent draw no noise.
+        if matches!(method, Method::Deterministic | Method::Vinn) {
+            // Regression and nearest-neighbour averaging draw no noise.
             assert_eq!(draws[0].motion, draws[1].motion, "{method} draws no noise");
         } else {
             assert_ne!(draws[0].motion, draws[1].motion, "{method}: draws differ");

@@ -28,10 +28,26 @@ const EXECUTE_S: f64 = 0.06;
 /// a well-trained model's flow may need more or fewer.
 const VPSDE_CALLS: f64 = 80.0;
 
-/// Network calls per plan of `method` evaluated at `steps`.
+/// DMO-EBM's training step against a reverse-network step: 16 candidate motions per image
+/// through the transformer (measured 1.16 against 6.9 steps/s at batch 8, `read-cli train`).
+const EBM_STEP_COST: f64 = 6.0;
+
+/// Network calls per plan of `method` evaluated at `steps`, in single-motion calls.
 fn calls(method: Method, steps: usize) -> f64 {
-    // VPSDE+CG at the default guidance weight 1 makes one call per evaluation too.
-    if matches!(method, Method::Vpsde | Method::VpsdeCg) { VPSDE_CALLS } else { steps as f64 }
+    match method {
+        // VPSDE+CG at the default guidance weight 1 makes one call per evaluation too.
+        Method::Vpsde | Method::VpsdeCg => VPSDE_CALLS,
+        // VINN encodes the image and averages its neighbours.
+        Method::Vinn => 0.0,
+        // Each descent step scores 16 candidates.
+        Method::DmoEbm => (steps + 1) as f64 * 16.0,
+        _ => steps as f64,
+    }
+}
+
+/// One training step of `method` in reverse-network steps.
+fn step_cost(method: Method) -> f64 {
+    if method == Method::DmoEbm { EBM_STEP_COST } else { 1.0 }
 }
 
 /// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`
@@ -47,7 +63,7 @@ pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
             PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama),
         );
         let batch = s.batch_size as f64;
-        let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area;
+        let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t.method);
         // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
         let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
         if own_vae {

@@ -55,8 +55,8 @@ pub struct Args {
     #[arg(long)]
     tasks: Option<String>,
     /// Comma-separated methods (read, read-o, read-l, and the baselines r2-diff,
-    /// deterministic, ddpm, vpsde, vpsde-cg: Table 1 rows; Tables 2a and 2b use READ's
-    /// family only).
+    /// deterministic, ddpm, vpsde, vpsde-cg, vinn, dmo-ebm: Table 1 rows; Tables 2a and 2b
+    /// use READ's family only).
     #[arg(long, default_value = "read,read-o,read-l")]
     methods: String,
     /// Comma-separated tables (1, 2a, 2b, 2c, 3) [default: 1,2b for the default profile,

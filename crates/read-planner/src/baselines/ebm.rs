@@ -1,7 +1,7 @@
 //! DMO-EBM: an energy model E(I, M) trained contrastively, and the descent of the
 //! retrieved motion on it.
 
-use candle_core::{Device, Tensor, Var};
+use candle_core::Tensor;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use read_motion::POSE_DIM;
@@ -22,22 +22,29 @@ pub struct EbmSettings {
     pub perturbation_std_min: f64,
     /// See `perturbation_std_min`.
     pub perturbation_std_max: f64,
-    /// The first descent step, in the units of the flat pose (normalised uv, metres of z,
-    /// the 6D rotation, the grip); each row's step grows by 1.2 after a step that lowers
-    /// its energy and halves after one that does not.
-    pub step_size: f64,
+    /// Candidates the descent scores per step around the current motion.
+    pub search_candidates: usize,
+    /// The first step's perturbation scale (smooth offsets as the training negatives'), in
+    /// the units of the flat pose (normalised uv, metres of z, the 6D rotation, the grip).
+    pub search_std: f64,
+    /// The scale is multiplied by this after every step.
+    pub search_shrink: f64,
 }
 
 impl Default for EbmSettings {
     /// 7 other motions and 8 perturbed ones per positive (the authors use 31 and 32; a
-    /// 2-core CPU affords a quarter), perturbations 0.01 to 0.3, first step 0.02.
+    /// 2-core CPU affords a quarter), perturbations 0.01 to 0.3; the descent scores 16
+    /// candidates per step from scale 0.1, shrinking by 0.7 (the authors' derivative-free
+    /// optimiser resamples with a shrinking noise too).
     fn default() -> Self {
         EbmSettings {
             other_negatives: 7,
             perturbed_negatives: 8,
             perturbation_std_min: 0.01,
             perturbation_std_max: 0.3,
-            step_size: 0.02,
+            search_candidates: 16,
+            search_std: 0.1,
+            search_shrink: 0.7,
         }
     }
 }
@@ -57,10 +64,22 @@ impl EbmSettings {
                 format!("the perturbation range must satisfy 0 < min <= max, got [{lo}, {hi}]"),
             ));
         }
-        if !(self.step_size.is_finite() && self.step_size > 0.0) {
+        if self.search_candidates == 0 {
+            return Err(invalid("baselines.ebm.search_candidates", "must be at least 1"));
+        }
+        if !(self.search_std.is_finite() && self.search_std > 0.0) {
             return Err(invalid(
-                "baselines.ebm.step_size",
-                format!("must be finite and positive, got {}", self.step_size),
+                "baselines.ebm.search_std",
+                format!("must be finite and positive, got {}", self.search_std),
+            ));
+        }
+        if !(self.search_shrink.is_finite()
+            && self.search_shrink > 0.0
+            && self.search_shrink <= 1.0)
+        {
+            return Err(invalid(
+                "baselines.ebm.search_shrink",
+                format!("must be in (0, 1], got {}", self.search_shrink),
             ));
         }
         Ok(())
@@ -70,17 +89,17 @@ impl EbmSettings {
 /// Smooth perturbations of `motions [B, S, 10]`: for each of `per` copies of every row, a
 /// random offset per pose value drawn at three knots (the first, middle and last pose) and
 /// interpolated linearly between them, scaled by a per-copy standard deviation drawn
-/// log-uniformly from the settings' range. Returns `[B, per, S, 10]`.
+/// log-uniformly from `[std_min, std_max]`. Returns `[B, per, S, 10]`.
 pub(crate) fn perturbed(
     motions: &Tensor,
     per: usize,
-    settings: &EbmSettings,
+    [std_min, std_max]: [f64; 2],
     rng: &mut ChaCha8Rng,
 ) -> Result<Tensor> {
     let (b, s, _) = motions.dims3()?;
     let dev = motions.device();
     let knots = standard_normal((b * per, 3, POSE_DIM), rng, dev)?.to_vec3::<f32>()?;
-    let (lo, hi) = (settings.perturbation_std_min.ln(), settings.perturbation_std_max.ln());
+    let (lo, hi) = (std_min.ln(), std_max.ln());
     let mut offsets = Vec::with_capacity(b * per * s * POSE_DIM);
     for knot in &knots {
         let std = rng.random_range(lo..=hi).exp() as f32;
@@ -89,8 +108,8 @@ pub(crate) fn perturbed(
             let x = if s > 1 { 2.0 * l as f32 / (s - 1) as f32 } else { 0.0 };
             let (k, f) = if x < 1.0 { (0, x) } else { (1, x - 1.0) };
             let k1 = (k + 1).min(2);
-            for d in 0..POSE_DIM {
-                offsets.push(std * (knot[k][d] * (1.0 - f) + knot[k1][d] * f));
+            for (a, b) in knot[k].iter().zip(&knot[k1]) {
+                offsets.push(std * (a * (1.0 - f) + b * f));
             }
         }
     }
@@ -131,7 +150,11 @@ pub(crate) fn other_motions(
 /// InfoNCE over candidates `[B, Q, S, 10]` whose first is the positive: the cross-entropy
 /// of `softmax(-E)` against candidate 0, `mean_b (E_b0 + log sum_q exp(-E_bq))`, written
 /// with primitives (candle's fused softmax drops gradients).
-pub(crate) fn info_nce(network: &EnergyNet, images: &Tensor, candidates: &Tensor) -> Result<Tensor> {
+pub(crate) fn info_nce(
+    network: &EnergyNet,
+    images: &Tensor,
+    candidates: &Tensor,
+) -> Result<Tensor> {
     let energy = network.energy(images, candidates)?;
     let negated = energy.neg()?;
     let max = negated.max_keepdim(1)?.detach();
@@ -157,81 +180,70 @@ pub(crate) fn contrastive_loss(
         parts.push(others.reshape((b, settings.other_negatives, s, POSE_DIM))?);
     }
     if settings.perturbed_negatives > 0 {
-        parts.push(perturbed(clean, settings.perturbed_negatives, settings, rng)?);
+        let range = [settings.perturbation_std_min, settings.perturbation_std_max];
+        parts.push(perturbed(clean, settings.perturbed_negatives, range, rng)?);
     }
     info_nce(network, images, &Tensor::cat(&parts, 1)?)
 }
 
-/// Energies `[B]` and their gradients with respect to `motions [B, S, 10]`, from image
-/// features `[B, H, W, d]` (no gradient reaches the network's weights that matters: they
-/// are not updated).
-pub(crate) fn energy_and_gradient(
-    network: &EnergyNet,
-    features: &Tensor,
-    motions: &Tensor,
-) -> Result<(Vec<f32>, Tensor)> {
-    let x = Var::from_tensor(&motions.detach())?;
-    let energy = network.energy_with_features(features, &x.as_tensor().unsqueeze(1)?)?;
-    let grads = energy.sum_all()?.backward()?;
-    let gradient = grads.get(x.as_tensor()).cloned().ok_or_else(|| {
-        PlannerError::InvalidData("the energy did not depend on the motion".into())
-    })?;
-    Ok((energy.flatten_all()?.to_vec1::<f32>()?, gradient))
-}
-
-/// Descends `E(I, .)` from `start [B, S, 10]` for `steps` steps, row by row: a step along
-/// the gradient normalised to unit RMS is kept only if it lowers the row's energy, and the
-/// row's step size grows after a kept step and halves after a rejected one. The returned
-/// motions' energies are never above the start's. Returns the motions, their energies and
-/// the network calls per row (`steps + 1` evaluations with their gradients; 0 when
-/// `steps` is 0).
+/// Descends `E(I, .)` from `start [B, S, 10]` for `steps` steps without gradients (STE's
+/// sampling is differentiable in the image features, not in the pixel coordinates, so the
+/// energy's gradient would miss how a motion's path meets the scene): each step scores
+/// `search_candidates` smooth perturbations of each row's current motion (one batched
+/// network call) and moves to the lowest if it is lower than the current; the scale starts
+/// at `search_std` and shrinks by `search_shrink`. A row's randomness comes from its own
+/// generator, so a plan does not depend on its batch. The returned motions' energies are
+/// never above the start's. Returns the motions, their energies and the network calls per
+/// row (`steps + 1`; 0 when `steps` is 0).
 pub(crate) fn descend(
     network: &EnergyNet,
     features: &Tensor,
     start: &Tensor,
     steps: usize,
     settings: &EbmSettings,
+    rngs: &mut [ChaCha8Rng],
 ) -> Result<(Tensor, Vec<f32>, usize)> {
     if steps == 0 {
         return Ok((start.clone(), Vec::new(), 0));
     }
-    let dims = start.dims().to_vec();
-    let per = dims[1..].iter().product::<usize>();
-    let device: Device = start.device().clone();
-    let (mut best_e, g) = energy_and_gradient(network, features, start)?;
-    let mut best = start.flatten_all()?.to_vec1::<f32>()?;
-    let mut grad = g.flatten_all()?.to_vec1::<f32>()?;
-    let mut step = vec![settings.step_size as f32; dims[0]];
-    for _ in 0..steps {
-        let mut proposal = best.clone();
-        for (r, row) in proposal.chunks_exact_mut(per).enumerate() {
-            let g = &grad[r * per..(r + 1) * per];
-            let rms = (g.iter().map(|x| x * x).sum::<f32>() / per as f32).sqrt();
-            if rms > 0.0 && rms.is_finite() {
-                for (x, gx) in row.iter_mut().zip(g) {
-                    *x -= step[r] * gx / rms;
-                }
-            }
-        }
-        let tensor = Tensor::from_vec(proposal.clone(), dims.as_slice(), &device)?;
-        let (e, g) = energy_and_gradient(network, features, &tensor)?;
-        let g = g.flatten_all()?.to_vec1::<f32>()?;
-        for r in 0..dims[0] {
-            if e[r] < best_e[r] {
-                best_e[r] = e[r];
-                best[r * per..(r + 1) * per].copy_from_slice(&proposal[r * per..(r + 1) * per]);
-                grad[r * per..(r + 1) * per].copy_from_slice(&g[r * per..(r + 1) * per]);
-                step[r] *= 1.2;
-            } else {
-                step[r] *= 0.5;
-            }
-        }
+    let (b, s, _) = start.dims3()?;
+    if rngs.len() != b {
+        return Err(PlannerError::InvalidData(format!("{} generators for {b} rows", rngs.len())));
     }
-    Ok((Tensor::from_vec(best, dims.as_slice(), &device)?, best_e, steps + 1))
+    let q = settings.search_candidates;
+    let energy = |motions: &Tensor| -> Result<Vec<Vec<f32>>> {
+        Ok(network.energy_with_features(features, motions)?.detach().to_vec2::<f32>()?)
+    };
+    let mut best: Vec<Tensor> =
+        (0..b).map(|r| start.narrow(0, r, 1)).collect::<candle_core::Result<_>>()?;
+    let mut best_e: Vec<f32> = energy(&start.unsqueeze(1)?)?.into_iter().map(|e| e[0]).collect();
+    let mut std = settings.search_std;
+    for _ in 0..steps {
+        let candidates = best
+            .iter()
+            .zip(rngs.iter_mut())
+            .map(|(m, rng)| perturbed(m, q, [std, std], rng))
+            .collect::<Result<Vec<_>>>()?;
+        let candidates = Tensor::cat(&candidates, 0)?;
+        for (r, row) in energy(&candidates)?.iter().enumerate() {
+            let (j, &e) = row
+                .iter()
+                .enumerate()
+                .min_by(|a, b| a.1.total_cmp(b.1))
+                .ok_or_else(|| PlannerError::InvalidData("no descent candidates".into()))?;
+            if e < best_e[r] {
+                best_e[r] = e;
+                best[r] = candidates.narrow(0, r, 1)?.narrow(1, j, 1)?.reshape((1, s, POSE_DIM))?;
+            }
+        }
+        std *= settings.search_shrink;
+    }
+    Ok((Tensor::cat(&best, 0)?, best_e, steps + 1))
 }
 
 #[cfg(test)]
 mod tests {
+    use candle_core::Device;
     use rand::SeedableRng;
     use read_nets::{Preset, ReverseNetConfig, Trainable};
 
@@ -241,10 +253,8 @@ mod tests {
     fn perturbations_are_smooth_and_scaled() {
         let dev = Device::Cpu;
         let clean = Tensor::zeros((2, 9, POSE_DIM), candle_core::DType::F32, &dev).unwrap();
-        let settings =
-            EbmSettings { perturbation_std_min: 0.1, perturbation_std_max: 0.1, ..Default::default() };
         let mut rng = ChaCha8Rng::seed_from_u64(4);
-        let p = perturbed(&clean, 3, &settings, &mut rng).unwrap();
+        let p = perturbed(&clean, 3, [0.1, 0.1], &mut rng).unwrap();
         assert_eq!(p.dims(), &[2, 3, 9, POSE_DIM]);
         let v = p.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         // Piecewise linear in the pose index: pose 1 is the mean of poses 0 and 2... of its
@@ -266,7 +276,9 @@ mod tests {
         let picks = other_motions(&[0, 1, 2], 3, 50, true, &mut rng).unwrap();
         for (i, chunk) in picks.chunks_exact(50).enumerate() {
             assert!(chunk.iter().all(|&j| j != i && j < 3));
-            assert!(chunk.iter().any(|&j| j == (i + 1) % 3) && chunk.iter().any(|&j| j == (i + 2) % 3));
+            assert!(
+                chunk.iter().any(|&j| j == (i + 1) % 3) && chunk.iter().any(|&j| j == (i + 2) % 3)
+            );
         }
         assert!(other_motions(&[0], 1, 2, true, &mut rng).is_err());
     }
@@ -284,16 +296,19 @@ mod tests {
         let [h, w] = cfg.image.image_size;
         let images = read_nets::uniform((2, h, w, 4), 0.0, 1.0, &mut rng, &dev).unwrap();
         let clean = standard_normal((2, cfg.horizon, POSE_DIM), &mut rng, &dev).unwrap();
-        let settings = EbmSettings { other_negatives: 2, perturbed_negatives: 2, ..Default::default() };
+        let settings =
+            EbmSettings { other_negatives: 2, perturbed_negatives: 2, ..Default::default() };
         let others = standard_normal((4, cfg.horizon, POSE_DIM), &mut rng, &dev).unwrap();
-        let loss = contrastive_loss(&net.network, &settings, &images, &clean, &others, &mut rng).unwrap();
+        let loss =
+            contrastive_loss(&net.network, &settings, &images, &clean, &others, &mut rng).unwrap();
         // Five candidates with random energies: the loss is near log 5.
         let value = loss.to_scalar::<f32>().unwrap();
         assert!(value.is_finite() && value > 0.0, "{value}");
         let grads = loss.backward().unwrap();
         let data = net.varmap.data().lock().unwrap();
         for (name, var) in data.iter() {
-            let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("`{name}` got no gradient"));
+            let g =
+                grads.get(var.as_tensor()).unwrap_or_else(|| panic!("`{name}` got no gradient"));
             let g = g.flatten_all().unwrap().to_vec1::<f32>().unwrap();
             assert!(g.iter().all(|x| x.is_finite()), "`{name}` non-finite");
             assert!(g.iter().any(|&x| x != 0.0), "`{name}` all-zero gradient");
@@ -301,25 +316,55 @@ mod tests {
     }
 
     #[test]
-    fn the_descent_lowers_the_energy_and_never_raises_it() {
+    fn the_descent_lowers_the_energy_never_raises_it_and_each_row_is_its_own() {
         let (net, cfg) = tiny_net();
         let dev = Device::Cpu;
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let [h, w] = cfg.image.image_size;
         let images = read_nets::uniform((3, h, w, 4), 0.0, 1.0, &mut rng, &dev).unwrap();
         let features = net.network.encode_image(&images).unwrap();
-        let start = (standard_normal((3, cfg.horizon, POSE_DIM), &mut rng, &dev).unwrap() * 0.3).unwrap();
-        let (initial, _) = energy_and_gradient(&net.network, &features, &start).unwrap();
+        let start =
+            (standard_normal((3, cfg.horizon, POSE_DIM), &mut rng, &dev).unwrap() * 0.3).unwrap();
+        let energy = |m: &Tensor| {
+            net.network
+                .energy_with_features(&features, &m.unsqueeze(1).unwrap())
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1::<f32>()
+                .unwrap()
+        };
+        let initial = energy(&start);
+        let settings = EbmSettings::default();
+        let rngs =
+            |seed: u64| (0..3).map(|r| ChaCha8Rng::seed_from_u64(seed + r)).collect::<Vec<_>>();
         let (out, energies, calls) =
-            descend(&net.network, &features, &start, 10, &EbmSettings::default()).unwrap();
+            descend(&net.network, &features, &start, 10, &settings, &mut rngs(7)).unwrap();
         assert_eq!(calls, 11);
-        let (check, _) = energy_and_gradient(&net.network, &features, &out).unwrap();
+        let check = energy(&out);
         for r in 0..3 {
             assert!((check[r] - energies[r]).abs() < 1e-4, "{check:?} vs {energies:?}");
             assert!(energies[r] < initial[r], "row {r}: {} -> {}", initial[r], energies[r]);
         }
+        // Row 1 alone, with row 1's generator, ends where it ended in the batch.
+        let mut one = vec![ChaCha8Rng::seed_from_u64(8)];
+        let (alone, _, _) = descend(
+            &net.network,
+            &features.narrow(0, 1, 1).unwrap(),
+            &start.narrow(0, 1, 1).unwrap(),
+            10,
+            &settings,
+            &mut one,
+        )
+        .unwrap();
+        let (a, b) = (
+            alone.flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+            out.narrow(0, 1, 1).unwrap().flatten_all().unwrap().to_vec1::<f32>().unwrap(),
+        );
+        assert!(a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5));
         // No steps: the start itself, no calls.
-        let (same, _, calls) = descend(&net.network, &features, &start, 0, &EbmSettings::default()).unwrap();
+        let (same, _, calls) =
+            descend(&net.network, &features, &start, 0, &settings, &mut rngs(7)).unwrap();
         assert_eq!(calls, 0);
         assert_eq!(same.to_vec3::<f32>().unwrap(), start.to_vec3::<f32>().unwrap());
     }

@@ -71,12 +71,12 @@ use serde::{Deserialize, Serialize};
 use crate::config::Method;
 use crate::error::{PlannerError, Result, invalid};
 
-pub(crate) use objective::{fit_r2diff_schedule, guided_loss, loss};
-pub(crate) use ebm::{contrastive_loss, descend, other_motions};
 pub use ebm::EbmSettings;
+pub(crate) use ebm::{contrastive_loss, descend, other_motions};
+pub(crate) use objective::{fit_r2diff_schedule, guided_loss, loss};
 pub(crate) use sample::{GuidedPredictor, plan, plan_guided};
-pub(crate) use vinn::{byol_objective, two_views};
 pub use vinn::{VinnSettings, augmented_view, locally_weighted_mean};
+pub(crate) use vinn::{byol_objective, two_views};
 
 /// DMO-EBM's default number of descent steps (N).
 pub const DMO_EBM_DESCENT_STEPS: usize = 20;

@@ -181,7 +181,8 @@ pub fn augmented_view(
     }
     if rng.random_bool(settings.blur_probability) {
         let sigma = rng.random_range(1.0f32..=2.0);
-        let taps = [(-1.0 / (2.0 * sigma * sigma)).exp(), 1.0, (-1.0 / (2.0 * sigma * sigma)).exp()];
+        let taps =
+            [(-1.0 / (2.0 * sigma * sigma)).exp(), 1.0, (-1.0 / (2.0 * sigma * sigma)).exp()];
         let norm: f32 = taps.iter().sum();
         let src = out.clone();
         for r in 0..h {
@@ -213,7 +214,8 @@ pub(crate) fn two_views(
 ) -> Result<(Tensor, Tensor)> {
     let per = size[0] * size[1] * IMAGE_CHANNELS;
     let b = images.len() / per;
-    let (mut first, mut second) = (Vec::with_capacity(images.len()), Vec::with_capacity(images.len()));
+    let (mut first, mut second) =
+        (Vec::with_capacity(images.len()), Vec::with_capacity(images.len()));
     for image in images.chunks_exact(per) {
         first.extend(augmented_view(image, size, settings, rng));
         second.extend(augmented_view(image, size, settings, rng));
