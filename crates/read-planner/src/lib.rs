@@ -15,17 +15,18 @@
 //! (`read-retrieval`), the data (`read-dataset`) and the motion types (`read-motion`) meet:
 //!
 //! - [`PlannerConfig`], [`TrainConfig`], [`Method`] (`read`, `read-o`, `read-l`, and the
-//!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`, `vpsde-cg`) and
+//!   baselines `r2-diff`, `deterministic`, `ddpm`, `vpsde`, `vpsde-cg`, `vinn`, `dmo-ebm`) and
 //!   [`ReverseSolver`]: serde configs with the paper's defaults, validated field by field;
 //!   [`TrainOptions`]: a run's options as a user gives them (`read-cli train`'s flags,
 //!   `read_rs.train`'s keywords), resolved over a preset or a [`Recipe`] and refused where
 //!   a method would ignore them.
-//! - [`baselines`]: five of the seven baselines of the paper's Table 1 on READ's own
-//!   reverse network (so a row measures the method, not the network): Deterministic
-//!   regression, DDPM (1000 ancestral steps from noise), VPSDE (probability-flow ODE by
-//!   adaptive RKF45), R2-Diff (SDEdit from the retrieved motion with a fitted noise
-//!   level) and VPSDE+CG (the retrieved motion as a condition, classifier-free guidance).
-//!   VINN and DMO-EBM are not built.
+//! - [`baselines`]: the seven baselines of the paper's Table 1 on READ's own networks (so
+//!   a row measures the method, not the network): Deterministic regression, DDPM (1000
+//!   ancestral steps from noise), VPSDE (probability-flow ODE by adaptive RKF45), R2-Diff
+//!   (SDEdit from the retrieved motion with a fitted noise level), VPSDE+CG (the retrieved
+//!   motion as a condition, classifier-free guidance), VINN (a BYOL image embedding and
+//!   locally weighted regression over the 5 nearest demonstrations) and DMO-EBM (a
+//!   contrastive energy model that the retrieved motion descends).
 //! - [`marginal`], [`read_forward`], [`latent_forward`]: the forward processes as batched
 //!   candle ops whose coefficients come from [`read_sde::IrSde`].
 //! - [`Trainer`]: motion-VAE pretraining, then Alg. 2 (READ, READ-O) or the latent objective

@@ -200,6 +200,15 @@ impl TrainOptions {
                 name("guidance_weight")
             ));
         }
+        if self.augment_shift.is_some_and(|s| s > 0)
+            && matches!(method, Method::Vinn | Method::DmoEbm)
+        {
+            return refuse(format!(
+                "{} shifts READ's training images; {method} draws its own variations (BYOL's \
+                 augmentations, the energy's negatives)",
+                name("augment_shift")
+            ));
+        }
         if method.is_baseline() {
             let given = [
                 ("neighbours", self.neighbours.is_some()),

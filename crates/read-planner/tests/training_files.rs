@@ -207,6 +207,12 @@ fn options_a_method_would_ignore_are_refused_in_the_users_words() {
         .check(Method::Vpsde, true, false, false, Spelling::Cli)
         .unwrap_err();
     assert!(e.to_string().starts_with("--vae-from"), "{e}");
+    let shift = TrainOptions { augment_shift: Some(2), ..TrainOptions::default() };
+    assert!(shift.check(Method::Read, false, false, false, Spelling::Cli).is_ok());
+    for method in [Method::Vinn, Method::DmoEbm] {
+        let e = shift.check(method, false, false, false, Spelling::Cli).unwrap_err();
+        assert!(e.to_string().starts_with("--augment-shift shifts"), "{method}: {e}");
+    }
     let best = TrainOptions { select: Some(Selection::BestValidation), ..TrainOptions::default() };
     let e = best.check(Method::Read, false, false, false, Spelling::Cli).unwrap_err();
     assert!(e.to_string().contains("need --validation DIR"), "{e}");

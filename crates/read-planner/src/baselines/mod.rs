@@ -1,5 +1,6 @@
-//! The paper's baselines (Table 1) that share READ's image-conditioned reverse network:
-//! Deterministic, DDPM, VPSDE, R2-Diff and VPSDE+CG.
+//! The paper's seven baselines (Table 1): Deterministic, DDPM, VPSDE, R2-Diff and VPSDE+CG
+//! on READ's image-conditioned reverse network, VINN and DMO-EBM on its image encoder
+//! (and, for DMO-EBM, its STE and transformer) with heads of their own.
 //!
 //! The first four use [`read_nets::ReverseNet`] unchanged: the ConvNeXt UNet image encoder, STE
 //! (image features sampled under each input pose), the transformer and the per-key heads
@@ -57,8 +58,37 @@
 //! reported beside the plan as a diagnostic, but the plan does not use it. Its cost is in
 //! [`crate::PlanTiming::retrieval`], apart from encoding and refinement.
 //!
-//! The other two baselines of the paper (VINN, DMO-EBM) need networks of their own (a
-//! BYOL image embedding, an energy head) and are not built yet.
+//! - **VINN** (Pari et al.): a self-supervised image embedding and locally weighted
+//!   regression. The network ([`read_nets::ByolNet`]) is READ's image encoder with BYOL's
+//!   projector and predictor; the representation is the pixel mean of the encoder's map.
+//!   It is trained by BYOL on the database images alone (no motion enters the loss): two
+//!   augmented views per image ([`augmented_view`]: the authors' random resized crop of
+//!   scale 0.6 to 1, colour jitter 0.8 with probability 0.3, greyscale 0.2, 3x3 blur 0.2; the
+//!   jitter has no hue term), the online prediction of one view against the target
+//!   projection of the other, symmetrised. The target network is the trainer's weight
+//!   average ([`crate::TrainConfig::ema_decay`], [`VinnSettings::target_decay`] 0.99 when
+//!   the run gives none), and that average is what the model keeps. Planning embeds the
+//!   image, finds the k = 5 nearest database images by mean squared embedding difference
+//!   and returns the mean of their motions weighted by `softmax(-d)` ([`locally_weighted_mean`];
+//!   the pose values, the 6D rotation included, averaged as they are). The retrieved motion
+//!   reported beside the plan is the nearest one. Departures: the authors' embedding is an
+//!   ImageNet-pretrained ResNet-50 on RGB (this machine cannot download weights; ours is
+//!   trained from scratch on RGB-D), and their code's k is 1.
+//! - **DMO-EBM** (Oba and Ukita): an energy model `E(I, M)` ([`read_nets::EnergyNet`]: READ's
+//!   image encoder, STE, pose embedding and transformer, the pose tokens' mean through a
+//!   scalar head) trained by InfoNCE: for each training image its own motion against 7
+//!   other training motions and 8 smooth perturbations of it (offsets drawn at the first,
+//!   middle and last pose and interpolated, scale log-uniform in 0.01 to 0.3); the authors
+//!   use 31 and 32, with the perturbations decoded from a motion VAE's posterior.
+//!   Planning retrieves MR as READ does (trajectory-aligned, on the energy network's image
+//!   features) and descends the energy from it for N steps (default 20, N = 0 is MR alone)
+//!   by derivative-free search ([`EbmSettings`]: 16 smooth perturbations scored per step,
+//!   kept only when lower, scale from 0.1 shrinking by 0.7), because STE is differentiable
+//!   in the image features and not in the pixel coordinates, so the energy's gradient
+//!   would ignore where the path meets the scene. The authors instead rank every training
+//!   motion by the energy and refine the best eight with a separately trained regression
+//!   network (their "DMO"), keeping the lowest-energy result; we build the energy model and
+//!   its descent, as ALGORITHMS.md describes the method, not that second network.
 
 mod ebm;
 mod objective;
