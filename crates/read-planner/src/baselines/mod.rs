@@ -32,7 +32,10 @@
 //!   `alpha_bar_K = sigma^2 / (sigma^2 + d)`, with `sigma = 2` and `d` the largest squared
 //!   uv or z gap between a training motion and its nearest other motion (the authors'
 //!   `calculate_end`, `TARGET_MODE: max`, `MAX_RANK: 1`; they fit the end beta by gradient
-//!   descent on their product, read-sde by bisection). Planning retrieves MR, noises it to
+//!   descent on their product, read-sde by bisection). Where the training motions are so
+//!   alike that a constant 1e-5 already noises further than that (RW at 200
+//!   demonstrations), the schedule is the constant beta that ends at the target instead.
+//!   Planning retrieves MR, noises it to
 //!   step N (default: all K steps) and denoises ancestrally with the image-conditioned
 //!   noise predictor; N = 0 is the retrieved motion alone, as for READ.
 //!

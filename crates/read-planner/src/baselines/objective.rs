@@ -157,7 +157,24 @@ pub(crate) fn fit_r2diff_schedule(
         ));
     }
     let target = r.sigma * r.sigma / (r.sigma * r.sigma + d);
-    Ok(DdpmConfig::with_final_alpha_bar(r.steps, r.beta_start, target)?)
+    r2diff_config(r.steps, r.beta_start, target)
+}
+
+/// The linear schedule from `beta_start` whose final cumulative alpha is `target`; where
+/// the training motions lie so close together that even a constant `beta_start` noises
+/// further than `target` (RW's motions at 200 demonstrations: `target` 0.994 against
+/// 0.990 for 1000 steps at 1e-5), the constant schedule that ends at `target` instead, so
+/// that the retrieved motion is still noised only as far as its neighbours call for.
+fn r2diff_config(steps: usize, beta_start: f64, target: f64) -> Result<DdpmConfig> {
+    let constant_final = (1.0 - beta_start).powf(steps as f64);
+    if target.is_finite() && target >= constant_final && target < 1.0 && steps > 0 {
+        // (1 - beta)^steps = target.
+        let beta = -(target.ln() / steps as f64).exp_m1();
+        let config = DdpmConfig { steps, beta_start: beta, beta_end: beta };
+        config.validate()?;
+        return Ok(config);
+    }
+    Ok(DdpmConfig::with_final_alpha_bar(steps, beta_start, target)?)
 }
 
 #[cfg(test)]
@@ -216,6 +233,22 @@ mod tests {
                 assert!(g.iter().any(|&x| x != 0.0), "{method}: `{name}` all-zero gradient");
             }
         }
+    }
+
+    #[test]
+    fn r2diff_noises_near_identical_motions_with_a_constant_beta_below_the_start() {
+        // 1000 steps at 1e-5 reach 0.990; a target of 0.994 needs less noise than that.
+        let config = r2diff_config(1000, 1e-5, 0.994).unwrap();
+        assert_eq!(config.beta_start, config.beta_end);
+        assert!(config.beta_start > 0.0 && config.beta_start < 1e-5, "{config:?}");
+        let schedule = DdpmSchedule::new(config).unwrap();
+        let last = *schedule.alpha_bars().last().unwrap();
+        assert!((last - 0.994).abs() < 1e-9, "{last}");
+        // Below the constant schedule's reach the end beta is fitted from 1e-5 upwards.
+        let fitted = r2diff_config(1000, 1e-5, 0.5).unwrap();
+        assert_eq!(fitted.beta_start, 1e-5);
+        assert!(fitted.beta_end > 1e-5);
+        assert!(r2diff_config(1000, 1e-5, 1.0).is_err(), "no noise at all is refused");
     }
 
     #[test]
