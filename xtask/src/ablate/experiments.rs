@@ -398,9 +398,9 @@ mod tests {
         // Table 2c's Euler-Maruyama row is Table 1's READ-O.
         let em = EvalSpec::standard(Method::ReadO);
         assert_eq!(r.evals.iter().filter(|&&e| e == em).count(), 1);
-        // 8 (T1: READ's three and the five baselines) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c: CD)
-        // + 2 (T3: N = 1, 100): Tables 2a and 2b take READ's family only.
-        assert_eq!(r.evals.len(), 24);
+        // 10 (T1: READ's three and the seven baselines) + 9 (T2a) + 3 + 1 (T2b) + 1 (T2c:
+        // CD) + 2 (T3: N = 1, 100): Tables 2a and 2b take READ's family only.
+        assert_eq!(r.evals.len(), 26);
         assert!(r.evals.iter().all(|e| !e.training.method.is_baseline()
             || (e.start == Start::Image
                 && e.steps
@@ -412,8 +412,8 @@ mod tests {
         assert_eq!(r.references, ReferenceKind::ALL);
         assert!(slugs_of(&r).iter().all(|s| !s.starts_with("reference")));
         assert_eq!(reference_slug(ReferenceKind::Pixel), "reference-pixel");
-        // Only the eight default models: the N sweep needs no training.
-        assert_eq!(r.trainings.len(), 8);
+        // Only the ten methods' models: the N sweep needs no training.
+        assert_eq!(r.trainings.len(), 10);
         let slugs: BTreeSet<String> = r.evals.iter().map(|e| e.slug()).collect();
         assert_eq!(slugs.len(), r.evals.len(), "slugs must be unique: {slugs:?}");
     }

@@ -246,7 +246,11 @@ impl BaselineSettings {
         self.ebm.validate()?;
         if let Some(fitted) = r.fitted {
             fitted.validate()?;
-            if (fitted.steps, fitted.beta_start) != (r.steps, r.beta_start) {
+            // A fitted schedule starts at the settings' beta, or is the constant one below
+            // it that near-identical motions call for.
+            let constant_below =
+                fitted.beta_start == fitted.beta_end && fitted.beta_start <= r.beta_start;
+            if fitted.steps != r.steps || (fitted.beta_start != r.beta_start && !constant_below) {
                 return Err(invalid(
                     "baselines.r2diff.fitted",
                     format!(

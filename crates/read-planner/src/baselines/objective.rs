@@ -244,6 +244,13 @@ mod tests {
         let schedule = DdpmSchedule::new(config).unwrap();
         let last = *schedule.alpha_bars().last().unwrap();
         assert!((last - 0.994).abs() < 1e-9, "{last}");
+        // A model keeps it: the settings accept the constant schedule below their start ...
+        let mut settings = BaselineSettings::default();
+        settings.r2diff.fitted = Some(config);
+        settings.validate(Method::R2Diff, 1000).unwrap();
+        // ... and still refuse a rising one from anywhere else.
+        settings.r2diff.fitted = Some(DdpmConfig { beta_end: 1e-3, ..config });
+        assert!(settings.validate(Method::R2Diff, 1000).is_err());
         // Below the constant schedule's reach the end beta is fitted from 1e-5 upwards.
         let fitted = r2diff_config(1000, 1e-5, 0.5).unwrap();
         assert_eq!(fitted.beta_start, 1e-5);
