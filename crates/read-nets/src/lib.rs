@@ -87,7 +87,7 @@ mod transformer;
 mod unet;
 mod vae;
 
-pub use byol::{ByolNet, byol_loss};
+pub use byol::{ByolNet, ProjectionMlp, byol_loss};
 pub use checkpoint::{
     CHECKPOINT_FORMAT_VERSION, CheckpointPaths, Network, Trainable, load_checkpoint,
     load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint,

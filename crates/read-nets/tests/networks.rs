@@ -346,3 +346,30 @@ fn every_byol_parameter_gets_a_gradient_and_the_loss_is_zero_for_equal_direction
     let l = byol_loss(&x, &y).unwrap().to_scalar::<f32>().unwrap();
     assert!((l - (0.0 + 2.0 + 4.0) / 3.0).abs() < 1e-5, "{l}");
 }
+
+#[test]
+fn byol_projection_normalises_over_the_batch_so_a_shared_offset_or_scale_changes_nothing() {
+    use candle_core::{DType, Tensor};
+    use candle_nn::{VarBuilder, VarMap};
+    use read_nets::ProjectionMlp;
+    let dev = Device::Cpu;
+    let varmap = VarMap::new();
+    let mlp =
+        ProjectionMlp::new([4, 16, 4], VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
+    let x = Tensor::new(
+        &[[0.3f32, -1.0, 2.0, 0.5], [1.5, 0.2, -0.7, 0.0], [-0.4, 0.9, 0.1, -1.2]],
+        &dev,
+    )
+    .unwrap();
+    let offset = Tensor::new(&[[5.0f32, -3.0, 1.0, 2.0]], &dev).unwrap();
+    let base = mlp.forward(&x).unwrap();
+    let shifted = mlp.forward(&x.broadcast_add(&offset).unwrap()).unwrap();
+    let scaled = mlp.forward(&x.affine(3.0, 0.0).unwrap()).unwrap();
+    for other in [shifted, scaled] {
+        let gap = (&base - &other).unwrap().abs().unwrap().max_all().unwrap();
+        assert!(gap.to_scalar::<f32>().unwrap() < 1e-3, "{gap}");
+    }
+    // Rows still differ: the statistics are the batch's, not one row's.
+    let rows = (base.get(0).unwrap() - base.get(1).unwrap()).unwrap().abs().unwrap();
+    assert!(rows.max_all().unwrap().to_scalar::<f32>().unwrap() > 1e-3);
+}

@@ -38,8 +38,8 @@ where
 }
 
 /// Trains `method` (READ, a variant or a baseline: "read", "read-o", "read-l", "r2-diff",
-/// "deterministic", "ddpm", "vpsde", "vpsde-cg") on the dataset at `data` and writes the
-/// model directory `out`, as `read-cli train` does with the same options (read-planner's
+/// "deterministic", "ddpm", "vpsde", "vpsde-cg", "vinn", "dmo-ebm") on the dataset at
+/// `data` and writes the model directory `out`, as `read-cli train` does with the same options (read-planner's
 /// `TrainOptions` and `training_files`, shared by both): `preset` gives the network sizes
 /// (and, without `recipe`, the schedule); `recipe` ("quick", "standard", "full") is the
 /// schedule `cargo xtask ablate` trains with; the other options override single fields

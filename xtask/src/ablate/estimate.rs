@@ -1,12 +1,15 @@
 //! How long a run will take, printed before it starts.
 //!
 //! The per-sample costs are one-thread figures measured on the 2-core development machine
-//! (docs/performance.md: `read-cli train` on the `small` preset at batch 8 ran 6.9
-//! reverse-network and 10.4 VAE steps/s per process with two trainings sharing the cores;
-//! a 64x64 image encodes in about 2 ms and one reverse call on a batch of plans costs
-//! about 2 ms per plan; executing a plan in read-sim about 60 ms). They scale with the
-//! image area for other resolutions. The estimate is a guide, not a promise: a loaded
-//! machine is slower.
+//! with two trainings or evaluations sharing the cores: the Table 1 run of
+//! docs/results/baselines (`--tasks RT,PB,RW --methods` all ten, commit `8cb8597`, load
+//! average 3-5), from `read-cli train`'s wall times at the `small` preset, batch 8: READ-O's
+//! 1200 steps with five validations of 50 plans at N = 100 took 110-126 s and DDPM's, at
+//! 1000 calls, 409-418 s, which gives about 1.3 ms per reverse call per plan in a batch and
+//! 14 reverse-network steps/s; READ's 600 VAE steps took the rest of its 96-107 s (about 40
+//! VAE steps/s). A 64x64 image encodes in about 2 ms; executing a plan in read-sim takes
+//! about 60 ms. They scale with the image area for other resolutions. The estimate is a
+//! guide, not a promise: a loaded machine is slower.
 
 use read_planner::{Method, PlannerConfig, ReverseSolver};
 
@@ -14,13 +17,13 @@ use super::Settings;
 use super::experiments::{Requirements, Start};
 
 /// Seconds per training sample of one reverse-network step (one thread, 64x64).
-const REVERSE_SAMPLE_S: f64 = 1.0 / (6.9 * 8.0);
+const REVERSE_SAMPLE_S: f64 = 1.0 / (14.0 * 8.0);
 /// Seconds per training sample of one VAE step.
-const VAE_SAMPLE_S: f64 = 1.0 / (10.4 * 8.0);
+const VAE_SAMPLE_S: f64 = 1.0 / (40.0 * 8.0);
 /// Seconds to encode one 64x64 image.
 const ENCODE_S: f64 = 0.002;
 /// Seconds of one reverse-network call per plan, in a batch.
-const CALL_S: f64 = 0.002;
+const CALL_S: f64 = 0.0013;
 /// Seconds to execute one plan in the simulator.
 const EXECUTE_S: f64 = 0.06;
 /// Network calls of one VPSDE plan, whose adaptive solver picks its own steps (N = 0):
@@ -29,8 +32,9 @@ const EXECUTE_S: f64 = 0.06;
 const VPSDE_CALLS: f64 = 80.0;
 
 /// DMO-EBM's training step against a reverse-network step: 16 candidate motions per image
-/// through the transformer (measured 1.16 against 6.9 steps/s at batch 8, `read-cli train`).
-const EBM_STEP_COST: f64 = 6.0;
+/// through the transformer (the same run: 1200 steps with five validations in 1032-1033 s,
+/// 0.76 s per step once the validations' share is taken out, against 0.071 s).
+const EBM_STEP_COST: f64 = 10.7;
 
 /// Network calls per plan of `method` evaluated at `steps`, in single-motion calls.
 fn calls(method: Method, steps: usize) -> f64 {

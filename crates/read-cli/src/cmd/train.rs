@@ -78,8 +78,9 @@ pub struct Args {
     out: PathBuf,
     /// N: reverse-network calls per plan, stored in the model, 0 to 10000 [default: 10 for
     /// read and cold-diffusion read-o, 100 for Euler-Maruyama; a baseline's own: 1 for
-    /// deterministic, 1000 for ddpm and r2-diff, 0 (adaptive) for vpsde and vpsde-cg]. 0
-    /// plans by retrieval alone (read's family, r2-diff).
+    /// deterministic, 1000 for ddpm and r2-diff, 0 (adaptive) for vpsde and vpsde-cg, 0 for
+    /// vinn (its regression calls no network), 20 descent steps for dmo-ebm]. 0 plans by
+    /// retrieval alone (read's family, r2-diff, dmo-ebm).
     #[arg(long = "inference-steps", short = 'n', allow_hyphen_values = true,
           value_parser = crate::flags::inference_steps)]
     inference_steps: Option<usize>,
