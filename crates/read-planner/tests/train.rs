@@ -236,9 +236,10 @@ fn each_baselines_evaluation_loss_falls_with_training() {
         (Method::Vpsde, 0.85),
         (Method::R2Diff, 0.97),
         (Method::VpsdeCg, 0.85),
-        // BYOL's loss (measured 2.76 -> 0.13) and DMO-EBM's InfoNCE over 16 candidates
-        // (from ln 16 = 2.77 to 1.68).
-        (Method::Vinn, 0.2),
+        // BYOL's loss (measured 3.75 -> 1.78; before its projector normalised over the batch
+        // it fell to 0.13 here, and to 4e-6 on PB, by collapsing) and DMO-EBM's InfoNCE over
+        // 16 candidates (from ln 16 = 2.77 to 1.68).
+        (Method::Vinn, 0.6),
         (Method::DmoEbm, 0.75),
     ] {
         let config = PlannerConfig::new(method, Preset::Tiny);
