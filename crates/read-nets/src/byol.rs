@@ -58,12 +58,12 @@ impl ByolNet {
 
     /// The projection `z = g(y)`: `[B, C]` (the target branch's output).
     pub fn project(&self, images: &Tensor) -> Result<Tensor> {
-        Ok(self.projector.forward(&self.represent(images)?)?)
+        self.projector.forward(&self.represent(images)?)
     }
 
     /// The online branch's prediction `p = q(g(y))`: `[B, C]`.
     pub fn predict(&self, images: &Tensor) -> Result<Tensor> {
-        Ok(self.predictor.forward(&self.project(images)?)?)
+        self.predictor.forward(&self.project(images)?)
     }
 }
 
