@@ -23,7 +23,8 @@ for method in read read-o read-l deterministic ddpm vpsde r2-diff vpsde-cg vinn 
     continue
   fi
   RAYON_NUM_THREADS=1 "$cli" eval --model "$model" --data "$work/data/$task/test" \
-    --limit "$limit" --batch-size 1 --json "$out/$method.json" --quiet > /dev/null
+    --limit "$limit" --batch-size 1 --json "$out/$method.json" --quiet \
+    > /dev/null 2> "$out/$method.err" || { cat "$out/$method.err" >&2; exit 1; }
   python3 - "$method" "$out/$method.json" <<'EOF'
 import json, sys
 
