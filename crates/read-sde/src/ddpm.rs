@@ -61,6 +61,33 @@ impl DdpmConfig {
         Ok(fitted)
     }
 
+    /// The constant schedule (`beta_start = beta_end`) whose final cumulative alpha is
+    /// `final_alpha_bar`: `beta = 1 - final_alpha_bar^(1 / steps)`. For a target above what
+    /// [`DdpmConfig::with_final_alpha_bar`] reaches from its `beta_start`.
+    pub fn constant_with_final_alpha_bar(
+        steps: usize,
+        final_alpha_bar: f64,
+    ) -> Result<Self, SdeError> {
+        if !(final_alpha_bar.is_finite() && final_alpha_bar > 0.0 && final_alpha_bar < 1.0) {
+            return Err(SdeError::InvalidConfig {
+                config: "DdpmConfig",
+                field: "final_alpha_bar",
+                value: final_alpha_bar,
+                reason: "must lie in (0, 1)",
+            });
+        }
+        let beta = -(final_alpha_bar.ln() / steps.max(1) as f64).exp_m1();
+        let config = Self { steps, beta_start: beta, beta_end: beta };
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// `alpha_bar` after the last step.
+    pub fn final_alpha_bar(&self) -> f64 {
+        // Summing logs keeps precision when the product is tiny.
+        (0..self.steps).map(|k| (-self.beta(k)).ln_1p()).sum::<f64>().exp()
+    }
+
     /// Checks `steps > 0` and `0 < beta_start <= beta_end < 1`, all finite.
     pub fn validate(&self) -> Result<(), SdeError> {
         const NAME: &str = "DdpmConfig";
@@ -88,11 +115,6 @@ impl DdpmConfig {
             let frac = k as f64 / (self.steps - 1) as f64;
             self.beta_start + (self.beta_end - self.beta_start) * frac
         }
-    }
-
-    fn final_alpha_bar(&self) -> f64 {
-        // Summing logs keeps precision when the product is tiny.
-        (0..self.steps).map(|k| (-self.beta(k)).ln_1p()).sum::<f64>().exp()
     }
 }
 
@@ -305,6 +327,20 @@ mod tests {
             Err(SdeError::UnreachableAlphaBar { .. })
         ));
         assert!(DdpmConfig::with_final_alpha_bar(100, 1e-4, 0.0).is_err());
+    }
+
+    #[test]
+    fn constant_schedule_reaches_a_target_above_the_fitted_ones_reach() {
+        let config = DdpmConfig::constant_with_final_alpha_bar(1000, 0.994).unwrap();
+        assert_eq!(config.beta_start, config.beta_end);
+        // 1 - 0.994^(1/1000) by hand.
+        assert_relative_eq!(config.beta_start, 6.018_054_217e-6, max_relative = 1e-9);
+        let s = DdpmSchedule::new(config).unwrap();
+        assert_relative_eq!(s.alpha_bars()[999], 0.994, max_relative = 1e-12);
+        assert_relative_eq!(config.final_alpha_bar(), 0.994, max_relative = 1e-12);
+        for bad in [0.0, 1.0, f64::NAN] {
+            assert!(DdpmConfig::constant_with_final_alpha_bar(1000, bad).is_err(), "{bad}");
+        }
     }
 
     proptest! {

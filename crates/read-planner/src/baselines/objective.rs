@@ -166,13 +166,9 @@ pub(crate) fn fit_r2diff_schedule(
 /// 0.990 for 1000 steps at 1e-5), the constant schedule that ends at `target` instead, so
 /// that the retrieved motion is still noised only as far as its neighbours call for.
 fn r2diff_config(steps: usize, beta_start: f64, target: f64) -> Result<DdpmConfig> {
-    let constant_final = (1.0 - beta_start).powf(steps as f64);
-    if target.is_finite() && target >= constant_final && target < 1.0 && steps > 0 {
-        // (1 - beta)^steps = target.
-        let beta = -(target.ln() / steps as f64).exp_m1();
-        let config = DdpmConfig { steps, beta_start: beta, beta_end: beta };
-        config.validate()?;
-        return Ok(config);
+    let constant = DdpmConfig { steps, beta_start, beta_end: beta_start };
+    if target >= constant.final_alpha_bar() {
+        return Ok(DdpmConfig::constant_with_final_alpha_bar(steps, target)?);
     }
     Ok(DdpmConfig::with_final_alpha_bar(steps, beta_start, target)?)
 }
