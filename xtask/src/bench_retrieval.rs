@@ -2,6 +2,12 @@
 //! dimension 256): build time, save/load time, per-query latency medians and recall@1/@10
 //! at several `ef`, on a seeded Gaussian mixture (read_retrieval::ClusteredGaussian).
 //!
+//! `--intrinsic-dim D` draws each point's offset from its centre in a D-dimensional subspace
+//! (`ClusteredGaussian::with_intrinsic_dim`); 0, the default, is full-rank noise. The exact
+//! search's distance margins (the second and the k-th nearest distance over the nearest)
+//! say whether the nearest neighbour is meaningful: near 1, hundreds of points are about as
+//! near, and no index is rewarded for finding the exact one.
+//!
 //! Exact ground truth comes from `ExactIndex::search_batch` (blocked, all threads). Query
 //! latencies are single queries, one after another: HNSW on one thread per query, exact
 //! search parallel over the database (as `ExactIndex::search` runs). Prints a markdown
@@ -35,6 +41,13 @@ pub struct Args {
     /// Per-component standard deviation around each cluster centre.
     #[arg(long, default_value_t = 0.3)]
     spread: f32,
+    /// Dimension of the subspace in which points vary around their centre (0: all of
+    /// `--dim`, full-rank noise).
+    #[arg(long, default_value_t = 0)]
+    intrinsic_dim: usize,
+    /// Stop after the exact search and its distance margins (no HNSW build).
+    #[arg(long)]
+    exact_only: bool,
     /// Seed of the data.
     #[arg(long, default_value_t = 2024)]
     seed: u64,
@@ -64,6 +77,44 @@ fn ms(d: Duration) -> f64 {
     d.as_secs_f64() * 1e3
 }
 
+/// The `p` quantile (nearest rank) of `values`; NaN when empty.
+fn quantile(mut values: Vec<f64>, p: f64) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let at = ((values.len() as f64 - 1.0) * p).round() as usize;
+    values.get(at).copied().unwrap_or(f64::NAN)
+}
+
+/// How much nearer the exact nearest neighbour is than the next ones: per query the
+/// distance of the second and of the last (k-th) neighbour over the nearest's, summarised
+/// by their median and 10th percentile. Queries at distance 0 are skipped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Margins {
+    second_median: f64,
+    second_p10: f64,
+    last_median: f64,
+    last_p10: f64,
+}
+
+fn margins(truth: &[Vec<Neighbour>]) -> Margins {
+    let ratio = |at: fn(&[Neighbour]) -> Option<&Neighbour>| -> Vec<f64> {
+        truth
+            .iter()
+            .filter_map(|t| {
+                let (first, other) = (t.first()?, at(t)?);
+                (first.distance > 0.0).then(|| f64::from(other.distance / first.distance))
+            })
+            .collect()
+    };
+    let second = ratio(|t| t.get(1));
+    let last = ratio(|t| t.last().filter(|_| t.len() > 1));
+    Margins {
+        second_median: quantile(second.clone(), 0.5),
+        second_p10: quantile(second, 0.1),
+        last_median: quantile(last.clone(), 0.5),
+        last_p10: quantile(last, 0.1),
+    }
+}
+
 /// Runs the benchmark and prints the table.
 pub fn run(args: Args) -> Result<()> {
     ensure!(
@@ -71,11 +122,26 @@ pub fn run(args: Args) -> Result<()> {
         "--n, --dim and --queries must be positive"
     );
     let threads = rayon::current_num_threads();
+    ensure!(args.k >= 2, "--k must be at least 2 (the margins compare the nearest with the next)");
+    let intrinsic = match args.intrinsic_dim {
+        0 => "full-rank".to_string(),
+        d => format!("intrinsic dimension {d}"),
+    };
     println!(
-        "# retrieval benchmark: n = {}, dim = {}, {} queries, k = {}, {} clusters, spread {}, seed {}, {} threads",
+        "# retrieval benchmark: n = {}, dim = {}, {} queries, k = {}, {} clusters, spread {}, \
+         {intrinsic} noise, seed {}, {} threads",
         args.n, args.dim, args.queries, args.k, args.clusters, args.spread, args.seed, threads
     );
-    let mixture = ClusteredGaussian::new(args.dim, args.clusters, args.spread, args.seed);
+    let mixture = match args.intrinsic_dim {
+        0 => ClusteredGaussian::new(args.dim, args.clusters, args.spread, args.seed),
+        d => ClusteredGaussian::with_intrinsic_dim(
+            args.dim,
+            args.clusters,
+            args.spread,
+            d,
+            args.seed,
+        ),
+    };
     let started = Instant::now();
     let db = mixture.sample(args.n, 0);
     let queries = mixture.sample(args.queries, 1);
@@ -106,6 +172,16 @@ pub fn run(args: Args) -> Result<()> {
         ms(exact_latency)
     );
     drop(exact);
+    let m = margins(&truth);
+    let k = args.k;
+    println!(
+        "exact margins: 2nd/1st distance median {:.4} (10th percentile {:.4}), {k}th/1st median \
+         {:.4} (10th percentile {:.4})",
+        m.second_median, m.second_p10, m.last_median, m.last_p10
+    );
+    if args.exact_only {
+        return Ok(());
+    }
 
     let config = HnswConfig::default();
     let started = Instant::now();
@@ -166,6 +242,10 @@ pub fn run(args: Args) -> Result<()> {
     }
 
     println!();
+    println!(
+        "exact margins: 2nd/1st {:.4} (p10 {:.4}), {k}th/1st {:.4} (p10 {:.4})",
+        m.second_median, m.second_p10, m.last_median, m.last_p10
+    );
     println!("| n | dim | index | build | query median | p99 | recall@1 | recall@10 |");
     println!("|---|---|---|---|---|---|---|---|");
     println!(
@@ -195,4 +275,27 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(distances: &[f32]) -> Vec<Neighbour> {
+        distances
+            .iter()
+            .enumerate()
+            .map(|(index, &distance)| Neighbour { index, distance })
+            .collect()
+    }
+
+    #[test]
+    fn margins_are_the_second_and_last_distances_over_the_first() {
+        let truth = vec![at(&[1.0, 2.0, 4.0]), at(&[2.0, 2.0, 3.0]), at(&[0.0, 1.0, 1.0])];
+        // The third query sits on a database point and is skipped.
+        let m = margins(&truth);
+        assert_eq!((m.second_median, m.second_p10), (2.0, 1.0));
+        assert_eq!((m.last_median, m.last_p10), (4.0, 1.5));
+        assert!(margins(&[at(&[1.0])]).second_median.is_nan());
+    }
 }

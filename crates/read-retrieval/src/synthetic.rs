@@ -5,6 +5,12 @@
 //! search behaves very differently on clustered than on uniform data, so benchmarks use a
 //! Gaussian mixture: `clusters` centres drawn from N(0, I), points at a centre plus
 //! N(0, spread^2 I) noise.
+//!
+//! In many dimensions full-rank noise makes every member of a cluster about equally far
+//! from a query (the distances concentrate), so the exact nearest neighbour is barely
+//! nearer than hundreds of others. Learned embeddings vary along far fewer directions than
+//! they have components; [`ClusteredGaussian::with_intrinsic_dim`] draws the noise in a
+//! low-dimensional subspace instead, where nearest neighbours stand out.
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,6 +24,8 @@ pub struct ClusteredGaussian {
     dim: usize,
     spread: f32,
     centres: Vec<f32>,
+    /// `[dim, intrinsic]` row-major, entries N(0, 1 / intrinsic); `None` for full-rank noise.
+    basis: Option<(usize, Vec<f32>)>,
     seed: u64,
 }
 
@@ -28,7 +36,29 @@ impl ClusteredGaussian {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let centres =
             (0..clusters.max(1) * dim).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
-        Self { dim, spread, centres, seed }
+        Self { dim, spread, centres, basis: None, seed }
+    }
+
+    /// The same centres as [`ClusteredGaussian::new`], with each point's offset from its
+    /// centre `spread * A z`: `z` ~ N(0, I) in `intrinsic` dimensions (at least one) and
+    /// `A` one seeded `[dim, intrinsic]` matrix of N(0, 1 / intrinsic) entries shared by
+    /// all clusters, so each component still varies by about `spread`.
+    pub fn with_intrinsic_dim(
+        dim: usize,
+        clusters: usize,
+        spread: f32,
+        intrinsic: usize,
+        seed: u64,
+    ) -> Self {
+        let mut mixture = Self::new(dim, clusters, spread, seed);
+        let intrinsic = intrinsic.max(1);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        rng.set_stream(u64::MAX);
+        let scale = (intrinsic as f32).sqrt().recip();
+        let basis =
+            (0..dim * intrinsic).map(|_| scale * rng.sample::<f32, _>(StandardNormal)).collect();
+        mixture.basis = Some((intrinsic, basis));
+        mixture
     }
 
     /// Vector dimension.
@@ -47,9 +77,20 @@ impl ClusteredGaussian {
         for _ in 0..n {
             let c = rng.random_range(0..clusters);
             let centre = &self.centres[c * self.dim..(c + 1) * self.dim];
-            out.extend(
-                centre.iter().map(|&x| x + self.spread * rng.sample::<f32, _>(StandardNormal)),
-            );
+            match &self.basis {
+                None => out.extend(
+                    centre.iter().map(|&x| x + self.spread * rng.sample::<f32, _>(StandardNormal)),
+                ),
+                Some((intrinsic, basis)) => {
+                    let z: Vec<f32> =
+                        (0..*intrinsic).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
+                    out.extend(centre.iter().zip(basis.chunks_exact(*intrinsic)).map(
+                        |(&x, row)| {
+                            x + self.spread * row.iter().zip(&z).map(|(a, b)| a * b).sum::<f32>()
+                        },
+                    ));
+                }
+            }
         }
         out
     }
@@ -100,5 +141,53 @@ mod tests {
         assert_ne!(a, mixture.sample(10, 1));
         assert_eq!(a.len(), 40);
         assert!(a.iter().all(|v| v.is_finite()));
+    }
+
+    /// The Gram determinant of three vectors (zero when they are linearly dependent).
+    fn gram_det3(v: [&[f32]; 3]) -> f64 {
+        let dot = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| f64::from(x * y)).sum();
+        let g: Vec<f64> = (0..9).map(|i| dot(v[i / 3], v[i % 3])).collect();
+        g[0] * (g[4] * g[8] - g[5] * g[7]) - g[1] * (g[3] * g[8] - g[5] * g[6])
+            + g[2] * (g[3] * g[7] - g[4] * g[6])
+    }
+
+    #[test]
+    fn intrinsic_noise_spans_its_dimension_with_the_same_centres_and_spread() {
+        let (dim, spread) = (8, 0.5);
+        let low = ClusteredGaussian::with_intrinsic_dim(dim, 1, spread, 2, 3);
+        let full = ClusteredGaussian::new(dim, 1, spread, 3);
+        assert_eq!(low.centres, full.centres);
+        assert_eq!(
+            low.sample(5, 0),
+            ClusteredGaussian::with_intrinsic_dim(dim, 1, spread, 2, 3).sample(5, 0)
+        );
+        let offsets = |m: &ClusteredGaussian| -> Vec<Vec<f32>> {
+            m.sample(3, 0)
+                .chunks_exact(dim)
+                .map(|p| p.iter().zip(&m.centres).map(|(x, c)| x - c).collect())
+                .collect()
+        };
+        // Three offsets in a 2-d subspace are dependent; full-rank ones are not.
+        let (l, f) = (offsets(&low), offsets(&full));
+        let scale = |o: &[Vec<f32>]| {
+            o.iter().map(|v| v.iter().map(|x| f64::from(x * x)).sum::<f64>()).product::<f64>()
+        };
+        assert!(gram_det3([&l[0], &l[1], &l[2]]).abs() < 1e-5 * scale(&l), "rank above 2");
+        assert!(gram_det3([&f[0], &f[1], &f[2]]).abs() > 1e-2 * scale(&f), "full rank expected");
+        // The components vary by about `spread` on average (2000 points, 64 components:
+        // the mean of 64 squared basis rows is within 15 % of 1 by over three sd).
+        let (n, dim) = (2000, 64);
+        let points = ClusteredGaussian::with_intrinsic_dim(dim, 1, spread, 4, 9).sample(n, 0);
+        let centre = &ClusteredGaussian::new(dim, 1, spread, 9).centres;
+        let var: f64 = points
+            .chunks_exact(dim)
+            .flat_map(|p| p.iter().zip(centre).map(|(x, c)| f64::from((x - c) * (x - c))))
+            .sum::<f64>()
+            / (n * dim) as f64;
+        assert!(
+            (var.sqrt() - f64::from(spread)).abs() < 0.15 * f64::from(spread),
+            "sd {}",
+            var.sqrt()
+        );
     }
 }

@@ -14,7 +14,8 @@
 use read_planner::{Method, PlannerConfig, ReverseSolver};
 
 use super::Settings;
-use super::experiments::{Requirements, Start};
+use super::experiments::{EvalSpec, Start, Training};
+use super::runner::Job;
 
 /// Seconds per training sample of one reverse-network step (one thread, 64x64).
 const REVERSE_SAMPLE_S: f64 = 1.0 / (14.0 * 8.0);
@@ -54,35 +55,43 @@ fn step_cost(method: Method) -> f64 {
     if method == Method::DmoEbm { EBM_STEP_COST } else { 1.0 }
 }
 
-/// The estimated wall time of the trainings and evaluations of `needs` on `s.jobs`
-/// workers, in minutes (datasets, which take seconds, are left out).
-pub fn minutes(s: &Settings, needs: &Requirements) -> f64 {
-    let area = f64::from(s.resolution * s.resolution) / (64.0 * 64.0);
-    let seeds = s.seeds.len() as f64;
-    let mut seconds = 0.0;
-    let read_trained = needs.trainings.iter().any(|t| t.method == Method::Read);
-    for t in &needs.trainings {
-        let n = calls(
-            t.method,
-            PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama),
-        );
-        let batch = s.batch_size as f64;
-        let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t.method);
-        // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
-        let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
-        if own_vae {
-            cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
-        }
-        let validations = (s.steps / s.validate_every.max(1)) as f64;
-        cost += validations
-            * (s.train as f64 * ENCODE_S * area + s.validation as f64 * n * CALL_S * area);
-        seconds += cost * seeds;
+/// The estimated one-thread seconds of training `t` for one task and seed; `read_trained`
+/// says whether READ is trained in the same run (READ-L then reuses its VAE).
+pub fn training_seconds(s: &Settings, t: Training, read_trained: bool) -> f64 {
+    let area = area(s);
+    let n = calls(
+        t.method,
+        PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama),
+    );
+    let batch = s.batch_size as f64;
+    let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t.method);
+    // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
+    let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
+    if own_vae {
+        cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
     }
-    for e in &needs.evals {
-        // Image retrieval re-ranks a shortlist; a truth neighbour is a motion-space lookup.
-        let retrieval = if matches!(e.start, Start::Image) { 0.01 } else { 0.0 };
-        let n = calls(e.training.method, e.steps);
-        seconds += seeds * s.test as f64 * (n * CALL_S * area + EXECUTE_S + retrieval);
-    }
-    seconds * s.tasks.len() as f64 / s.jobs.max(1) as f64 / 60.0
+    let validations = (s.steps / s.validate_every.max(1)) as f64;
+    cost + validations
+        * (s.train as f64 * ENCODE_S * area + s.validation as f64 * n * CALL_S * area)
+}
+
+/// The estimated one-thread seconds of evaluation `e` on one task's test split.
+pub fn eval_seconds(s: &Settings, e: EvalSpec) -> f64 {
+    // Image retrieval re-ranks a shortlist; a truth neighbour is a motion-space lookup.
+    let retrieval = if matches!(e.start, Start::Image) { 0.01 } else { 0.0 };
+    let n = calls(e.training.method, e.steps);
+    s.test as f64 * (n * CALL_S * area(s) + EXECUTE_S + retrieval)
+}
+
+/// The estimated wall time of `jobs` on `workers` workers, in minutes, leaving out the
+/// jobs an earlier run already did. Datasets, overlays and the reference rows, which take
+/// seconds, count as nothing.
+pub fn minutes(jobs: &[Job], workers: usize) -> f64 {
+    let seconds: f64 = jobs.iter().filter(|j| !j.is_done()).map(|j| j.estimate_s).sum();
+    seconds / workers.max(1) as f64 / 60.0
+}
+
+/// The image area against the 64x64 at which the costs were measured.
+fn area(s: &Settings) -> f64 {
+    f64::from(s.resolution * s.resolution) / (64.0 * 64.0)
 }

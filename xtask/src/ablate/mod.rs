@@ -128,7 +128,8 @@ pub struct Args {
     /// Test episodes per task drawn as overlays (retrieved and refined motion).
     #[arg(long, default_value_t = 2)]
     overlays: usize,
-    /// List the jobs and exit.
+    /// List the jobs, marking those an earlier run already did, and exit (the estimate
+    /// printed first counts only the jobs left).
     #[arg(long)]
     dry_run: bool,
 }
@@ -345,10 +346,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         settings.jobs,
         settings.work.display()
     );
+    let left = jobs.iter().filter(|j| !j.is_done()).count();
     println!(
-        "estimated time: {:.0} min for training and evaluation on an idle machine (the per-step \
-         costs in xtask/src/ablate/estimate.rs)",
-        estimate::minutes(&settings, &needs)
+        "estimated time: {:.0} min for the {left} job(s) not done yet, on an idle machine (the \
+         per-step costs in xtask/src/ablate/estimate.rs)",
+        estimate::minutes(&jobs, settings.jobs)
     );
     if args.dry_run {
         for job in &jobs {
@@ -469,6 +471,7 @@ fn dataset_matches(dir: &Path, count: usize, first_seed: u64, resolution: u32) -
 fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec<Job> {
     let mut trainings = needs.trainings.clone();
     trainings.sort_by_key(|t| std::cmp::Reverse(t.method.uses_vae()));
+    let read_trained = trainings.iter().any(|t| t.method == Method::Read);
     let mut jobs = Vec::new();
     let mut model_job = BTreeMap::new();
     for &training in &trainings {
@@ -514,7 +517,9 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             }
             model_job.insert((task, training.slug(), seed), jobs.len());
             let log = format!("seed{seed}/train-{}", training.slug());
-            jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
+            let mut job = read_cli_job(s, read_cli, task, log, args, out, deps);
+            job.estimate_s = estimate::training_seconds(s, training, read_trained);
+            jobs.push(job);
         }
     }
     let mut evals = needs.evals.clone();
@@ -536,7 +541,9 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             args.push("--quiet".into());
             let deps = vec![model_job[&(task, spec.training.slug(), seed)]];
             let log = format!("seed{seed}/eval-{}", spec.slug());
-            jobs.push(read_cli_job(s, read_cli, task, log, args, out, deps));
+            let mut job = read_cli_job(s, read_cli, task, log, args, out, deps);
+            job.estimate_s = estimate::eval_seconds(s, spec);
+            jobs.push(job);
         }
     }
     // The reference planners answer from the training split itself: no model, no dependency.
@@ -611,6 +618,7 @@ fn read_cli_job(
         log: s.work.join("logs").join(task.code()).join(format!("{log}.log")),
         output,
         deps,
+        estimate_s: 0.0,
     }
 }
 

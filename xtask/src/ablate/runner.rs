@@ -29,6 +29,8 @@ pub struct Job {
     pub log: PathBuf,
     /// Indices of jobs that must finish first.
     pub deps: Vec<usize>,
+    /// Estimated one-thread seconds, for the time printed before a run.
+    pub estimate_s: f64,
 }
 
 impl Job {
@@ -242,6 +244,7 @@ mod tests {
             output: output.to_path_buf(),
             log: dir.join(format!("{name}.log")),
             deps,
+            estimate_s: 1.0,
         }
     }
 
@@ -255,8 +258,12 @@ mod tests {
             shell("b", &format!("cp {} {}", a.display(), b.display()), &b, dir.path(), vec![0]),
         ];
         let hidden = MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden());
+        // One second each on two workers is a minute's sixtieth; done jobs cost nothing.
+        let minutes = super::super::estimate::minutes;
+        assert!((minutes(&jobs, 2) - 1.0 / 60.0).abs() < 1e-12);
         let first = run(&jobs, 2, &hidden).unwrap();
         assert_eq!((first.ran, first.reused), (2, 0));
+        assert_eq!(minutes(&jobs, 2), 0.0);
         assert_eq!(std::fs::read_to_string(&b).unwrap(), "1\n");
         let again = run(&jobs, 2, &hidden).unwrap();
         assert_eq!((again.ran, again.reused), (0, 2));
