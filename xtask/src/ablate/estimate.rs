@@ -87,7 +87,8 @@ pub fn eval_seconds(s: &Settings, e: EvalSpec) -> f64 {
 /// jobs an earlier run already did. Datasets, overlays and the reference rows, which take
 /// seconds, count as nothing.
 pub fn minutes(jobs: &[Job], workers: usize) -> f64 {
-    let seconds: f64 = jobs.iter().filter(|j| !j.is_done()).map(|j| j.estimate_s).sum();
+    // A fold from +0, not `sum` (whose empty sum is -0, printed "-0 min").
+    let seconds = jobs.iter().filter(|j| !j.is_done()).fold(0.0, |total, j| total + j.estimate_s);
     seconds / workers.max(1) as f64 / 60.0
 }
 

@@ -263,7 +263,7 @@ mod tests {
         assert!((minutes(&jobs, 2) - 1.0 / 60.0).abs() < 1e-12);
         let first = run(&jobs, 2, &hidden).unwrap();
         assert_eq!((first.ran, first.reused), (2, 0));
-        assert_eq!(minutes(&jobs, 2), 0.0);
+        assert!(minutes(&jobs, 2).is_sign_positive() && minutes(&jobs, 2) == 0.0);
         assert_eq!(std::fs::read_to_string(&b).unwrap(), "1\n");
         let again = run(&jobs, 2, &hidden).unwrap();
         assert_eq!((again.ran, again.reused), (0, 2));
