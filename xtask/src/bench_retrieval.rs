@@ -3,7 +3,7 @@
 //! at several `ef`, on a seeded Gaussian mixture (read_retrieval::ClusteredGaussian).
 //!
 //! `--intrinsic-dim D` draws each point's offset from its centre in a D-dimensional subspace
-//! (`ClusteredGaussian::with_intrinsic_dim`); 0, the default, is full-rank noise. The exact
+//! (`ClusteredGaussian::with_intrinsic_dim`; 16 by default); 0 is full-rank noise. The exact
 //! search's distance margins (the second and the k-th nearest distance over the nearest)
 //! say whether the nearest neighbour is meaningful: near 1, hundreds of points are about as
 //! near, and no index is rewarded for finding the exact one.
@@ -41,9 +41,10 @@ pub struct Args {
     /// Per-component standard deviation around each cluster centre.
     #[arg(long, default_value_t = 0.3)]
     spread: f32,
-    /// Dimension of the subspace in which points vary around their centre (0: all of
-    /// `--dim`, full-rank noise).
-    #[arg(long, default_value_t = 0)]
+    /// Dimension of the subspace in which points vary around their centre: 16 by default,
+    /// where nearest neighbours stand out as they do among learned embeddings; 0 is all of
+    /// `--dim` (full-rank noise, the hard case whose neighbours are nearly equidistant).
+    #[arg(long, default_value_t = 16)]
     intrinsic_dim: usize,
     /// Stop after the exact search and its distance margins (no HNSW build).
     #[arg(long)]
