@@ -3,10 +3,11 @@
 //! at several `ef`, on a seeded Gaussian mixture (read_retrieval::ClusteredGaussian).
 //!
 //! `--intrinsic-dim D` draws each point's offset from its centre in a D-dimensional subspace
-//! (`ClusteredGaussian::with_intrinsic_dim`; 16 by default); 0 is full-rank noise. The exact
-//! search's distance margins (the second and the k-th nearest distance over the nearest)
-//! say whether the nearest neighbour is meaningful: near 1, hundreds of points are about as
-//! near, and no index is rewarded for finding the exact one.
+//! (`ClusteredGaussian::with_intrinsic_dim`); 0, the default, is full-rank noise. Two
+//! diagnostics say why recall is lost: the exact search's distance margins (the second and
+//! the k-th nearest distance over the nearest: near 1, near-ties), and for each query whose
+//! nearest neighbour HNSW missed, the distance it found over the exact one (near 1, a
+//! near-tie taken instead; several times it, a search that ended in another cluster).
 //!
 //! Exact ground truth comes from `ExactIndex::search_batch` (blocked, all threads). Query
 //! latencies are single queries, one after another: HNSW on one thread per query, exact
@@ -41,10 +42,10 @@ pub struct Args {
     /// Per-component standard deviation around each cluster centre.
     #[arg(long, default_value_t = 0.3)]
     spread: f32,
-    /// Dimension of the subspace in which points vary around their centre: 16 by default,
-    /// where nearest neighbours stand out as they do among learned embeddings; 0 is all of
-    /// `--dim` (full-rank noise, the hard case whose neighbours are nearly equidistant).
-    #[arg(long, default_value_t = 16)]
+    /// Dimension of the subspace in which points vary around their centre (0, the default:
+    /// all of `--dim`, full-rank noise; 16 is nearer learned embeddings, which vary along
+    /// few directions).
+    #[arg(long, default_value_t = 0)]
     intrinsic_dim: usize,
     /// Stop after the exact search and its distance margins (no HNSW build).
     #[arg(long)]
@@ -94,6 +95,20 @@ struct Margins {
     second_p10: f64,
     last_median: f64,
     last_p10: f64,
+}
+
+/// For each query whose exact nearest neighbour the index missed, the distance of the
+/// nearest it found over the exact one: near 1 for a near-tie taken for the nearest, far
+/// above it for a search that ended in the wrong region (another cluster).
+fn miss_ratios(found: &[Vec<Neighbour>], truth: &[Vec<Neighbour>]) -> Vec<f64> {
+    found
+        .iter()
+        .zip(truth)
+        .filter_map(|(f, t)| {
+            let (f, t) = (f.first()?, t.first()?);
+            (f.index != t.index && t.distance > 0.0).then(|| f64::from(f.distance / t.distance))
+        })
+        .collect()
 }
 
 fn margins(truth: &[Vec<Neighbour>]) -> Margins {
@@ -205,10 +220,14 @@ pub fn run(args: Args) -> Result<()> {
         let r1 = recall_at_k(&answers, &truth, 1);
         let r10 = recall_at_k(&answers, &truth, 10);
         let (med, p99) = (median(times.clone()), percentile(times, 0.99));
+        let misses = miss_ratios(&answers, &truth);
         println!(
-            "hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}",
+            "hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}; \
+             {} misses of the nearest, found/exact distance median {:.3}",
             ms(med),
-            ms(p99)
+            ms(p99),
+            misses.len(),
+            quantile(misses, 0.5)
         );
         rows.push((ef, med, p99, r1, r10));
     }
@@ -298,5 +317,14 @@ mod tests {
         assert_eq!((m.second_median, m.second_p10), (2.0, 1.0));
         assert_eq!((m.last_median, m.last_p10), (4.0, 1.5));
         assert!(margins(&[at(&[1.0])]).second_median.is_nan());
+    }
+
+    #[test]
+    fn miss_ratios_count_only_queries_whose_nearest_was_missed() {
+        let truth = vec![at(&[1.0, 2.0]), at(&[2.0, 3.0])];
+        let mut other = at(&[6.0]);
+        other[0].index = 7;
+        // The first query's nearest was found; the second's search returned entry 7 at 6.0.
+        assert_eq!(miss_ratios(&[at(&[1.0]), other], &truth), vec![3.0]);
     }
 }
