@@ -56,6 +56,12 @@ pub struct Args {
     /// Search candidate list sizes to measure (the default config's is 64).
     #[arg(long, value_delimiter = ',', default_value = "32,64,128,256")]
     ef: Vec<usize>,
+    /// Links per node and layer of the HNSW graph (`M`) [default: `HnswConfig::default()`'s].
+    #[arg(long)]
+    max_connections: Option<usize>,
+    /// Candidate list size while inserting [default: `HnswConfig::default()`'s].
+    #[arg(long)]
+    ef_construction: Option<usize>,
     /// Neighbours per query.
     #[arg(long, default_value_t = 10)]
     k: usize,
@@ -199,7 +205,12 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
 
-    let config = HnswConfig::default();
+    let defaults = HnswConfig::default();
+    let config = HnswConfig {
+        max_connections: args.max_connections.unwrap_or(defaults.max_connections),
+        ef_construction: args.ef_construction.unwrap_or(defaults.ef_construction),
+        ..defaults
+    };
     let started = Instant::now();
     let mut hnsw = HnswIndex::build(&db, args.dim, Metric::L2, config)?;
     let hnsw_build = started.elapsed();
