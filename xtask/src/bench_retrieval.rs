@@ -70,15 +70,20 @@ pub struct Args {
     no_save: bool,
 }
 
-fn median(mut samples: Vec<Duration>) -> Duration {
-    samples.sort();
-    samples.get(samples.len() / 2).copied().unwrap_or_default()
+/// The `p` quantile of `values` by nearest rank under `order`; `None` when empty.
+fn nearest_rank<T: Copy>(
+    mut values: Vec<T>,
+    p: f64,
+    order: impl FnMut(&T, &T) -> std::cmp::Ordering,
+) -> Option<T> {
+    values.sort_by(order);
+    let at = ((values.len() as f64 - 1.0) * p).round() as usize;
+    values.get(at).copied()
 }
 
-fn percentile(mut samples: Vec<Duration>, p: f64) -> Duration {
-    samples.sort();
-    let at = ((samples.len() as f64 - 1.0) * p).round() as usize;
-    samples.get(at).copied().unwrap_or_default()
+/// The `p` quantile of latency samples (zero when empty); `p = 0.5` is the median.
+fn percentile(samples: Vec<Duration>, p: f64) -> Duration {
+    nearest_rank(samples, p, Ord::cmp).unwrap_or_default()
 }
 
 fn ms(d: Duration) -> f64 {
@@ -86,10 +91,8 @@ fn ms(d: Duration) -> f64 {
 }
 
 /// The `p` quantile (nearest rank) of `values`; NaN when empty.
-fn quantile(mut values: Vec<f64>, p: f64) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let at = ((values.len() as f64 - 1.0) * p).round() as usize;
-    values.get(at).copied().unwrap_or(f64::NAN)
+fn quantile(values: Vec<f64>, p: f64) -> f64 {
+    nearest_rank(values, p, f64::total_cmp).unwrap_or(f64::NAN)
 }
 
 /// How much nearer the exact nearest neighbour is than the next ones: per query the
@@ -175,7 +178,7 @@ pub fn run(args: Args) -> Result<()> {
     let started = Instant::now();
     let truth = exact.search_batch(&queries, args.k)?;
     let exact_batch = started.elapsed();
-    let exact_latency = median(
+    let exact_latency = percentile(
         queries
             .chunks_exact(args.dim)
             .take(args.exact_latency_queries.max(1))
@@ -185,6 +188,7 @@ pub fn run(args: Args) -> Result<()> {
                 t.elapsed()
             })
             .collect(),
+        0.5,
     );
     println!(
         "exact: build {:.2} s, batch ground truth {:.1} s ({:.2} ms/query), single query median {:.2} ms",
@@ -230,7 +234,7 @@ pub fn run(args: Args) -> Result<()> {
         }
         let r1 = recall_at_k(&answers, &truth, 1);
         let r10 = recall_at_k(&answers, &truth, 10);
-        let (med, p99) = (median(times.clone()), percentile(times, 0.99));
+        let (med, p99) = (percentile(times.clone(), 0.5), percentile(times, 0.99));
         let misses = miss_ratios(&answers, &truth);
         println!(
             "hnsw ef {ef}: median {:.3} ms, p99 {:.3} ms, recall@1 {r1:.4}, recall@10 {r10:.4}; \

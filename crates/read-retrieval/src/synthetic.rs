@@ -74,6 +74,8 @@ impl ClusteredGaussian {
         rng.set_stream(stream.wrapping_add(1));
         let clusters = self.centres.len() / self.dim.max(1);
         let mut out = Vec::with_capacity(n * self.dim);
+        // One point's intrinsic coordinates, reused across points.
+        let mut z: Vec<f32> = Vec::new();
         for _ in 0..n {
             let c = rng.random_range(0..clusters);
             let centre = &self.centres[c * self.dim..(c + 1) * self.dim];
@@ -82,8 +84,8 @@ impl ClusteredGaussian {
                     centre.iter().map(|&x| x + self.spread * rng.sample::<f32, _>(StandardNormal)),
                 ),
                 Some((intrinsic, basis)) => {
-                    let z: Vec<f32> =
-                        (0..*intrinsic).map(|_| rng.sample::<f32, _>(StandardNormal)).collect();
+                    z.clear();
+                    z.extend((0..*intrinsic).map(|_| rng.sample::<f32, _>(StandardNormal)));
                     out.extend(centre.iter().zip(basis.chunks_exact(*intrinsic)).map(
                         |(&x, row)| {
                             x + self.spread * row.iter().zip(&z).map(|(a, b)| a * b).sum::<f32>()

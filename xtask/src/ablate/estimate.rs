@@ -83,13 +83,21 @@ pub fn eval_seconds(s: &Settings, e: EvalSpec) -> f64 {
     s.test as f64 * (n * CALL_S * area(s) + EXECUTE_S + retrieval)
 }
 
-/// The estimated wall time of `jobs` on `workers` workers, in minutes, leaving out the
-/// jobs an earlier run already did. Datasets, overlays and the reference rows, which take
-/// seconds, count as nothing.
-pub fn minutes(jobs: &[Job], workers: usize) -> f64 {
+/// The jobs an earlier run has not done yet, and their estimated wall time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Remaining {
+    pub jobs: usize,
+    /// On the run's workers, in minutes. Datasets, overlays and the reference rows, which
+    /// take seconds, count as nothing.
+    pub minutes: f64,
+}
+
+/// What is left of `jobs` on `workers` workers (each job's record read once).
+pub fn remaining(jobs: &[Job], workers: usize) -> Remaining {
+    let left: Vec<&Job> = jobs.iter().filter(|j| !j.is_done()).collect();
     // A fold from +0, not `sum` (whose empty sum is -0, printed "-0 min").
-    let seconds = jobs.iter().filter(|j| !j.is_done()).fold(0.0, |total, j| total + j.estimate_s);
-    seconds / workers.max(1) as f64 / 60.0
+    let seconds = left.iter().fold(0.0, |total, j| total + j.estimate_s);
+    Remaining { jobs: left.len(), minutes: seconds / workers.max(1) as f64 / 60.0 }
 }
 
 /// The image area against the 64x64 at which the costs were measured.

@@ -346,11 +346,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         settings.jobs,
         settings.work.display()
     );
-    let left = jobs.iter().filter(|j| !j.is_done()).count();
+    let left = estimate::remaining(&jobs, settings.jobs);
     println!(
-        "estimated time: {:.0} min for the {left} job(s) not done yet, on an idle machine (the \
+        "estimated time: {:.0} min for the {} job(s) not done yet, on an idle machine (the \
          per-step costs in xtask/src/ablate/estimate.rs)",
-        estimate::minutes(&jobs, settings.jobs)
+        left.minutes, left.jobs
     );
     if args.dry_run {
         for job in &jobs {

@@ -259,7 +259,8 @@ mod tests {
         ];
         let hidden = MultiProgress::with_draw_target(indicatif::ProgressDrawTarget::hidden());
         // One second each on two workers is a minute's sixtieth; done jobs cost nothing.
-        let minutes = super::super::estimate::minutes;
+        let minutes =
+            |jobs: &[Job], workers| super::super::estimate::remaining(jobs, workers).minutes;
         assert!((minutes(&jobs, 2) - 1.0 / 60.0).abs() < 1e-12);
         let first = run(&jobs, 2, &hidden).unwrap();
         assert_eq!((first.ran, first.reused), (2, 0));
