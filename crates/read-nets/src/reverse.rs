@@ -126,6 +126,35 @@ impl ReverseNet {
         self.forward_sampled(&sampled, poses, t)
     }
 
+    /// As [`ReverseNet::forward`], and also Enc^I's features at `probe_uv [B, P, 2]` from
+    /// the same encoder pass: `(prediction [B, S, 10], probed [B, P, d])`. A retrieval
+    /// objective reads the image along other motions' trajectories this way without a
+    /// second encoding.
+    pub fn forward_probed(
+        &self,
+        images: &Tensor,
+        poses: &Tensor,
+        t: &Tensor,
+        probe_uv: &Tensor,
+    ) -> Result<(Tensor, Tensor)> {
+        self.image_encoder.check_input(images)?;
+        let b = images.dim(0)?;
+        self.check_motion(b, poses, t)?;
+        let p = probe_uv.dims().get(1).copied().unwrap_or(0);
+        check_shape("probe_uv", probe_uv, &[b, p, 2], format!("[{b}, P, 2]"))?;
+        let s = self.cfg.horizon;
+        let uv = Tensor::cat(&[&poses.narrow(2, 0, 2)?, probe_uv], 1)?;
+        let sampled = self.image_encoder.encode_sampled(images, &uv)?;
+        let prediction = self.forward_sampled(&sampled.narrow(1, 0, s)?, poses, t)?;
+        Ok((prediction, sampled.narrow(1, s, p)?))
+    }
+
+    /// Enc^I's features of `images [B, H, W, 4]` at `uv [B, P, 2]` (bilinear, as STE
+    /// samples them): `[B, P, d]`, without building the full-resolution map.
+    pub fn encode_image_at(&self, images: &Tensor, uv: &Tensor) -> Result<Tensor> {
+        self.image_encoder.encode_sampled(images, uv)
+    }
+
     fn check_motion(&self, b: usize, poses: &Tensor, t: &Tensor) -> Result<()> {
         let s = self.cfg.horizon;
         check_shape("poses", poses, &[b, s, POSE_DIM], format!("[{b}, {s}, {POSE_DIM}]"))?;

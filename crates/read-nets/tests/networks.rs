@@ -97,6 +97,48 @@ fn reverse_forward_equals_forward_from_features() {
 }
 
 #[test]
+fn probed_forward_predicts_as_forward_and_probes_the_feature_map() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 41).unwrap();
+    let net = &t.network;
+    let (img, m, time) =
+        (images(2, cfg.image.image_size, 42), poses(2, cfg.horizon, 43), times(2, 44));
+    let probe = poses(2, 7, 45).narrow(2, 0, 2).unwrap();
+    let values = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let (prediction, probed) = net.forward_probed(&img, &m, &time, &probe).unwrap();
+    assert_eq!(probed.dims(), &[2, 7, cfg.transformer.d_model]);
+    let close = |a: &[f32], b: &[f32], what: &str| {
+        for (i, (x, y)) in a.iter().zip(b).enumerate() {
+            assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{what} {i}: {x} vs {y}");
+        }
+    };
+    close(&values(&prediction), &values(&net.forward(&img, &m, &time).unwrap()), "prediction");
+    let map = net.encode_image(&img).unwrap();
+    let sampled = read_nets::sample_bilinear(&map, &probe).unwrap();
+    close(&values(&probed), &values(&sampled), "probe");
+    close(
+        &values(&net.encode_image_at(&img, &probe).unwrap()),
+        &values(&sampled),
+        "encode_image_at",
+    );
+    // A probe of the wrong shape is named.
+    let e = net.forward_probed(&img, &m, &time, &poses(1, 7, 46)).unwrap_err().to_string();
+    assert!(e.contains("probe_uv"), "{e}");
+    // The probe alone trains every image-encoder parameter.
+    let loss = probed.sqr().unwrap().mean_all().unwrap();
+    let grads = loss.backward().unwrap();
+    for (name, var) in t.varmap.data().lock().unwrap().iter() {
+        if !name.starts_with("image_encoder") {
+            continue;
+        }
+        let norm = grads
+            .get(var.as_tensor())
+            .map_or(0.0, |g| g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap());
+        assert!(norm > 0.0 && norm.is_finite(), "`{name}`: gradient norm {norm}");
+    }
+}
+
+#[test]
 fn every_reverse_net_parameter_gets_a_gradient() {
     let cfg = ReverseNetConfig::preset(Preset::Tiny);
     let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 11).unwrap();

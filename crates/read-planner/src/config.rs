@@ -485,10 +485,28 @@ pub struct TrainConfig {
     /// read-sim's 1.25 m: contact tasks (PB's press) fail on the depth. 1 is the paper's.
     #[serde(default = "unit_weight")]
     pub depth_loss_weight: f64,
+    /// Weight of a retrieval objective on the reverse network's image encoder (READ,
+    /// READ-O), added to the pose loss: InfoNCE on the trajectory-aligned retrieval score,
+    /// each training image scoring lowest on the candidate demonstration whose motion is
+    /// nearest its own ([`crate::retrieval_loss`]). 0 is the paper's: the encoder learns
+    /// from the reverse objective alone, and retrieval reads whatever features that gives.
+    #[serde(default)]
+    pub retrieval_loss_weight: f64,
+    /// The retrieval objective's temperature, on scores divided by their mean over each
+    /// image's candidates (so it does not depend on the features' scale).
+    #[serde(default = "default_retrieval_temperature")]
+    pub retrieval_temperature: f64,
 }
 
 fn unit_weight() -> f64 {
     1.0
+}
+
+/// See [`TrainConfig::retrieval_temperature`].
+pub const DEFAULT_RETRIEVAL_TEMPERATURE: f64 = 0.1;
+
+fn default_retrieval_temperature() -> f64 {
+    DEFAULT_RETRIEVAL_TEMPERATURE
 }
 
 impl TrainConfig {
@@ -514,6 +532,8 @@ impl TrainConfig {
             clean_start_fraction: 0.0,
             augment_shift: 0,
             depth_loss_weight: 1.0,
+            retrieval_loss_weight: 0.0,
+            retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
         }
     }
 
@@ -549,6 +569,18 @@ impl TrainConfig {
             return Err(invalid(
                 "train.depth_loss_weight",
                 format!("must be finite and positive, got {}", self.depth_loss_weight),
+            ));
+        }
+        if !(self.retrieval_loss_weight.is_finite() && self.retrieval_loss_weight >= 0.0) {
+            return Err(invalid(
+                "train.retrieval_loss_weight",
+                format!("must be finite and non-negative, got {}", self.retrieval_loss_weight),
+            ));
+        }
+        if !(self.retrieval_temperature.is_finite() && self.retrieval_temperature > 0.0) {
+            return Err(invalid(
+                "train.retrieval_temperature",
+                format!("must be finite and positive, got {}", self.retrieval_temperature),
             ));
         }
         if self.augment_shift > MAX_AUGMENT_SHIFT {

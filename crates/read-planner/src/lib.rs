@@ -113,6 +113,7 @@ mod planner;
 mod recipe;
 mod reference;
 mod refine;
+pub mod retrieval_loss;
 pub mod synthetic;
 mod train;
 pub mod training_files;

@@ -66,6 +66,10 @@ pub struct TrainOptions {
     pub augment_shift: Option<u32>,
     /// Weight of the depth's MSE in the task-space loss.
     pub depth_loss_weight: Option<f64>,
+    /// Weight of the retrieval objective on the image encoder (READ, READ-O).
+    pub retrieval_loss_weight: Option<f64>,
+    /// The retrieval objective's temperature.
+    pub retrieval_temperature: Option<f64>,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -157,6 +161,12 @@ impl TrainOptions {
         if let Some(weight) = self.depth_loss_weight {
             train.depth_loss_weight = weight;
         }
+        if let Some(weight) = self.retrieval_loss_weight {
+            train.retrieval_loss_weight = weight;
+        }
+        if let Some(temperature) = self.retrieval_temperature {
+            train.retrieval_temperature = temperature;
+        }
         if validated {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
                 train.validate_every
@@ -207,6 +217,19 @@ impl TrainOptions {
                 "{} shifts READ's training images; {method} draws its own variations (BYOL's \
                  augmentations, the energy's negatives)",
                 name("augment_shift")
+            ));
+        }
+        let retrieval_options = [
+            ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
+            ("retrieval_temperature", self.retrieval_temperature.is_some()),
+        ];
+        if !matches!(method, Method::Read | Method::ReadO)
+            && let Some((option, _)) = retrieval_options.iter().find(|(_, given)| *given)
+        {
+            return refuse(format!(
+                "{} trains the task-space reverse network's image encoder to retrieve (read, \
+                 read-o); {method} has none",
+                name(option)
             ));
         }
         if method.is_baseline() {

@@ -18,7 +18,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use read_motion::distance::FEATURES_PER_POSE;
-use read_nets::{ByolNet, POSE_DIM, PoseKey, standard_normal};
+use read_nets::{ByolNet, POSE_DIM, PoseKey, ReverseNet, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -31,6 +31,7 @@ use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
 use crate::model::{Model, Weights};
+use crate::retrieval_loss::{candidate_targets, retrieval_info_nce};
 use crate::validation::{
     ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationJudge,
     ValidationRecord, check_compatible, mean_and_median, planned_distances, validation_planner,
@@ -117,6 +118,9 @@ pub struct Trainer<'a> {
     sde: IrSde,
     neighbours: Vec<u32>,
     k: usize,
+    /// Every training motion's feature vector (the motion distance's), for the retrieval
+    /// objective's targets.
+    motion_features: Vec<f32>,
     latents: Option<Tensor>,
     adam: Adam,
     adam_phase: Phase,
@@ -170,6 +174,18 @@ impl<'a> Trainer<'a> {
                 field: "train.depth_loss_weight".into(),
                 reason: format!(
                     "the depth weight is of READ's and READ-O's task-space pose loss; {} has none",
+                    config.method
+                ),
+            });
+        }
+        if !matches!(config.method, Method::Read | Method::ReadO)
+            && train.retrieval_loss_weight > 0.0
+        {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.retrieval_loss_weight".into(),
+                reason: format!(
+                    "the retrieval objective trains the task-space reverse network's image \
+                     encoder (READ, READ-O); {} has none",
                     config.method
                 ),
             });
@@ -229,6 +245,7 @@ impl<'a> Trainer<'a> {
             model,
             neighbours,
             k,
+            motion_features: features,
             latents: None,
             step: 0,
             losses: Vec::new(),
@@ -623,7 +640,7 @@ impl<'a> Trainer<'a> {
                 retrieved_latents: self.latents.as_ref(),
             };
             // Held-out data is measured as planning sees it: never shifted.
-            let draw = Draw { t: &t, starts: &starts, shifts: &[] };
+            let draw = Draw { t: &t, starts: &starts, shifts: &[], retrieval: false };
             let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, draw, &mut rng)?;
             total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
             count += chunk.len();
@@ -766,7 +783,7 @@ impl<'a> Trainer<'a> {
 
     fn denoiser_step(&mut self) -> Result<f32> {
         let mut rng = self.step_rng();
-        let loss = self.denoiser_loss(&mut rng, self.latents.as_ref())?;
+        let loss = self.denoiser_loss(&mut rng, self.latents.as_ref(), true)?;
         let value = loss.to_scalar::<f32>()?;
         let lr = self.learning_rate();
         self.adam.step(&loss.backward()?, lr)?;
@@ -787,13 +804,20 @@ impl<'a> Trainer<'a> {
         for b in 0..batches {
             let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
             rng.set_stream(u64::MAX - b);
-            total += self.denoiser_loss(&mut rng, latents.as_ref())?.to_scalar::<f32>()?;
+            total += self.denoiser_loss(&mut rng, latents.as_ref(), false)?.to_scalar::<f32>()?;
         }
         Ok(total / batches.max(1) as f32)
     }
 
-    /// The denoiser loss of the method on one batch drawn from `rng` (Alg. 2's objective).
-    fn denoiser_loss(&self, rng: &mut ChaCha8Rng, latents: Option<&Tensor>) -> Result<Tensor> {
+    /// The denoiser loss of the method on one batch drawn from `rng` (Alg. 2's objective),
+    /// plus the retrieval objective when the run has one and `with_retrieval` (training
+    /// steps; the evaluation loss measures the reverse objective alone).
+    fn denoiser_loss(
+        &self,
+        rng: &mut ChaCha8Rng,
+        latents: Option<&Tensor>,
+        with_retrieval: bool,
+    ) -> Result<Tensor> {
         let indices = self.batch_indices(rng);
         let partners: Vec<usize> = indices
             .iter()
@@ -810,7 +834,8 @@ impl<'a> Trainer<'a> {
             retrieved: self.set,
             retrieved_latents: latents,
         };
-        let draw = Draw { t: &t, starts: &starts, shifts: &shifts };
+        let retrieval = with_retrieval && self.model.train.retrieval_loss_weight > 0.0;
+        let draw = Draw { t: &t, starts: &starts, shifts: &shifts, retrieval };
         self.loss_on(&self.model.weights, &pairs, &indices, &partners, draw, rng)
     }
 
@@ -847,7 +872,7 @@ impl<'a> Trainer<'a> {
         draw: Draw<'_>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
-        let Draw { t, starts, shifts } = draw;
+        let Draw { t, starts, shifts, retrieval } = draw;
         let depth_weight = self.model.train.depth_loss_weight;
         let any_start = starts.iter().any(|&s| s > 0.0);
         // noisy * (1 - m) + retrieved * m, row by row.
@@ -897,6 +922,48 @@ impl<'a> Trainer<'a> {
                 vae.encode(&retrieved_motions()?)?.detach(),
             ))
         };
+        // READ's and READ-O's loss from the noisy input: the pose loss, plus the retrieval
+        // objective when the draw has it (crate::retrieval_loss). Its candidates are the
+        // batch's episodes (with their images' shifts) and their partners (as stored: a
+        // database entry is an unshifted image with its own motion).
+        let task_space_loss = |network: &ReverseNet, noisy: &Tensor| -> Result<Tensor> {
+            let clean = clean_motions()?;
+            if !retrieval {
+                let prediction = network.forward(&images, noisy, &t_tensor)?;
+                return weighted_pose_loss(&prediction, &clean, depth_weight);
+            }
+            if !std::ptr::eq(pairs.clean, pairs.retrieved) {
+                return Err(PlannerError::InvalidData(
+                    "the retrieval objective scores training episodes among training episodes"
+                        .into(),
+                ));
+            }
+            let candidates: Vec<usize> = indices.iter().chain(partners).copied().collect();
+            let per_motion = self.motion_features.len() / self.set.len();
+            let targets =
+                candidate_targets(indices, &candidates, &self.motion_features, per_motion)?;
+            let partner_uv = pairs.retrieved.motions_tensor(partners, dev)?.narrow(2, 0, 2)?;
+            let (c, s) = (candidates.len(), self.set.horizon());
+            let candidate_uv = Tensor::cat(&[&clean.narrow(2, 0, 2)?, &partner_uv], 0)?;
+            let probe_uv =
+                candidate_uv.reshape((1, c * s, 2))?.broadcast_as((b, c * s, 2))?.contiguous()?;
+            let (prediction, probed) =
+                network.forward_probed(&images, noisy, &t_tensor, &probe_uv)?;
+            let d = probed.dim(2)?;
+            let probed = probed.reshape((b, c, s, d))?;
+            // Each batch episode's own features along its own trajectory: probe (i, i).
+            let diagonal: Vec<u32> = (0..b).map(|i| (i * c + i) as u32).collect();
+            let own_batch = probed
+                .reshape((b * c, s, d))?
+                .index_select(&Tensor::new(diagonal.as_slice(), dev)?, 0)?;
+            let partner_images = pairs.retrieved.images_tensor(partners, dev)?;
+            let own_partners = network.encode_image_at(&partner_images, &partner_uv)?;
+            let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
+            let train = &self.model.train;
+            let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
+            let pose = weighted_pose_loss(&prediction, &clean, depth_weight)?;
+            Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
+        };
         let loss = match weights {
             Weights::Read { vae, reverse } => {
                 let (z0, zr) = latent_pair()?;
@@ -904,12 +971,7 @@ impl<'a> Trainer<'a> {
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
                 let noisy =
                     if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
-                let clean = clean_motions()?;
-                weighted_pose_loss(
-                    &reverse.network.forward(&images, &noisy, &t_tensor)?,
-                    &clean,
-                    depth_weight,
-                )?
+                task_space_loss(&reverse.network, &noisy)?
             }
             Weights::ReadO { reverse } => {
                 let clean = clean_motions()?;
@@ -917,11 +979,7 @@ impl<'a> Trainer<'a> {
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
                 let noisy =
                     with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
-                weighted_pose_loss(
-                    &reverse.network.forward(&images, &noisy, &t_tensor)?,
-                    &clean,
-                    depth_weight,
-                )?
+                task_space_loss(&reverse.network, &noisy)?
             }
             Weights::Baseline { method, reverse } => {
                 let clean = clean_motions()?;
@@ -1113,6 +1171,9 @@ struct Draw<'a> {
     t: &'a [f32],
     starts: &'a [f32],
     shifts: &'a [ImageShift],
+    /// Whether the task-space loss adds the retrieval objective (training steps of a run
+    /// with a retrieval weight).
+    retrieval: bool,
 }
 
 /// Where the two sides of a training pair come from: the clean episode (image, motion,

@@ -30,6 +30,8 @@ fn schedule() -> TrainConfig {
         clean_start_fraction: 0.0,
         augment_shift: 0,
         depth_loss_weight: 1.0,
+        retrieval_loss_weight: 0.0,
+        retrieval_temperature: 0.1,
     }
 }
 
@@ -351,4 +353,45 @@ fn the_depth_loss_weight_reaches_the_task_space_losses_and_is_refused_elsewhere(
             assert!(e.contains("depth_loss_weight"), "{method}: {e}");
         }
     }
+}
+
+#[test]
+fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_elsewhere() {
+    let (set, _) = sets();
+    for method in Method::ALL {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let trainer = |weight: f64| {
+            let schedule = TrainConfig {
+                vae_steps: 0,
+                steps: 3,
+                validate_every: 0,
+                selection: Selection::Last,
+                retrieval_loss_weight: weight,
+                ..schedule()
+            };
+            Trainer::new(&set, &config, &schedule)
+        };
+        if matches!(method, Method::Read | Method::ReadO) {
+            let run = |weight| {
+                let mut t = trainer(weight).unwrap();
+                // The evaluation loss is the reverse objective's alone, whatever the weight.
+                let before = t.evaluation_loss(1).unwrap();
+                t.run(u64::MAX, None, Progress::Hidden).unwrap();
+                (before, t.losses().to_vec(), bits(&t.finish().unwrap()))
+            };
+            let (plain_before, plain_losses, plain_bits) = run(0.0);
+            let (before, losses, weights) = run(1.0);
+            assert_eq!(before, plain_before, "{method}");
+            // The first step's batch and weights are the same: the InfoNCE term (positive)
+            // is on top of the same pose loss.
+            assert!(losses[0] > plain_losses[0], "{method}: {losses:?} against {plain_losses:?}");
+            assert_ne!(weights, plain_bits, "{method}: the objective changed nothing");
+            assert_eq!(run(1.0).2, weights, "{method}: not reproducible");
+        } else {
+            let e = trainer(1.0).unwrap_err().to_string();
+            assert!(e.contains("retrieval_loss_weight"), "{method}: {e}");
+        }
+    }
+    let bad = TrainConfig { retrieval_temperature: 0.0, ..schedule() };
+    assert!(bad.validate().unwrap_err().to_string().contains("retrieval_temperature"));
 }

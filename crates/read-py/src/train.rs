@@ -61,6 +61,7 @@ where
     lambda_ = None, theta_max = None, theta0 = None, solver = None, validation = None,
     validation_success = false, validate_every = None, select = None,
     clean_start_fraction = None, augment_shift = None, depth_loss_weight = None,
+    retrieval_loss_weight = None, retrieval_temperature = None,
     guidance_weight = None, vae_from = None, seed = 0, checkpoint_every = None,
     checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
     callback = None
@@ -94,6 +95,8 @@ pub fn train<'py>(
     clean_start_fraction: Option<f64>,
     augment_shift: Option<u32>,
     depth_loss_weight: Option<f64>,
+    retrieval_loss_weight: Option<f64>,
+    retrieval_temperature: Option<f64>,
     guidance_weight: Option<f32>,
     vae_from: Option<PathBuf>,
     seed: u64,
@@ -148,6 +151,8 @@ pub fn train<'py>(
         clean_start_fraction,
         augment_shift,
         depth_loss_weight,
+        retrieval_loss_weight,
+        retrieval_temperature,
         guidance_weight,
         checkpoint_every,
     };

@@ -64,11 +64,20 @@ pub enum Sweep {
     /// Clean starts: a fraction of training samples at t = 1 with the retrieved motion as
     /// input, as the first inference call sees it (retrains; a departure from Alg. 2).
     CleanStart,
+    /// The retrieval objective on the image encoder (retrains; a departure from the
+    /// paper), evaluated at the default N and at N = 0 beside the default model at N = 0.
+    RetrievalLoss,
 }
 
 impl Sweep {
-    pub const ALL: [Sweep; 5] =
-        [Sweep::N, Sweep::K, Sweep::Lambda, Sweep::ThetaMax, Sweep::CleanStart];
+    pub const ALL: [Sweep; 6] = [
+        Sweep::N,
+        Sweep::K,
+        Sweep::Lambda,
+        Sweep::ThetaMax,
+        Sweep::CleanStart,
+        Sweep::RetrievalLoss,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -77,6 +86,7 @@ impl Sweep {
             Sweep::Lambda => "lambda",
             Sweep::ThetaMax => "theta-max",
             Sweep::CleanStart => "clean-start",
+            Sweep::RetrievalLoss => "retrieval-loss",
         }
     }
 }
@@ -84,10 +94,9 @@ impl Sweep {
 impl FromStr for Sweep {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> anyhow::Result<Self> {
-        Sweep::ALL
-            .into_iter()
-            .find(|w| w.name() == s.trim())
-            .with_context(|| format!("unknown sweep `{s}` (n, k, lambda, theta-max, clean-start)"))
+        Sweep::ALL.into_iter().find(|w| w.name() == s.trim()).with_context(|| {
+            format!("unknown sweep `{s}` (n, k, lambda, theta-max, clean-start, retrieval-loss)")
+        })
     }
 }
 
@@ -100,6 +109,8 @@ pub const SWEEP_THETA_MAX: [f64; 2] = [0.1, 20.0];
 /// The clean-start fraction tried, and the N it is evaluated at besides the default.
 pub const SWEEP_CLEAN_START: f64 = 0.25;
 pub const CLEAN_START_N: [usize; 1] = [1];
+/// The retrieval objective's weight tried (`read-cli train --retrieval-loss-weight`).
+pub const SWEEP_RETRIEVAL_LOSS: f64 = 1.0;
 /// The ranks of Table 2a.
 pub const TRUTH_RANKS: [usize; 3] = [1, 3, 10];
 
@@ -111,6 +122,17 @@ pub enum Variant {
     Lambda(f64),
     ThetaMax(f64),
     CleanStart(f64),
+    RetrievalLoss(f64),
+}
+
+/// The training hyper-parameters of a variant, for Table 3's columns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HyperParameters {
+    pub k: usize,
+    pub lambda: f64,
+    pub theta_max: f64,
+    pub clean_start: f64,
+    pub retrieval_loss: f64,
 }
 
 impl Variant {
@@ -122,6 +144,7 @@ impl Variant {
             Variant::Lambda(l) => format!("lambda{l}"),
             Variant::ThetaMax(t) => format!("theta-max{t}"),
             Variant::CleanStart(f) => format!("clean-start{f}"),
+            Variant::RetrievalLoss(w) => format!("retrieval-loss{w}"),
         }
     }
 
@@ -133,17 +156,26 @@ impl Variant {
             Variant::Lambda(l) => vec!["--lambda".into(), l.to_string()],
             Variant::ThetaMax(t) => vec!["--theta-max".into(), t.to_string()],
             Variant::CleanStart(f) => vec!["--clean-start-fraction".into(), f.to_string()],
+            Variant::RetrievalLoss(w) => vec!["--retrieval-loss-weight".into(), w.to_string()],
         }
     }
 
-    /// (K, lambda, theta_max, clean-start fraction) of this variant, for the tables.
-    pub fn hyper_parameters(self) -> (usize, f64, f64, f64) {
+    /// The training hyper-parameters of this variant, for the tables.
+    pub fn hyper_parameters(self) -> HyperParameters {
+        let default = HyperParameters {
+            k: 3,
+            lambda: 0.5,
+            theta_max: 2.0,
+            clean_start: 0.0,
+            retrieval_loss: 0.0,
+        };
         match self {
-            Variant::Default => (3, 0.5, 2.0, 0.0),
-            Variant::K(k) => (k, 0.5, 2.0, 0.0),
-            Variant::Lambda(l) => (3, l, 2.0, 0.0),
-            Variant::ThetaMax(t) => (3, 0.5, t, 0.0),
-            Variant::CleanStart(f) => (3, 0.5, 2.0, f),
+            Variant::Default => default,
+            Variant::K(k) => HyperParameters { k, ..default },
+            Variant::Lambda(lambda) => HyperParameters { lambda, ..default },
+            Variant::ThetaMax(theta_max) => HyperParameters { theta_max, ..default },
+            Variant::CleanStart(clean_start) => HyperParameters { clean_start, ..default },
+            Variant::RetrievalLoss(retrieval_loss) => HyperParameters { retrieval_loss, ..default },
         }
     }
 }
@@ -369,6 +401,13 @@ pub fn sweep_specs(sweeps: &BTreeSet<Sweep>) -> Vec<EvalSpec> {
                 rows.push(clean);
                 rows.extend(CLEAN_START_N.map(|n| clean.with_steps(n)));
             }
+            Sweep::RetrievalLoss => {
+                // Retrieval alone, without and with the objective, beside the refined plan.
+                rows.push(read(Variant::Default).with_steps(0));
+                let retrieval = read(Variant::RetrievalLoss(SWEEP_RETRIEVAL_LOSS));
+                rows.push(retrieval);
+                rows.push(retrieval.with_steps(0));
+            }
         }
     }
     let mut unique: Vec<EvalSpec> = Vec::new();
@@ -427,17 +466,25 @@ mod tests {
         let sweeps: BTreeSet<Sweep> = Sweep::ALL.into_iter().collect();
         let tables: BTreeSet<Table> = [Table::T3].into_iter().collect();
         let r = requirements(&tables, &[Method::Read], &sweeps).unwrap();
-        // Default, K, lambda, theta_max, clean starts.
-        assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2 + 1);
-        // Default, N = 1 and 100, six retrained rows, clean starts at N = 10 and 1.
-        assert_eq!(r.evals.len(), 1 + 2 + 6 + 2);
+        // Default, K, lambda, theta_max, clean starts, the retrieval objective.
+        assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2 + 1 + 1);
+        // Default, N = 1 and 100, six retrained rows, clean starts at N = 10 and 1, the
+        // default at N = 0, the retrieval objective at N = 10 and 0.
+        assert_eq!(r.evals.len(), 1 + 2 + 6 + 2 + 3);
+        let retrieval =
+            r.trainings.iter().find(|t| t.variant == Variant::RetrievalLoss(1.0)).unwrap();
+        assert_eq!(retrieval.slug(), "read-retrieval-loss1");
+        assert_eq!(retrieval.variant.train_flags(), ["--retrieval-loss-weight", "1"]);
+        assert_eq!(Variant::RetrievalLoss(1.0).hyper_parameters().retrieval_loss, 1.0);
         let clean = r.trainings.iter().find(|t| t.variant == Variant::CleanStart(0.25)).unwrap();
         assert_eq!(clean.slug(), "read-clean-start0.25");
         assert_eq!(clean.variant.train_flags(), ["--clean-start-fraction", "0.25"]);
         let k1 = r.trainings.iter().find(|t| t.variant == Variant::K(1)).unwrap();
         assert_eq!(k1.slug(), "read-k1");
         assert_eq!(Variant::ThetaMax(20.0).train_flags(), ["--theta-max", "20"]);
-        assert_eq!(Variant::Lambda(0.1).hyper_parameters(), (3, 0.1, 2.0, 0.0));
+        let lambda = Variant::Lambda(0.1).hyper_parameters();
+        assert_eq!((lambda.k, lambda.lambda, lambda.theta_max), (3, 0.1, 2.0));
+        assert_eq!((lambda.clean_start, lambda.retrieval_loss), (0.0, 0.0));
     }
 
     #[test]

@@ -63,9 +63,9 @@ pub struct Args {
     /// else all].
     #[arg(long)]
     tables: Option<String>,
-    /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start; k, lambda and
-    /// theta-max retrain READ twice each, clean-start once) [default: n and clean-start with
-    /// --quick, all with --full].
+    /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start,
+    /// retrieval-loss; k, lambda and theta-max retrain READ twice each, clean-start and
+    /// retrieval-loss once) [default: n and clean-start with --quick, all with --full].
     #[arg(long)]
     sweeps: Option<String>,
     /// Training episodes per task [default: 1000 with --full, else 200].

@@ -71,7 +71,7 @@ impl Profile {
         recipe: Recipe::Full,
         seeds: "0,1,2",
         tables: "1,2a,2b,2c,3",
-        sweeps: "n,k,lambda,theta-max,clean-start",
+        sweeps: "n,k,lambda,theta-max,clean-start,retrieval-loss",
         validations: 10,
     };
 }

@@ -435,22 +435,25 @@ fn grids(
                     "READ with different hyper-parameters",
                     &format!(
                         "One hyper-parameter changed at a time from the defaults (first row); \
-                         N is inference only, K, lambda, theta_max and the clean-start fraction \
-                         (training samples at t = 1 with the retrieved motion as input, a \
-                         departure from Alg. 2) retrain. {ci}"
+                         N is inference only (N = 0: the retrieved motion itself), K, lambda, \
+                         theta_max, the clean-start fraction (training samples at t = 1 with \
+                         the retrieved motion as input, a departure from Alg. 2) and the \
+                         retrieval objective's weight (InfoNCE on the retrieval score, a \
+                         departure from the paper) retrain. {ci}"
                     ),
-                    &["setting", "N", "K", "lambda", "theta_max", "clean starts"],
+                    &["setting", "N", "K", "lambda", "theta_max", "clean starts", "retrieval loss"],
                 );
                 for (i, spec) in sweep_specs(sweeps).into_iter().enumerate() {
-                    let (k, lambda, theta, clean) = spec.training.variant.hyper_parameters();
+                    let h = spec.training.variant.hyper_parameters();
                     let setting = char::from(b'A' + (i as u8 % 26)).to_string();
                     let labels = vec![
                         setting,
                         spec.steps.to_string(),
-                        k.to_string(),
-                        lambda.to_string(),
-                        theta.to_string(),
-                        clean.to_string(),
+                        h.k.to_string(),
+                        h.lambda.to_string(),
+                        h.theta_max.to_string(),
+                        h.clean_start.to_string(),
+                        h.retrieval_loss.to_string(),
                     ];
                     g.row(results, labels, spec);
                 }

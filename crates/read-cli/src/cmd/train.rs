@@ -159,6 +159,14 @@ pub struct Args {
     /// weighing 1 [default: 1, the paper's].
     #[arg(long, value_name = "W")]
     depth_loss_weight: Option<f64>,
+    /// Weight of a retrieval objective on the image encoder (read, read-o): InfoNCE on the
+    /// trajectory-aligned retrieval score, each training image scoring lowest on the
+    /// candidate whose motion is nearest its own [default: 0, the paper's].
+    #[arg(long, value_name = "W")]
+    retrieval_loss_weight: Option<f64>,
+    /// The retrieval objective's temperature, on scores divided by their mean [default: 0.1].
+    #[arg(long, value_name = "T")]
+    retrieval_temperature: Option<f64>,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -220,6 +228,8 @@ impl Args {
             clean_start_fraction: self.clean_start_fraction,
             augment_shift: self.augment_shift,
             depth_loss_weight: self.depth_loss_weight,
+            retrieval_loss_weight: self.retrieval_loss_weight,
+            retrieval_temperature: self.retrieval_temperature,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
         }

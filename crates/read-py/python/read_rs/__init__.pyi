@@ -238,6 +238,8 @@ def train(
     clean_start_fraction: Optional[float] = None,
     augment_shift: Optional[int] = None,
     depth_loss_weight: Optional[float] = None,
+    retrieval_loss_weight: Optional[float] = None,
+    retrieval_temperature: Optional[float] = None,
     guidance_weight: Optional[float] = None,
     vae_from: Optional[_Path] = None,
     seed: int = 0,
