@@ -288,3 +288,31 @@ pub fn check_something_to_train(
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_retrieval_options_are_refused_where_no_task_space_encoder_takes_them() {
+        let weighted = TrainOptions { retrieval_loss_weight: Some(1.0), ..Default::default() };
+        let tempered = TrainOptions { retrieval_temperature: Some(0.2), ..Default::default() };
+        let zero = TrainOptions { retrieval_loss_weight: Some(0.0), ..Default::default() };
+        for method in Method::ALL {
+            let check = |o: &TrainOptions| o.check(method, false, false, false, Spelling::Cli);
+            if matches!(method, Method::Read | Method::ReadO) {
+                check(&weighted).unwrap();
+                check(&tempered).unwrap();
+            } else {
+                let e = check(&weighted).unwrap_err().to_string();
+                assert!(e.contains("retrieval-loss-weight"), "{method}: {e}");
+                let e = check(&tempered).unwrap_err().to_string();
+                assert!(e.contains("retrieval-temperature"), "{method}: {e}");
+            }
+            // A zero weight asks for nothing: the paper's training.
+            check(&zero).unwrap();
+            let (_, train) = weighted.resolve(method, Preset::Tiny, 0, false);
+            assert_eq!(train.retrieval_loss_weight, 1.0);
+        }
+    }
+}
