@@ -14,7 +14,7 @@
 use read_planner::{Method, PlannerConfig, ReverseSolver};
 
 use super::Settings;
-use super::experiments::{EvalSpec, Start, Training};
+use super::experiments::{EvalSpec, Start, Training, Variant};
 use super::runner::Job;
 
 /// Seconds per training sample of one reverse-network step (one thread, 64x64).
@@ -37,6 +37,12 @@ const VPSDE_CALLS: f64 = 80.0;
 /// 0.76 s per step once the validations' share is taken out, against 0.071 s).
 const EBM_STEP_COST: f64 = 10.7;
 
+/// A READ step with the retrieval objective against one without: the partners' images
+/// through the encoder too (READ's quick-recipe jobs on the default profile's data, two
+/// side by side, commit `672a4db`: 242-274 s against 132-164 s, VAE and validations
+/// included, which leaves about twice the reverse steps' time).
+const RETRIEVAL_LOSS_STEP_COST: f64 = 2.0;
+
 /// Network calls per plan of `method` evaluated at `steps`, in single-motion calls.
 fn calls(method: Method, steps: usize) -> f64 {
     match method {
@@ -50,9 +56,13 @@ fn calls(method: Method, steps: usize) -> f64 {
     }
 }
 
-/// One training step of `method` in reverse-network steps.
-fn step_cost(method: Method) -> f64 {
-    if method == Method::DmoEbm { EBM_STEP_COST } else { 1.0 }
+/// One training step of `t` in reverse-network steps.
+fn step_cost(t: Training) -> f64 {
+    match (t.method, t.variant) {
+        (Method::DmoEbm, _) => EBM_STEP_COST,
+        (_, Variant::RetrievalLoss(_)) => RETRIEVAL_LOSS_STEP_COST,
+        _ => 1.0,
+    }
 }
 
 /// The estimated one-thread seconds of training `t` for one task and seed; `read_trained`
@@ -64,7 +74,7 @@ pub fn training_seconds(s: &Settings, t: Training, read_trained: bool) -> f64 {
         PlannerConfig::default_inference_steps(t.method, ReverseSolver::EulerMaruyama),
     );
     let batch = s.batch_size as f64;
-    let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t.method);
+    let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t);
     // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
     let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
     if own_vae {

@@ -796,6 +796,19 @@ mod tests {
     }
 
     #[test]
+    fn a_retrained_variant_costs_its_measured_step_cost() {
+        use experiments::{Training, Variant};
+        let s = settings(&["--quick"]);
+        let read = |variant| Training { method: Method::Read, variant };
+        let plain = estimate::training_seconds(&s, read(Variant::Default), true);
+        let clean = estimate::training_seconds(&s, read(Variant::CleanStart(0.25)), true);
+        let retrieval = estimate::training_seconds(&s, read(Variant::RetrievalLoss(1.0)), true);
+        assert_eq!(clean, plain, "clean starts change the inputs, not the step");
+        // Twice the reverse steps, the same VAE and validations.
+        assert!(retrieval > 1.5 * plain && retrieval < 2.0 * plain, "{retrieval} against {plain}");
+    }
+
+    #[test]
     fn explicit_flags_override_the_profile() {
         let s = settings(&["--quick", "--seed", "3", "--tables", "1", "--train", "40"]);
         assert_eq!((s.profile, s.seeds.as_slice(), s.train), ("quick", [3].as_slice(), 40));
