@@ -109,8 +109,11 @@ pub const SWEEP_THETA_MAX: [f64; 2] = [0.1, 20.0];
 /// The clean-start fraction tried, and the N it is evaluated at besides the default.
 pub const SWEEP_CLEAN_START: f64 = 0.25;
 pub const CLEAN_START_N: [usize; 1] = [1];
-/// The retrieval objective's weight tried (`read-cli train --retrieval-loss-weight`).
-pub const SWEEP_RETRIEVAL_LOSS: f64 = 1.0;
+/// The retrieval objective's weight tried (`read-cli train --retrieval-loss-weight`):
+/// chosen on the validation split of the default profile's data (seed 0; its retrieval
+/// succeeded on 166 of 300 validation episodes at 0.3, 159 at 1 and 115 without the
+/// objective; docs/results/README.md).
+pub const SWEEP_RETRIEVAL_LOSS: f64 = 0.3;
 /// The ranks of Table 2a.
 pub const TRUTH_RANKS: [usize; 3] = [1, 3, 10];
 
@@ -472,9 +475,9 @@ mod tests {
         // default at N = 0, the retrieval objective at N = 10 and 0.
         assert_eq!(r.evals.len(), 1 + 2 + 6 + 2 + 3);
         let retrieval =
-            r.trainings.iter().find(|t| t.variant == Variant::RetrievalLoss(1.0)).unwrap();
-        assert_eq!(retrieval.slug(), "read-retrieval-loss1");
-        assert_eq!(retrieval.variant.train_flags(), ["--retrieval-loss-weight", "1"]);
+            r.trainings.iter().find(|t| t.variant == Variant::RetrievalLoss(0.3)).unwrap();
+        assert_eq!(retrieval.slug(), "read-retrieval-loss0.3");
+        assert_eq!(retrieval.variant.train_flags(), ["--retrieval-loss-weight", "0.3"]);
         assert_eq!(Variant::RetrievalLoss(1.0).hyper_parameters().retrieval_loss, 1.0);
         let clean = r.trainings.iter().find(|t| t.variant == Variant::CleanStart(0.25)).unwrap();
         assert_eq!(clean.slug(), "read-clean-start0.25");
