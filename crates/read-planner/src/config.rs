@@ -490,6 +490,8 @@ pub struct TrainConfig {
     /// each training image scoring lowest on the candidate demonstration whose motion is
     /// nearest its own ([`crate::retrieval_loss`]). 0 is the paper's: the encoder learns
     /// from the reverse objective alone, and retrieval reads whatever features that gives.
+    /// The training losses a run records include the weighted term; the evaluation and
+    /// validation losses are the reverse objective's alone, comparable across weights.
     #[serde(default)]
     pub retrieval_loss_weight: f64,
     /// The retrieval objective's temperature, on scores divided by their mean over each
