@@ -65,7 +65,8 @@ pub struct Args {
     tables: Option<String>,
     /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start,
     /// retrieval-loss; k, lambda and theta-max retrain READ twice each, clean-start and
-    /// retrieval-loss once) [default: n and clean-start with --quick, all with --full].
+    /// retrieval-loss once) [default: n, clean-start and retrieval-loss with --quick, all with
+    /// --full].
     #[arg(long)]
     sweeps: Option<String>,
     /// Training episodes per task [default: 1000 with --full, else 200].

@@ -27,8 +27,8 @@ pub struct Profile {
 }
 
 impl Profile {
-    /// At most 30 minutes: three tasks, one seed, every table (Table 3 sweeps N and clean
-    /// starts only).
+    /// At most 30 minutes: three tasks, one seed, every table (Table 3 sweeps N, clean
+    /// starts and the retrieval objective only; 22 min estimated from a fresh directory).
     pub const QUICK: Profile = Profile {
         name: "quick",
         tasks: "RT,PB,RW",
@@ -38,7 +38,7 @@ impl Profile {
         recipe: Recipe::Quick,
         seeds: "0",
         tables: "1,2a,2b,2c,3",
-        sweeps: "n,clean-start",
+        sweeps: "n,clean-start,retrieval-loss",
         validations: 10,
     };
 
