@@ -939,7 +939,7 @@ impl<'a> Trainer<'a> {
                 ));
             }
             let candidates: Vec<usize> = indices.iter().chain(partners).copied().collect();
-            let per_motion = self.motion_features.len() / self.set.len();
+            let per_motion = FEATURES_PER_POSE * self.set.horizon();
             let targets =
                 candidate_targets(indices, &candidates, &self.motion_features, per_motion)?;
             let partner_uv = pairs.retrieved.motions_tensor(partners, dev)?.narrow(2, 0, 2)?;
