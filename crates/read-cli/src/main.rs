@@ -54,6 +54,9 @@ subcommands! {
     Plan(plan),
     /// Evaluate a model on a read-sim test dataset: plan, execute, report the success rate.
     Eval(eval),
+    /// Measure where a READ-family model's plans lose precision on a held-out split: the
+    /// retrieval, the motion VAE and the reverse network at each t (no simulator).
+    Diagnose(diagnose),
 }
 
 #[derive(Parser)]

@@ -804,3 +804,47 @@ fn samples_are_the_plans_of_consecutive_seeds_in_infer_and_plan() {
         "plan's draw 1 of episode 0 is infer's"
     );
 }
+
+#[test]
+fn diagnose_reports_the_retrieval_the_vae_and_the_reverse_network_by_t() {
+    let f = fixture();
+    let json_path = f.root.join("diagnosis.json");
+    let out = ok(&[
+        "diagnose".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--data".as_ref(),
+        f.test.as_os_str(),
+        "--times".as_ref(),
+        "0.5,1".as_ref(),
+        "--json".as_ref(),
+        json_path.as_os_str(),
+    ]);
+    for needle in [
+        "read model, 2 episodes",
+        "retrieved (N = 0)",
+        "VAE Dec(Enc(M0))",
+        "t = 0.50 prediction",
+        "KL weight 0.01",
+    ] {
+        assert!(out.contains(needle), "{needle} missing: {out}");
+    }
+    let report = json(&std::fs::read_to_string(&json_path).unwrap());
+    assert_eq!(report["episodes"], 2);
+    assert_eq!(report["denoiser"].as_array().unwrap().len(), 2);
+    assert_eq!(report["denoiser"][1]["t"], 1.0);
+    assert!(report["vae"]["reconstruction"]["distance"].as_f64().unwrap() > 0.0);
+    fails(
+        &[
+            "diagnose".as_ref(),
+            "--model".as_ref(),
+            f.model.as_os_str(),
+            "--data".as_ref(),
+            f.test.as_os_str(),
+            "--times".as_ref(),
+            "0".as_ref(),
+        ],
+        1,
+        "not in (0, 1]",
+    );
+}

@@ -498,6 +498,11 @@ pub struct TrainConfig {
     /// image's candidates (so it does not depend on the features' scale).
     #[serde(default = "default_retrieval_temperature")]
     pub retrieval_temperature: f64,
+    /// Weight of the KL term in the motion VAE's loss (READ, READ-L), in place of the
+    /// preset's ([`read_nets::VaeConfig::kl_weight`], the authors' 0.01); the model records
+    /// the weight it was trained with in its VAE config. `None` keeps the preset's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vae_kl_weight: Option<f64>,
 }
 
 fn unit_weight() -> f64 {
@@ -536,6 +541,7 @@ impl TrainConfig {
             depth_loss_weight: 1.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
+            vae_kl_weight: None,
         }
     }
 
@@ -583,6 +589,14 @@ impl TrainConfig {
             return Err(invalid(
                 "train.retrieval_temperature",
                 format!("must be finite and positive, got {}", self.retrieval_temperature),
+            ));
+        }
+        if let Some(w) = self.vae_kl_weight
+            && !(w.is_finite() && w >= 0.0)
+        {
+            return Err(invalid(
+                "train.vae_kl_weight",
+                format!("must be finite and non-negative, got {w}"),
             ));
         }
         if self.augment_shift > MAX_AUGMENT_SHIFT {

@@ -53,6 +53,9 @@
 //! - [`ReferencePlanner`]: the rows a learned method must beat, with no network at all: the
 //!   mean training motion, a random training demonstration, and the demonstration of the
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
+//! - [`diagnostics`]: where a READ-family plan's error comes from on held-out episodes: the
+//!   retrieval, the motion VAE's reconstruction and latent use, and the reverse network's
+//!   prediction against its input at each t (`read-cli diagnose`).
 //! - [`ModelDir`]: the model directory `read-cli infer` loads, written atomically and
 //!   checked on load (missing files, versions, shapes); [`training_files`]: the rules a
 //!   training run keeps around it (what its output may replace, the locks, the
@@ -101,6 +104,7 @@ pub mod baselines;
 mod config;
 mod data;
 mod database;
+pub mod diagnostics;
 #[cfg(feature = "embedded-model")]
 pub mod embedded;
 mod error;

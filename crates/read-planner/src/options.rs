@@ -70,6 +70,8 @@ pub struct TrainOptions {
     pub retrieval_loss_weight: Option<f64>,
     /// The retrieval objective's temperature.
     pub retrieval_temperature: Option<f64>,
+    /// Weight of the KL term in the motion VAE's loss (READ, READ-L).
+    pub vae_kl_weight: Option<f64>,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -167,6 +169,9 @@ impl TrainOptions {
         if let Some(temperature) = self.retrieval_temperature {
             train.retrieval_temperature = temperature;
         }
+        if let Some(weight) = self.vae_kl_weight {
+            train.vae_kl_weight = Some(weight);
+        }
         if validated {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
                 train.validate_every
@@ -230,6 +235,12 @@ impl TrainOptions {
                 "{} trains the task-space reverse network's image encoder to retrieve (read, \
                  read-o); {method} has none",
                 name(option)
+            ));
+        }
+        if self.vae_kl_weight.is_some() && !method.uses_vae() {
+            return refuse(format!(
+                "{} weighs the motion VAE's KL term (read, read-l); {method} has no motion VAE",
+                name("vae_kl_weight")
             ));
         }
         if method.is_baseline() {
@@ -313,6 +324,22 @@ mod tests {
             check(&zero).unwrap();
             let (_, train) = weighted.resolve(method, Preset::Tiny, 0, false);
             assert_eq!(train.retrieval_loss_weight, 1.0);
+        }
+    }
+
+    #[test]
+    fn the_vae_kl_weight_is_refused_without_a_motion_vae() {
+        let weighted = TrainOptions { vae_kl_weight: Some(0.001), ..Default::default() };
+        for method in Method::ALL {
+            let checked = weighted.check(method, false, false, false, Spelling::Cli);
+            if method.uses_vae() {
+                checked.unwrap();
+                let (_, train) = weighted.resolve(method, Preset::Tiny, 0, false);
+                assert_eq!(train.vae_kl_weight, Some(0.001));
+            } else {
+                let e = checked.unwrap_err().to_string();
+                assert!(e.contains("--vae-kl-weight"), "{method}: {e}");
+            }
         }
     }
 }

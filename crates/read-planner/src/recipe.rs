@@ -77,6 +77,7 @@ impl Recipe {
             depth_loss_weight: 1.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
+            vae_kl_weight: None,
         }
     }
 

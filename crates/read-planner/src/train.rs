@@ -190,6 +190,15 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
+        if !config.method.uses_vae() && train.vae_kl_weight.is_some() {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.vae_kl_weight".into(),
+                reason: format!(
+                    "the KL weight is of the motion VAE's loss (READ, READ-L); {} has no VAE",
+                    config.method
+                ),
+            });
+        }
         if matches!(config.method, Method::Vinn | Method::DmoEbm) && train.augment_shift > 0 {
             return Err(PlannerError::InvalidConfig {
                 field: "train.augment_shift".into(),
@@ -216,7 +225,10 @@ impl<'a> Trainer<'a> {
                 Some(baselines::fit_r2diff_schedule(set, &config.baselines)?);
         }
         let config = &config;
-        let networks = NetworkConfigs::fitted(config.preset, set.image_size(), set.horizon())?;
+        let mut networks = NetworkConfigs::fitted(config.preset, set.image_size(), set.horizon())?;
+        if let Some(weight) = train.vae_kl_weight {
+            networks.vae.kl_weight = weight;
+        }
         let features = set.motion_features()?;
         let index = MotionIndex::build(&features, features.len() / set.len(), k)?;
         let neighbours = (0..set.len())

@@ -32,6 +32,7 @@ fn schedule() -> TrainConfig {
         depth_loss_weight: 1.0,
         retrieval_loss_weight: 0.0,
         retrieval_temperature: 0.1,
+        vae_kl_weight: None,
     }
 }
 
@@ -394,4 +395,45 @@ fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_e
     }
     let bad = TrainConfig { retrieval_temperature: 0.0, ..schedule() };
     assert!(bad.validate().unwrap_err().to_string().contains("retrieval_temperature"));
+}
+
+#[test]
+fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
+    let (set, _) = sets();
+    for method in Method::ALL {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let trainer = |weight: Option<f64>| {
+            let schedule = TrainConfig {
+                vae_steps: 3,
+                steps: 0,
+                validate_every: 0,
+                selection: Selection::Last,
+                vae_kl_weight: weight,
+                ..schedule()
+            };
+            Trainer::new(&set, &config, &schedule)
+        };
+        if method.uses_vae() {
+            let run = |weight| {
+                let mut t = trainer(weight).unwrap();
+                t.run(u64::MAX, None, Progress::Hidden).unwrap();
+                let losses = t.losses().to_vec();
+                let model = t.finish().unwrap();
+                (losses, model)
+            };
+            let (plain_losses, plain) = run(None);
+            let (losses, model) = run(Some(10.0));
+            assert_eq!(plain.networks.vae.kl_weight, 0.01, "{method}: the preset's weight");
+            assert_eq!(model.networks.vae.kl_weight, 10.0, "{method}: the model records it");
+            // The same first batch and weights: only the KL term's weight differs, and a
+            // fresh encoder's KL is positive.
+            assert!(losses[0] > plain_losses[0], "{method}: {losses:?} against {plain_losses:?}");
+            assert_ne!(bits(&model), bits(&plain), "{method}: the weight changed nothing");
+        } else {
+            let e = trainer(Some(0.001)).unwrap_err().to_string();
+            assert!(e.contains("vae_kl_weight"), "{method}: {e}");
+        }
+    }
+    let bad = TrainConfig { vae_kl_weight: Some(f64::NAN), ..schedule() };
+    assert!(bad.validate().unwrap_err().to_string().contains("vae_kl_weight"));
 }

@@ -167,6 +167,10 @@ pub struct Args {
     /// The retrieval objective's temperature, on scores divided by their mean [default: 0.1].
     #[arg(long, value_name = "T")]
     retrieval_temperature: Option<f64>,
+    /// Weight of the KL term in the motion VAE's loss (read, read-l), stored in the model's
+    /// VAE config [default: the preset's, the authors' 0.01].
+    #[arg(long, value_name = "W")]
+    vae_kl_weight: Option<f64>,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -230,6 +234,7 @@ impl Args {
             depth_loss_weight: self.depth_loss_weight,
             retrieval_loss_weight: self.retrieval_loss_weight,
             retrieval_temperature: self.retrieval_temperature,
+            vae_kl_weight: self.vae_kl_weight,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
         }
