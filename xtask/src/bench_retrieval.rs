@@ -56,10 +56,11 @@ pub struct Args {
     /// Search candidate list sizes to measure (the default config's is 64).
     #[arg(long, value_delimiter = ',', default_value = "32,64,128,256")]
     ef: Vec<usize>,
-    /// Links per node and layer of the HNSW graph (`M`) [default: `HnswConfig::default()`'s].
+    /// Links per node and layer of the HNSW graph (`M`) [default:
+    /// `HnswConfig::for_size(n)`'s: 16 up to 100k vectors, 32 above].
     #[arg(long)]
     max_connections: Option<usize>,
-    /// Candidate list size while inserting [default: `HnswConfig::default()`'s].
+    /// Candidate list size while inserting [default: `HnswConfig::for_size(n)`'s].
     #[arg(long)]
     ef_construction: Option<usize>,
     /// Neighbours per query.
@@ -209,7 +210,7 @@ pub fn run(args: Args) -> Result<()> {
         return Ok(());
     }
 
-    let defaults = HnswConfig::default();
+    let defaults = HnswConfig::for_size(args.n);
     let config = HnswConfig {
         max_connections: args.max_connections.unwrap_or(defaults.max_connections),
         ef_construction: args.ef_construction.unwrap_or(defaults.ef_construction),

@@ -106,6 +106,20 @@ impl HnswConfig {
         }
     }
 
+    /// The measured choice for an index of `entries` vectors: [`HnswConfig::small`] up to
+    /// 100k entries; above that `M = 32`, with `ef_search = 128` up to 500k entries and
+    /// 192 beyond. On the clustered 256-d benchmark with 16-d intrinsic noise (`cargo
+    /// xtask bench retrieval`, docs/performance.md) these give recall@1 0.998 at 500k
+    /// (median query 1.29 ms) and 0.995 at 1M (1.48 ms), where `small()`'s graph needed
+    /// `ef = 512` and 3.9 ms for 0.991 at 1M.
+    pub fn for_size(entries: usize) -> Self {
+        match entries {
+            0..=100_000 => Self::small(),
+            100_001..=500_000 => Self { max_connections: 32, ef_search: 128, ..Self::small() },
+            _ => Self { max_connections: 32, ef_search: 192, ..Self::small() },
+        }
+    }
+
     /// Checks every field, naming the first that is out of range.
     pub fn validate(&self) -> Result<()> {
         let invalid = |field, value: usize, reason| RetrievalError::InvalidConfig {
@@ -665,5 +679,19 @@ mod tests {
         );
         let err = Header::parse(path, "not json").unwrap_err();
         assert!(matches!(err, RetrievalError::InvalidHeader { .. }), "{err}");
+    }
+
+    #[test]
+    fn the_configuration_for_a_size_grows_the_graph_and_the_search_with_the_index() {
+        assert_eq!(HnswConfig::for_size(1_000), HnswConfig::small());
+        assert_eq!(HnswConfig::for_size(100_000), HnswConfig::small());
+        let large = HnswConfig::for_size(500_000);
+        assert_eq!((large.max_connections, large.ef_search), (32, 128));
+        let million = HnswConfig::for_size(1_000_000);
+        assert_eq!((million.max_connections, million.ef_search), (32, 192));
+        assert_eq!(million.ef_construction, HnswConfig::small().ef_construction);
+        for n in [0, 100_001, 10_000_000] {
+            HnswConfig::for_size(n).validate().unwrap();
+        }
     }
 }
