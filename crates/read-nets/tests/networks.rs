@@ -396,12 +396,18 @@ fn byol_projection_normalises_over_the_batch_so_a_shared_offset_or_scale_changes
     use read_nets::ProjectionMlp;
     let dev = Device::Cpu;
     let varmap = VarMap::new();
-    let mlp =
-        ProjectionMlp::new([4, 16, 4], VarBuilder::from_varmap(&varmap, DType::F32, &dev)).unwrap();
+    // Seeded weights, and inputs spread widely enough that every hidden unit's variance
+    // over the batch dwarfs the normalisation's epsilon (1e-5): near it, scaling the input
+    // is not exactly invisible (3c / sqrt(9v + eps) against c / sqrt(v + eps)), and with
+    // candle's unseeded initialisation the test failed one run in a few.
+    let vb = read_nets::seeded_var_builder(&varmap, 5, DType::F32, &dev);
+    let mlp = ProjectionMlp::new([4, 16, 4], vb).unwrap();
     let x = Tensor::new(
         &[[0.3f32, -1.0, 2.0, 0.5], [1.5, 0.2, -0.7, 0.0], [-0.4, 0.9, 0.1, -1.2]],
         &dev,
     )
+    .unwrap()
+    .affine(10.0, 0.0)
     .unwrap();
     let offset = Tensor::new(&[[5.0f32, -3.0, 1.0, 2.0]], &dev).unwrap();
     let base = mlp.forward(&x).unwrap();
