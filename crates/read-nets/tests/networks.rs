@@ -392,7 +392,7 @@ fn every_byol_parameter_gets_a_gradient_and_the_loss_is_zero_for_equal_direction
 #[test]
 fn byol_projection_normalises_over_the_batch_so_a_shared_offset_or_scale_changes_nothing() {
     use candle_core::{DType, Tensor};
-    use candle_nn::{VarBuilder, VarMap};
+    use candle_nn::VarMap;
     use read_nets::ProjectionMlp;
     let dev = Device::Cpu;
     let varmap = VarMap::new();
