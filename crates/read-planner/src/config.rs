@@ -499,7 +499,7 @@ pub struct TrainConfig {
     #[serde(default = "default_retrieval_temperature")]
     pub retrieval_temperature: f64,
     /// Weight of the KL term in the motion VAE's loss (READ, READ-L), in place of the
-    /// preset's ([`read_nets::VaeConfig::kl_weight`], the authors' 0.01); the model records
+    /// preset's ([`read_nets::MotionVaeConfig::kl_weight`], the authors' 0.01); the model records
     /// the weight it was trained with in its VAE config. `None` keeps the preset's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_kl_weight: Option<f64>,
