@@ -21,8 +21,8 @@
 use candle_core::{DType, Device, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use read_motion::distance::{FEATURES_PER_POSE, motion_distance, motion_features};
-use read_motion::{Camera, Motion};
+use read_motion::distance::motion_features;
+use read_motion::{Camera, Motion, MotionError};
 use read_nets::{POSE_DIM, standard_normal};
 use serde::{Deserialize, Serialize};
 
@@ -93,15 +93,23 @@ impl Sums {
             });
         }
         for (m, truth) in motions.iter().zip(truths) {
-            self.distance += motion_distance(m, truth, camera)?;
+            if m.len() != truth.len() {
+                return Err(
+                    MotionError::HorizonMismatch { left: m.len(), right: truth.len() }.into()
+                );
+            }
+            // The motion distance's feature vector, split at its rotation part: the distance
+            // is the norm of the whole, so it follows from the two parts' norms.
             let (a, b) = (motion_features(m, camera), motion_features(truth, camera));
             let split = 3 * m.len();
-            let norm = |x: &[f32], y: &[f32]| {
-                x.iter().zip(y).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>().sqrt()
+            let squares = |x: &[f32], y: &[f32]| {
+                x.iter().zip(y).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>()
             };
-            self.position += norm(&a[..split], &b[..split]);
-            self.rotation += norm(&a[split..], &b[split..]);
-            debug_assert_eq!(a.len(), FEATURES_PER_POSE * m.len());
+            let (position, rotation) =
+                (squares(&a[..split], &b[..split]), squares(&a[split..], &b[split..]));
+            self.distance += (position + rotation).sqrt();
+            self.position += position.sqrt();
+            self.rotation += rotation.sqrt();
             for (p, q) in m.poses().iter().zip(truth.poses()) {
                 self.uv_sq += (p.u - q.u).powi(2) + (p.v - q.v).powi(2);
                 self.depth_sq += (p.z - q.z).powi(2);

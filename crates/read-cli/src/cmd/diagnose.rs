@@ -5,12 +5,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use read_dataset::Dataset;
 use read_planner::TrainingSet;
 use read_planner::diagnostics::{DEFAULT_TIMES, Diagnosis, MotionErrors, diagnose};
 use read_fs::write_atomic;
 
-use super::infer::{check_size, load_model};
+use super::infer::{load_model, open_dataset_for};
 use crate::output::outln;
 
 /// Measure a READ, READ-O or READ-L model on a held-out split: the retrieved motions'
@@ -43,19 +42,9 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let loaded = load_model(&args.model, None, None, None)?;
     let planner = &loaded.planner;
-    let dataset = Dataset::open(&args.data)
-        .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
-    let what = format!("--data {}", args.data.display());
-    crate::warnings::other_data(
-        loaded.input.as_ref(),
-        &dataset.manifest().task,
-        dataset.camera(),
-        &what,
-    )?;
-    let size = dataset.image_size();
-    check_size(planner.model(), [size.height, size.width], &what)?;
+    let dataset = open_dataset_for(&loaded, &args.data)?;
     if dataset.is_empty() {
-        bail!("{what} has no episodes to diagnose");
+        bail!("--data {} has no episodes to diagnose", args.data.display());
     }
     let split = TrainingSet::from_dataset(&dataset)
         .with_context(|| format!("cannot read {}", args.data.display()))?;

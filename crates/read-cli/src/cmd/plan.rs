@@ -6,11 +6,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
-use read_dataset::Dataset;
 use read_planner::{Observation, Planner};
 use serde::Serialize;
 
-use super::infer::{BothFrames, check_size, load_model};
+use super::infer::{BothFrames, load_model, open_dataset_for};
 use crate::output::{note, outln};
 
 /// Plan every episode of a dataset (any valid dataset, not only read-sim's) and write one
@@ -75,19 +74,9 @@ struct Retrieved {
 /// Plans and writes.
 pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     let mut loaded = load_model(&args.model, None, args.steps, args.seed)?;
+    let dataset = open_dataset_for(&loaded, &args.data)?;
     let planner = &mut loaded.planner;
     let base_seed = planner.model().config.seed;
-    let dataset = Dataset::open(&args.data)
-        .with_context(|| format!("cannot open dataset {}", args.data.display()))?;
-    let what = format!("--data {}", args.data.display());
-    crate::warnings::other_data(
-        loaded.input.as_ref(),
-        &dataset.manifest().task,
-        dataset.camera(),
-        &what,
-    )?;
-    let size = dataset.image_size();
-    check_size(planner.model(), [size.height, size.width], &what)?;
     let count = args.limit.map_or(dataset.len(), |l| l.min(dataset.len()));
     if count == 0 {
         bail!("--data {} has no episodes to plan", args.data.display());

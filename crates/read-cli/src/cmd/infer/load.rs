@@ -86,3 +86,20 @@ pub fn check_size(model: &Model, size: [usize; 2], what: &str) -> anyhow::Result
     }
     Ok(())
 }
+
+/// Opens the dataset at `path` for `loaded`'s model: warns where its task or camera is not
+/// the training data's, and refuses images of another size. Errors name `--data PATH`.
+pub fn open_dataset_for(loaded: &LoadedModel, path: &Path) -> anyhow::Result<Dataset> {
+    let dataset = Dataset::open(path)
+        .with_context(|| format!("cannot open dataset {}", path.display()))?;
+    let what = format!("--data {}", path.display());
+    crate::warnings::other_data(
+        loaded.input.as_ref(),
+        &dataset.manifest().task,
+        dataset.camera(),
+        &what,
+    )?;
+    let size = dataset.image_size();
+    check_size(loaded.planner.model(), [size.height, size.width], &what)?;
+    Ok(dataset)
+}
