@@ -141,7 +141,7 @@ pub use model_dir::{
 };
 pub use options::{ScheduleKind, TrainOptions, check_something_to_train};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
-pub use recipe::Recipe;
+pub use recipe::{RECIPE_VAE_KL_WEIGHT, RECIPE_VAE_STEPS, Recipe};
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
 pub use train::{
     CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train,

@@ -115,7 +115,7 @@ impl TrainOptions {
         }
         let base = match self.recipe {
             Some(recipe) => {
-                let mut t = recipe.train_config();
+                let mut t = recipe.train_config(method);
                 if !validated {
                     t.validate_every = 0;
                     t.selection = Selection::Last;

@@ -12,8 +12,15 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{LrSchedule, Selection, TrainConfig};
+use crate::config::{LrSchedule, Method, Selection, TrainConfig};
 use crate::error::{PlannerError, invalid};
+
+/// Motion-VAE pretraining steps of every recipe (READ, READ-L).
+pub const RECIPE_VAE_STEPS: u64 = 4_800;
+
+/// The KL term's weight in every recipe's motion-VAE loss, in place of the authors' 0.01
+/// (see [`Recipe::train_config`]).
+pub const RECIPE_VAE_KL_WEIGHT: f64 = 1e-3;
 
 /// A named training schedule for the `small` preset on a 2-core CPU.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -41,7 +48,9 @@ impl Recipe {
         }
     }
 
-    /// The training configuration of this recipe (seed 0; set the seed per run).
+    /// The training configuration of this recipe for `method` (seed 0; set the seed per
+    /// run). The method matters only for the motion VAE: READ and READ-L get the recipe's
+    /// KL weight ([`RECIPE_VAE_KL_WEIGHT`]), a method without a VAE none.
     ///
     /// All three keep the paper's optimiser and schedule (Adam, `StepLR(5000, 0.99)`, which
     /// is constant over the quick and standard budgets) at learning rate 1e-3 instead of the
@@ -55,14 +64,20 @@ impl Recipe {
     /// a weight average (0.995) did not change READ's validation success within noise, and
     /// the cosine schedule left READ-O's validation loss 2.6 times higher, so neither is a
     /// default.
-    pub fn train_config(self) -> TrainConfig {
-        let (vae_steps, steps, batch_size) = match self {
-            Recipe::Quick => (600, 1_200, 8),
-            Recipe::Standard => (1_000, 2_400, 16),
-            Recipe::Full => (2_000, 5_000, 16),
+    ///
+    /// The motion VAE pretrains for 4800 steps at KL weight 0.001 in every recipe: at the
+    /// authors' 0.01, or at 600 steps whatever the weight, its posterior collapses on
+    /// read-sim's motions (a few of 32 latent dimensions used, every OD motion decoded to
+    /// the same one), and READ's later reverse calls refine a decoding that has forgotten
+    /// the estimate (docs/results/README.md, "The motion VAE's posterior collapse").
+    pub fn train_config(self, method: Method) -> TrainConfig {
+        let (steps, batch_size) = match self {
+            Recipe::Quick => (1_200, 8),
+            Recipe::Standard => (2_400, 16),
+            Recipe::Full => (5_000, 16),
         };
         TrainConfig {
-            vae_steps,
+            vae_steps: RECIPE_VAE_STEPS,
             steps,
             batch_size,
             learning_rate: 1e-3,
@@ -77,17 +92,18 @@ impl Recipe {
             depth_loss_weight: 1.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
-            vae_kl_weight: None,
+            vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),
         }
     }
 
     /// A one-line description for `--help`.
     pub fn describe(self) -> String {
-        let t = self.train_config();
+        let t = self.train_config(Method::Read);
         format!(
-            "{}: {} VAE + {} reverse-network steps at batch {}, learning rate {}",
+            "{}: {} VAE (KL weight {}) + {} reverse-network steps at batch {}, learning rate {}",
             self.name(),
             t.vae_steps,
+            RECIPE_VAE_KL_WEIGHT,
             t.steps,
             t.batch_size,
             t.learning_rate,
@@ -118,7 +134,7 @@ mod tests {
     fn recipes_are_valid_grow_in_budget_and_parse_by_name() {
         let mut last = 0;
         for r in Recipe::ALL {
-            let t = r.train_config();
+            let t = r.train_config(Method::Read);
             t.validate().unwrap();
             let budget = t.steps * t.batch_size as u64;
             assert!(budget > last, "{r} is not longer than the recipe before it");
@@ -127,5 +143,21 @@ mod tests {
             assert!(r.describe().starts_with(r.name()));
         }
         assert!("fast".parse::<Recipe>().is_err());
+    }
+
+    #[test]
+    fn only_methods_with_a_motion_vae_get_the_recipes_kl_weight() {
+        for r in Recipe::ALL {
+            for method in Method::ALL {
+                let t = r.train_config(method);
+                let expected = method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT);
+                assert_eq!(t.vae_kl_weight, expected, "{r} {method}");
+                let mut rest = t;
+                rest.vae_kl_weight = None;
+                let mut read = r.train_config(Method::Read);
+                read.vae_kl_weight = None;
+                assert_eq!(rest, read, "{r}: {method}'s schedule is the recipe's");
+            }
+        }
     }
 }

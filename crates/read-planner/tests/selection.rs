@@ -199,6 +199,33 @@ fn read_l_with_reads_vae_is_bit_identical_to_read_l_trained_alone() {
 }
 
 #[test]
+fn a_read_variant_with_reads_vae_is_bit_identical_to_the_variant_trained_alone() {
+    // `cargo xtask ablate` lets READ's Table 3 variants adopt the default READ's VAE: none of
+    // their settings (neighbours, the SDE, clean starts, the retrieval objective) may
+    // change the VAE or the reverse phase's randomness.
+    let (set, _) = sets();
+    let schedule = TrainConfig { validate_every: 0, selection: Selection::Last, ..schedule() };
+    let read_config = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let mut t = Trainer::new(&set, &read_config, &schedule).unwrap();
+    t.run(u64::MAX, None, Progress::Hidden).unwrap();
+    let read = t.finish().unwrap();
+    let mut variant = read_config.clone();
+    variant.neighbours = 1;
+    variant.sde.lambda = 0.1;
+    let variant_schedule =
+        TrainConfig { clean_start_fraction: 0.25, retrieval_loss_weight: 0.3, ..schedule };
+    let mut t = Trainer::new(&set, &variant, &variant_schedule).unwrap();
+    t.run(u64::MAX, None, Progress::Hidden).unwrap();
+    let alone = t.finish().unwrap();
+    let mut t = Trainer::new(&set, &variant, &variant_schedule).unwrap();
+    t.adopt_vae(&read).unwrap();
+    t.run(u64::MAX, None, Progress::Hidden).unwrap();
+    let adopted = t.finish().unwrap();
+    assert_eq!(bits(&alone), bits(&adopted));
+    assert_ne!(bits(&read), bits(&adopted), "the variant trains its own reverse network");
+}
+
+#[test]
 fn clean_starts_feed_the_retrieved_motion_itself_at_t_one() {
     // With every sample a clean start, the network sees (image, MR, t = 1) whatever the
     // forward process: its loss cannot depend on the noise scale lambda. With none, it does.

@@ -170,8 +170,13 @@ fn options_resolve_over_the_preset_and_the_recipe() {
     let (_, alone) = quick.resolve(Method::Read, Preset::Small, 2, false);
     let (_, validated) = quick.resolve(Method::Read, Preset::Small, 2, true);
     assert_eq!((alone.validate_every, alone.selection, alone.seed), (0, Selection::Last, 2));
-    assert_eq!(validated.validate_every, Recipe::Quick.train_config().validate_every);
+    assert_eq!(validated.validate_every, Recipe::Quick.train_config(Method::Read).validate_every);
     assert_eq!((alone.steps, alone.learning_rate), (1200, 1e-3));
+    // The recipe's KL weight reaches READ's VAE, and a method without a VAE gets none (the
+    // trainer refuses a KL weight without a VAE).
+    assert_eq!(alone.vae_kl_weight, Some(read_planner::RECIPE_VAE_KL_WEIGHT));
+    let (_, read_o) = quick.resolve(Method::ReadO, Preset::Small, 2, false);
+    assert_eq!(read_o.vae_kl_weight, None);
 
     // Warm-up steps alone ask for the cosine schedule, 5 % of the steps by default.
     let warm = TrainOptions { warmup_steps: Some(7), ..TrainOptions::default() };

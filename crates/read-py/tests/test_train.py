@@ -83,7 +83,7 @@ def test_a_recipe_is_the_schedule_xtask_trains_with(sim_dataset, tmp_path):
     with pytest.raises(KeyboardInterrupt):
         read_rs.train("read", sim_dataset, tmp_path / "q", preset="tiny", recipe="quick",
                       progress=False, callback=stop)
-    assert seen == [600 + 1200]
+    assert seen == [4800 + 1200]
 
 
 def test_validation_chooses_the_weights_as_read_cli_does(sim_dataset, test_dataset, tmp_path):

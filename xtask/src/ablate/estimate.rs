@@ -66,7 +66,8 @@ fn step_cost(t: Training) -> f64 {
 }
 
 /// The estimated one-thread seconds of training `t` for one task and seed; `read_trained`
-/// says whether READ is trained in the same run (READ-L then reuses its VAE).
+/// says whether READ is trained in the same run (READ-L and READ's variants then reuse its
+/// VAE).
 pub fn training_seconds(s: &Settings, t: Training, read_trained: bool) -> f64 {
     let area = area(s);
     let n = calls(
@@ -75,8 +76,9 @@ pub fn training_seconds(s: &Settings, t: Training, read_trained: bool) -> f64 {
     );
     let batch = s.batch_size as f64;
     let mut cost = s.steps as f64 * batch * REVERSE_SAMPLE_S * area * step_cost(t);
-    // READ-L reuses READ's VAE when READ is trained too; the baselines have none.
-    let own_vae = t.method == Method::Read || (t.method == Method::ReadL && !read_trained);
+    // READ-L and READ's variants reuse READ's VAE when READ is trained too; the baselines
+    // have none.
+    let own_vae = t.method.uses_vae() && !(t.adopts_reads_vae() && read_trained);
     if own_vae {
         cost += s.vae_steps as f64 * batch * VAE_SAMPLE_S;
     }
@@ -104,7 +106,8 @@ pub struct Remaining {
 
 /// What is left of `jobs` on `workers` workers (each job's record read once).
 pub fn remaining(jobs: &[Job], workers: usize) -> Remaining {
-    let left: Vec<&Job> = jobs.iter().filter(|j| !j.is_done()).collect();
+    let done = super::runner::reusable(jobs);
+    let left: Vec<&Job> = jobs.iter().zip(done).filter(|(_, done)| !done).map(|(j, _)| j).collect();
     // A fold from +0, not `sum` (whose empty sum is -0, printed "-0 min").
     let seconds = left.iter().fold(0.0, |total, j| total + j.estimate_s);
     Remaining { jobs: left.len(), minutes: seconds / workers.max(1) as f64 / 60.0 }

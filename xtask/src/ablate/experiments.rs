@@ -203,6 +203,13 @@ impl Training {
             v => format!("{}-{}", self.method.name(), v.slug()),
         }
     }
+
+    /// Whether this training pretrains the same motion VAE as READ's default one, and so
+    /// adopts it when READ is trained in the same run: READ-L, and READ's variants (none
+    /// of which touches the VAE's data, seed or schedule).
+    pub fn adopts_reads_vae(self) -> bool {
+        self.method.uses_vae() && !(self.method == Method::Read && self.variant == Variant::Default)
+    }
 }
 
 /// Where a plan's starting motion comes from.

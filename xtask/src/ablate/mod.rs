@@ -194,7 +194,7 @@ impl Settings {
             Profile::STANDARD
         };
         let recipe = profile.recipe;
-        let schedule = recipe.train_config();
+        let schedule = recipe.train_config(Method::Read);
         let tasks = list::<Task, _>(args.tasks.as_deref().unwrap_or(profile.tasks), "tasks")?;
         let mut methods = list::<Method, _>(&args.methods, "methods")?;
         methods.sort_by_key(|m| Method::ALL.iter().position(|a| a == m));
@@ -280,7 +280,7 @@ impl Settings {
     /// The `read-cli train` flags for the schedule values given on ablate's command line
     /// that differ from the recipe's: the recipe is the one definition of the rest.
     fn schedule_overrides(&self) -> Vec<String> {
-        let recipe = self.recipe.train_config();
+        let recipe = self.recipe.train_config(Method::Read);
         let mut flags = Vec::new();
         if self.steps != recipe.steps {
             flags.extend(["--train-steps".into(), self.steps.to_string()]);
@@ -354,8 +354,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         left.minutes, left.jobs
     );
     if args.dry_run {
-        for job in &jobs {
-            let done = if job.is_done() { " (done)" } else { "" };
+        for (job, done) in jobs.iter().zip(runner::reusable(&jobs)) {
+            let done = if done { " (done)" } else { "" };
             println!("{}{done}: read-cli {}", job.name, job.args.join(" "));
         }
         return Ok(());
@@ -471,7 +471,10 @@ fn dataset_matches(dir: &Path, count: usize, first_seed: u64, resolution: u32) -
 /// then overlays; each depends on its model.
 fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec<Job> {
     let mut trainings = needs.trainings.clone();
-    trainings.sort_by_key(|t| std::cmp::Reverse(t.method.uses_vae()));
+    // The motion-VAE methods first, READ's default before its variants: they adopt its VAE.
+    trainings.sort_by_key(|t| {
+        (std::cmp::Reverse(t.method.uses_vae()), t.variant != experiments::Variant::Default)
+    });
     let read_trained = trainings.iter().any(|t| t.method == Method::Read);
     let mut jobs = Vec::new();
     let mut model_job = BTreeMap::new();
@@ -505,11 +508,12 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             // checkpoint is not resumed; read-cli refuses to overwrite one without this.
             args.push("--discard-checkpoint".into());
             args.push("--quiet".into());
-            // READ-L pretrains exactly READ's motion VAE (same data, seed and schedule):
-            // reuse it rather than train it twice (bit-identical, a test checks it).
+            // READ-L and READ's variants pretrain exactly READ's motion VAE (same data, seed
+            // and schedule; no variant touches the VAE): reuse it rather than train it
+            // again (bit-identical, a test checks it for READ-L and one for a variant).
             let read = Training { method: Method::Read, variant: experiments::Variant::Default };
             let mut deps = Vec::new();
-            if training.method == Method::ReadL
+            if training.adopts_reads_vae()
                 && let Some(&read_job) = model_job.get(&(task, read.slug(), seed))
             {
                 args.push("--vae-from".into());
@@ -519,6 +523,12 @@ fn jobs(s: &Settings, needs: &experiments::Requirements, read_cli: &Path) -> Vec
             model_job.insert((task, training.slug(), seed), jobs.len());
             let log = format!("seed{seed}/train-{}", training.slug());
             let mut job = read_cli_job(s, read_cli, task, log, args, out, deps);
+            // `--recipe NAME` on the command line; what the name means is recorded too.
+            job.context.push(format!(
+                "recipe {}: {}",
+                s.recipe.name(),
+                serde_json::to_string(&s.recipe.train_config(training.method)).unwrap_or_default()
+            ));
             job.estimate_s = estimate::training_seconds(s, training, read_trained);
             jobs.push(job);
         }
@@ -619,6 +629,7 @@ fn read_cli_job(
         log: s.work.join("logs").join(task.code()).join(format!("{log}.log")),
         output,
         deps,
+        context: Vec::new(),
         estimate_s: 0.0,
     }
 }
@@ -648,12 +659,13 @@ fn provenance(s: &Settings, commit: String, minutes: f64, summary: &runner::Summ
                 r = s.resolution
             ),
             format!(
-                "training: preset {}, recipe {} ({} motion-VAE steps for READ and READ-L, then {} \
-                 reverse-network steps at batch {}, learning rate {}{}), weights chosen on the \
-                 validation split; training seed(s) {}; inference noise seed 0",
+                "training: preset {}, recipe {} ({} motion-VAE steps at KL weight {} for READ and \
+                 READ-L, then {} reverse-network steps at batch {}, learning rate {}{}), weights \
+                 chosen on the validation split; training seed(s) {}; inference noise seed 0",
                 s.preset,
                 s.recipe,
                 s.vae_steps,
+                s.recipe.train_config(Method::Read).vae_kl_weight.unwrap_or_default(),
                 s.steps,
                 s.batch_size,
                 s.learning_rate,
@@ -802,11 +814,17 @@ mod tests {
         let s = settings(&["--quick"]);
         let read = |variant| Training { method: Method::Read, variant };
         let plain = estimate::training_seconds(&s, read(Variant::Default), true);
-        let clean = estimate::training_seconds(&s, read(Variant::CleanStart(0.25)), true);
-        let retrieval = estimate::training_seconds(&s, read(Variant::RetrievalLoss(1.0)), true);
+        let clean = estimate::training_seconds(&s, read(Variant::CleanStart(0.25)), false);
         assert_eq!(clean, plain, "clean starts change the inputs, not the step");
-        // Twice the reverse steps, the same VAE and validations.
-        assert!(retrieval > 1.5 * plain && retrieval < 2.0 * plain, "{retrieval} against {plain}");
+        // Beside READ's default a variant adopts its VAE and costs less.
+        let adopted = estimate::training_seconds(&s, read(Variant::CleanStart(0.25)), true);
+        assert!(adopted < 0.8 * plain, "{adopted} against {plain}");
+        // Twice the reverse steps at the same validations (both adopt the VAE).
+        let retrieval = estimate::training_seconds(&s, read(Variant::RetrievalLoss(1.0)), true);
+        assert!(
+            retrieval > 1.5 * adopted && retrieval < 2.0 * adopted,
+            "{retrieval} against {adopted}"
+        );
     }
 
     #[test]
@@ -822,6 +840,35 @@ mod tests {
             (1000, [4, 5].as_slice(), Recipe::Full)
         );
         assert_eq!(settings(&["--quick"]).seeds, [0]);
+    }
+
+    #[test]
+    fn read_l_and_reads_variants_adopt_the_default_reads_vae_and_wait_for_it() {
+        let s = settings(&["--quick", "--tasks", "PB"]);
+        let needs = requirements(&s.tables, &s.methods, &s.sweeps).unwrap();
+        let all = jobs(&s, &needs, Path::new("read-cli"));
+        let trainings: Vec<(usize, &Job)> =
+            all.iter().enumerate().filter(|(_, j)| j.args[0] == "train").collect();
+        let model = |j: &Job| j.output.display().to_string();
+        let (read_at, read) = *trainings
+            .iter()
+            .find(|(_, j)| model(j).ends_with("/read"))
+            .expect("READ's default is trained");
+        assert!(!read.args.contains(&"--vae-from".to_string()), "READ trains its own VAE");
+        let mut adopters = 0;
+        for (_, job) in &trainings {
+            let method = &job.args[job.args.iter().position(|a| a == "--method").unwrap() + 1];
+            let adopts = job.args.iter().position(|a| a == "--vae-from");
+            if method == "read-o" || job.output == read.output {
+                assert!(adopts.is_none(), "{}", model(job));
+                continue;
+            }
+            let at = adopts.unwrap_or_else(|| panic!("{} adopts READ's VAE", model(job)));
+            assert_eq!(job.args[at + 1], model(read));
+            assert!(job.deps.contains(&read_at), "{} waits for READ", model(job));
+            adopters += 1;
+        }
+        assert!(adopters >= 3, "READ-L, clean starts and the retrieval objective: {adopters}");
     }
 
     #[test]

@@ -29,6 +29,9 @@ pub struct Job {
     pub log: PathBuf,
     /// Indices of jobs that must finish first.
     pub deps: Vec<usize>,
+    /// What the output depends on beyond the command line (a named recipe's content, which
+    /// can change under the same name): part of the record, so a change runs the job again.
+    pub context: Vec<String>,
     /// Estimated one-thread seconds, for the time printed before a run.
     pub estimate_s: f64,
 }
@@ -48,14 +51,27 @@ impl Job {
         )];
         words.extend(self.args.iter().cloned());
         words.extend(self.env.iter().map(|(k, v)| format!("{k}={v}")));
+        words.extend(self.context.iter().cloned());
         serde_json::to_string_pretty(&words).unwrap_or_default() + "\n"
     }
 
     /// Whether an earlier run of the same command made the output.
-    pub fn is_done(&self) -> bool {
+    fn is_done(&self) -> bool {
         self.output.exists()
             && std::fs::read_to_string(self.record_path()).is_ok_and(|r| r == self.record())
     }
+}
+
+/// Which of `jobs` an earlier run finished and can be reused: its own record matches and so
+/// does every dependency's, recursively (an evaluation of a model that trains again is
+/// stale, whatever its record says). Dependencies come before their dependants.
+pub fn reusable(jobs: &[Job]) -> Vec<bool> {
+    let mut done = Vec::with_capacity(jobs.len());
+    for job in jobs {
+        let deps_done = job.deps.iter().all(|&d| done.get(d).copied().unwrap_or(false));
+        done.push(deps_done && job.is_done());
+    }
+    done
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -91,8 +107,8 @@ pub fn run(jobs: &[Job], workers: usize, progress: &MultiProgress) -> anyhow::Re
     }
     let mut states = vec![State::Pending; jobs.len()];
     let mut summary = Summary::default();
-    for (i, job) in jobs.iter().enumerate() {
-        if job.is_done() {
+    for (i, done) in reusable(jobs).into_iter().enumerate() {
+        if done {
             states[i] = State::Done;
             summary.reused += 1;
         }
@@ -244,6 +260,7 @@ mod tests {
             output: output.to_path_buf(),
             log: dir.join(format!("{name}.log")),
             deps,
+            context: Vec::new(),
             estimate_s: 1.0,
         }
     }
@@ -273,6 +290,13 @@ mod tests {
         changed[1].args[1].push_str(" && true");
         let third = run(&changed, 1, &hidden).unwrap();
         assert_eq!((third.ran, third.reused), (1, 1));
+        // So is a changed context, and a job whose dependency runs again runs after it.
+        let mut recontexted = changed.clone();
+        recontexted[0].context.push("recipe quick: something else".into());
+        assert_eq!(reusable(&recontexted), [false, false]);
+        let fourth = run(&recontexted, 1, &hidden).unwrap();
+        assert_eq!((fourth.ran, fourth.reused), (2, 0));
+        assert_eq!(reusable(&recontexted), [true, true]);
     }
 
     #[test]

@@ -65,10 +65,11 @@ pub struct Args {
     /// Network sizes (and, without --recipe, the preset's training schedule).
     #[arg(long, value_parser = crate::flags::preset(), default_value = "small")]
     preset: Preset,
-    /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: quick
-    /// (600 VAE + 1200 reverse steps at batch 8), standard (1000 + 2400 at batch 16) or
-    /// full (2000 + 5000 at batch 16), each at learning rate 1e-3, validating ten times
-    /// with --validation (read_planner::Recipe); flags given explicitly override it.
+    /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: 4800
+    /// motion-VAE steps at KL weight 0.001 (READ, READ-L), then quick 1200 reverse steps at
+    /// batch 8, standard 2400 at batch 16 or full 5000 at batch 16, each at learning rate
+    /// 1e-3, validating ten times with --validation (read_planner::Recipe); flags given
+    /// explicitly override it.
     #[arg(long)]
     recipe: Option<Recipe>,
     /// The model directory to write. A previous model there is replaced once the new one is
