@@ -19,7 +19,7 @@ use candle_core::{
 };
 use rayon::prelude::*;
 
-use super::{fast_exp, slice_of, with_data};
+use super::{fast_exp, multithreaded, slice_of, with_data};
 
 /// Vector width of the inner loops (one AVX2 register of f32).
 const LANES: usize = 8;
@@ -396,10 +396,12 @@ impl Attention {
     /// Output `[B, T, heads dh]` from the three operands.
     fn forward(&self, ops: [Operand<'_>; 3], dims: Dims) -> Vec<f32> {
         let (heads, dh, dp) = (dims.heads, dims.dh, dims.padded_dh());
-        let per_head: Vec<Vec<f32>> = (0..dims.batch * heads)
-            .into_par_iter()
-            .map(|i| self.forward_head_dispatch(&ops, &dims, i / heads, i % heads))
-            .collect();
+        let head = |i: usize| self.forward_head_dispatch(&ops, &dims, i / heads, i % heads);
+        let per_head: Vec<Vec<f32>> = if multithreaded() {
+            (0..dims.batch * heads).into_par_iter().map(head).collect()
+        } else {
+            (0..dims.batch * heads).map(head).collect()
+        };
         let d = heads * dh;
         let mut out = vec![0f32; dims.batch * dims.t * d];
         for (i, head) in per_head.iter().enumerate() {
@@ -416,10 +418,13 @@ impl Attention {
     fn backward(&self, ops: [Operand<'_>; 3], grad: &[f32], dims: Dims) -> Vec<HeadGrads> {
         let g = Operand { data: grad, rows: dims.t, stride: dims.heads * dims.dh, offset: 0 };
         let ops = [ops[0], ops[1], ops[2], g];
-        (0..dims.batch * dims.heads)
-            .into_par_iter()
-            .map(|i| self.backward_head_dispatch(&ops, &dims, i / dims.heads, i % dims.heads))
-            .collect()
+        let head =
+            |i: usize| self.backward_head_dispatch(&ops, &dims, i / dims.heads, i % dims.heads);
+        if multithreaded() {
+            (0..dims.batch * dims.heads).into_par_iter().map(head).collect()
+        } else {
+            (0..dims.batch * dims.heads).map(head).collect()
+        }
     }
 }
 

@@ -27,7 +27,7 @@ impl CustomOp2 for BiasAdd {
         }
         let mut y = x.to_vec();
         let add = |row: &mut [f32]| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv);
-        if y.len() >= PARALLEL_MIN {
+        if parallel(y.len()) {
             y.par_chunks_mut(c).with_min_len(PARALLEL_MIN / c + 1).for_each(add);
         } else {
             y.chunks_mut(c).for_each(add);
@@ -57,14 +57,13 @@ pub(super) fn column_sums(g: &[f32], c: usize) -> Vec<f32> {
         acc
     };
     if g.len() >= PARALLEL_MIN {
+        // Partial sums over fixed chunks, added in order: the same bits on any pool.
         let chunk = rows_per_task(c) * c;
-        g.par_chunks(chunk).map(sum_rows).reduce(
-            || vec![0f32; c],
-            |mut a, b| {
-                a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-                a
-            },
-        )
+        if multithreaded() {
+            add_in_order(g.par_chunks(chunk).map(sum_rows).collect::<Vec<_>>(), c)
+        } else {
+            add_in_order(g.chunks(chunk).map(sum_rows), c)
+        }
     } else {
         sum_rows(g)
     }

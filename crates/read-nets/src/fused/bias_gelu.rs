@@ -32,7 +32,7 @@ impl CustomOp2 for BiasGelu {
                 gelu_forward_block(&z, yr);
             }
         };
-        if x.len() >= PARALLEL_MIN {
+        if parallel(x.len()) {
             let chunk = rows_per_task(c) * c;
             x.par_chunks(chunk).zip(y.par_chunks_mut(chunk)).for_each(rows);
         } else {
@@ -64,7 +64,7 @@ impl CustomOp2 for BiasGelu {
                             gelu_backward_block(&z, gr, dr);
                         }
                     };
-                    if xd.len() >= PARALLEL_MIN {
+                    if parallel(xd.len()) {
                         let chunk = rows_per_task(c) * c;
                         xd.par_chunks(chunk)
                             .zip(g.par_chunks(chunk))

@@ -82,7 +82,7 @@ impl CustomOp1 for Gelu {
     fn cpu_fwd(&self, storage: &CpuStorage, layout: &Layout) -> Result<(CpuStorage, Shape)> {
         let x = slice_of(storage, layout)?;
         let mut y = vec![0f32; x.len()];
-        if x.len() >= PARALLEL_MIN {
+        if parallel(x.len()) {
             x.par_chunks(PARALLEL_MIN / 4)
                 .zip(y.par_chunks_mut(PARALLEL_MIN / 4))
                 .for_each(|(a, b)| gelu_forward_block(a, b));
@@ -96,7 +96,7 @@ impl CustomOp1 for Gelu {
         let dx = with_data(arg, |x| {
             with_data(grad, |g| {
                 let mut dx = vec![0f32; x.len()];
-                if x.len() >= PARALLEL_MIN {
+                if parallel(x.len()) {
                     let n = PARALLEL_MIN / 4;
                     x.par_chunks(n)
                         .zip(g.par_chunks(n))

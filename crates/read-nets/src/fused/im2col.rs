@@ -70,7 +70,7 @@ impl CustomOp1 for Im2Col3x3 {
         let row = w * 9 * c;
         let mut out = vec![0f32; b * h * row];
         let rows = rows_per_task(row);
-        if out.len() >= PARALLEL_MIN {
+        if parallel(out.len()) {
             out.par_chunks_mut(rows * row)
                 .enumerate()
                 .for_each(|(i, o)| im2col_rows(x, o, i * rows, h, w, c));
@@ -86,7 +86,7 @@ impl CustomOp1 for Im2Col3x3 {
             let row = w * c;
             let mut dx = vec![0f32; b * h * row];
             let rows = rows_per_task(row * 9);
-            if dx.len() * 9 >= PARALLEL_MIN {
+            if parallel(dx.len() * 9) {
                 dx.par_chunks_mut(rows * row)
                     .enumerate()
                     .for_each(|(i, d)| col2im_rows(g, d, i * rows, h, w, c));

@@ -128,7 +128,7 @@ impl CustomOp3 for RowNorm {
         }
         let mut y = vec![0f32; x.len()];
         let chunk = rows_per_task(self.row_len) * self.row_len;
-        if x.len() >= PARALLEL_MIN {
+        if parallel(x.len()) {
             x.par_chunks(chunk)
                 .zip(y.par_chunks_mut(chunk))
                 .for_each(|(xc, yc)| self.forward_rows(xc, w, b, yc));
@@ -153,22 +153,28 @@ impl CustomOp3 for RowNorm {
                     let mut dx = vec![0f32; x.len()];
                     let chunk = rows_per_task(self.row_len) * self.row_len;
                     let (dw, db) = if x.len() >= PARALLEL_MIN {
-                        x.par_chunks(chunk)
-                            .zip(dy.par_chunks(chunk))
-                            .zip(dx.par_chunks_mut(chunk))
-                            .map(|((xc, gc), dc)| {
-                                let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
-                                self.backward_rows(xc, w, gc, dc, &mut dw, &mut db);
-                                (dw, db)
-                            })
-                            .reduce(
-                                || (vec![0f32; c], vec![0f32; c]),
-                                |(mut a, mut b), (x, y)| {
-                                    a.iter_mut().zip(x).for_each(|(p, q)| *p += q);
-                                    b.iter_mut().zip(y).for_each(|(p, q)| *p += q);
-                                    (a, b)
-                                },
-                            )
+                        // Per-chunk partials of the weight and bias gradients, added in
+                        // order: the same bits on any pool.
+                        let chunk_grads = |((xc, gc), dc): ((&[f32], &[f32]), &mut [f32])| {
+                            let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
+                            self.backward_rows(xc, w, gc, dc, &mut dw, &mut db);
+                            (dw, db)
+                        };
+                        let partials: Vec<(Vec<f32>, Vec<f32>)> = if multithreaded() {
+                            x.par_chunks(chunk)
+                                .zip(dy.par_chunks(chunk))
+                                .zip(dx.par_chunks_mut(chunk))
+                                .map(chunk_grads)
+                                .collect()
+                        } else {
+                            x.chunks(chunk)
+                                .zip(dy.chunks(chunk))
+                                .zip(dx.chunks_mut(chunk))
+                                .map(chunk_grads)
+                                .collect()
+                        };
+                        let (dws, dbs): (Vec<_>, Vec<_>) = partials.into_iter().unzip();
+                        (add_in_order(dws, c), add_in_order(dbs, c))
                     } else {
                         let (mut dw, mut db) = (vec![0f32; c], vec![0f32; c]);
                         self.backward_rows(x, w, dy, &mut dx, &mut dw, &mut db);

@@ -36,7 +36,7 @@ impl CustomOp1 for SoftmaxLast {
         let n = layout.shape().dims().last().copied().unwrap_or(1).max(1);
         let mut y = vec![0f32; x.len()];
         let chunk = rows_per_task(n) * n;
-        if x.len() >= PARALLEL_MIN {
+        if parallel(x.len()) {
             x.par_chunks(chunk)
                 .zip(y.par_chunks_mut(chunk))
                 .for_each(|(a, b)| softmax_rows(a, b, n));
@@ -52,7 +52,7 @@ impl CustomOp1 for SoftmaxLast {
             with_data(grad, |g| {
                 let mut dx = vec![0f32; y.len()];
                 let chunk = rows_per_task(n) * n;
-                if y.len() >= PARALLEL_MIN {
+                if parallel(y.len()) {
                     y.par_chunks(chunk)
                         .zip(g.par_chunks(chunk))
                         .zip(dx.par_chunks_mut(chunk))
