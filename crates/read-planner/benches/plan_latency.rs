@@ -1,12 +1,14 @@
-//! READ's plan latency over a 1000-demonstration database, at the `small` and `paper`
-//! presets, N = 1, 10 and 100, one plan at a time with the image features computed once
-//! per plan (encoding, retrieval and the N refinement calls all timed).
+//! READ's plan latency at the `small` preset over a 1000-demonstration database and at the
+//! `paper` preset over 100, N = 1, 10 and 100, one plan at a time with the image features
+//! computed once per plan (encoding, retrieval and the N refinement calls all timed).
 //!
 //! `cargo bench -p read-planner --bench plan_latency` (`-- small/` for one preset). The
 //! networks are freshly initialised, not trained: a plan's cost does not depend on the
 //! weights' values, and the paper preset's training would take days on a CPU. Its own
-//! bench target, because building the paper preset's database encodes 1000 images of
-//! 256x256 (about a minute) whatever criterion's filter.
+//! bench target, because building the databases encodes every demonstration's image
+//! whatever criterion's filter: 1000 images of 256x256 through the paper preset's encoder
+//! took more than 15 minutes on one thread, so its database is 100 (retrieval is then a
+//! smaller part of its plan than of a 1000-entry one).
 
 use candle_core::Device;
 use criterion::{Criterion, criterion_group, criterion_main};
@@ -16,16 +18,14 @@ use read_planner::{
     RetrievalDatabase, TrainConfig, Weights, synthetic,
 };
 
-const DEMONSTRATIONS: usize = 1000;
-
-/// READ with freshly initialised networks of `preset` over `DEMONSTRATIONS` synthetic
-/// reaching episodes at the preset's image size, and one observation to plan from.
+/// READ with freshly initialised networks of `preset` over synthetic reaching episodes at
+/// the preset's image size (its database), and one observation to plan from.
 fn untrained_planner(preset: Preset) -> (DiffusionPlanner, Observation) {
-    let (size, horizon) = match preset {
-        Preset::Paper => ([256, 256], 101),
-        _ => ([64, 64], 101),
+    let (size, horizon, demonstrations) = match preset {
+        Preset::Paper => ([256, 256], 101, 100),
+        _ => ([64, 64], 101, 1000),
     };
-    let set = synthetic::reaching_set(DEMONSTRATIONS, size, horizon, 0).expect("synthetic set");
+    let set = synthetic::reaching_set(demonstrations, size, horizon, 0).expect("synthetic set");
     let config = PlannerConfig::new(Method::Read, preset);
     let networks = NetworkConfigs::fitted(preset, size, horizon).expect("networks");
     let weights = Weights::initial(Method::Read, &networks, &Device::Cpu, 0).expect("weights");
@@ -44,13 +44,14 @@ fn untrained_planner(preset: Preset) -> (DiffusionPlanner, Observation) {
 }
 
 fn plan_latency(c: &mut Criterion) {
-    let mut group = c.benchmark_group("plan_db1000");
+    let mut group = c.benchmark_group("plan");
     group.sample_size(10);
     for preset in [Preset::Small, Preset::Paper] {
         let (mut planner, observation) = untrained_planner(preset);
+        let entries = planner.database().len();
         for steps in [1, 10, 100] {
             planner.set_inference_steps(steps).expect("steps");
-            group.bench_function(format!("{preset}/read/N{steps}"), |b| {
+            group.bench_function(format!("{preset}/read/db{entries}/N{steps}"), |b| {
                 b.iter(|| planner.plan(&observation).expect("plan"));
             });
         }
