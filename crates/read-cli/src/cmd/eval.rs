@@ -12,7 +12,7 @@ use read_eval::{EvalOptions, Evaluation, SceneCheck, TestSplit, evaluate, evalua
 use read_planner::{ReferenceKind, ReferencePlanner, RetrievalMode, TrainingSet};
 use serde::Serialize;
 
-use super::infer::{check_size, load_model};
+use super::infer::{check_dataset_for, load_model};
 
 /// `--scene-check`'s values: read-eval's names.
 fn scene_check_parser() -> impl TypedValueParser<Value = SceneCheck> {
@@ -152,14 +152,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         Some(rank) => RetrievalMode::NearestToTruth { rank },
     };
     let planner = &loaded.planner;
-    check_size(planner.model(), split.image_size(), &args.data.display().to_string())?;
-    let what = format!("--data {}", args.data.display());
-    crate::warnings::other_data(
-        loaded.input.as_ref(),
-        &dataset.manifest().task,
-        dataset.camera(),
-        &what,
-    )?;
+    check_dataset_for(&loaded, &dataset, &args.data)?;
     if let Some(trained) = &loaded.input
         && trained.depth_range != dataset.depth_range()
     {

@@ -87,11 +87,21 @@ pub fn check_size(model: &Model, size: [usize; 2], what: &str) -> anyhow::Result
     Ok(())
 }
 
-/// Opens the dataset at `path` for `loaded`'s model: warns where its task or camera is not
-/// the training data's, and refuses images of another size. Errors name `--data PATH`.
+/// Opens the dataset at `path` for `loaded`'s model ([`check_dataset_for`]).
 pub fn open_dataset_for(loaded: &LoadedModel, path: &Path) -> anyhow::Result<Dataset> {
     let dataset = Dataset::open(path)
         .with_context(|| format!("cannot open dataset {}", path.display()))?;
+    check_dataset_for(loaded, &dataset, path)?;
+    Ok(dataset)
+}
+
+/// Warns where `dataset`'s task or camera is not the training data's of `loaded`'s model,
+/// and refuses images of another size. Messages name `--data PATH`.
+pub fn check_dataset_for(
+    loaded: &LoadedModel,
+    dataset: &Dataset,
+    path: &Path,
+) -> anyhow::Result<()> {
     let what = format!("--data {}", path.display());
     crate::warnings::other_data(
         loaded.input.as_ref(),
@@ -100,6 +110,5 @@ pub fn open_dataset_for(loaded: &LoadedModel, path: &Path) -> anyhow::Result<Dat
         &what,
     )?;
     let size = dataset.image_size();
-    check_size(loaded.planner.model(), [size.height, size.width], &what)?;
-    Ok(dataset)
+    check_size(loaded.planner.model(), [size.height, size.width], &what)
 }

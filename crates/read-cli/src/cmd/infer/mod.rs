@@ -15,7 +15,7 @@ use std::process::ExitCode;
 use anyhow::{Context, bail};
 use read_planner::{Plan, Planner};
 
-pub use load::{check_size, load_model, open_dataset_for};
+pub use load::{check_dataset_for, load_model, open_dataset_for};
 pub use output::BothFrames;
 use input::{dataset_input, image_input};
 use output::{
