@@ -28,7 +28,9 @@ pub const RECIPE_VAE_KL_WEIGHT: f64 = 1e-3;
 pub enum Recipe {
     /// About 4 minutes per model on one core: `cargo xtask ablate --quick`.
     Quick,
-    /// About 4 times the quick budget: the default profile of `cargo xtask ablate`.
+    /// Twice the quick recipe's reverse-network steps at its batch: the default profile of
+    /// `cargo xtask ablate` (chosen over the quick recipe on the validation splits, three
+    /// seeds: docs/results/README.md, "2400 reverse steps, three seeds").
     Standard,
     /// The `small` preset's full schedule (about 40 minutes per model on one core):
     /// `cargo xtask ablate --full`.
@@ -73,7 +75,7 @@ impl Recipe {
     pub fn train_config(self, method: Method) -> TrainConfig {
         let (steps, batch_size) = match self {
             Recipe::Quick => (1_200, 8),
-            Recipe::Standard => (2_400, 16),
+            Recipe::Standard => (2_400, 8),
             Recipe::Full => (5_000, 16),
         };
         TrainConfig {

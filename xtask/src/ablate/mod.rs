@@ -802,7 +802,7 @@ mod tests {
         assert_eq!(s.tables, BTreeSet::from([Table::T1, Table::T2b]));
         assert_eq!((s.train, s.validation, s.test), (200, 50, 50));
         assert_eq!(s.work, Path::new("targets/ablate/standard"));
-        assert_eq!((s.validate_every, s.recipe_validate_every), (240, 120), "five validations");
+        assert_eq!((s.validate_every, s.recipe_validate_every), (480, 240), "five validations");
         let quick = settings(&["--quick"]);
         assert_eq!(quick.validate_every, quick.recipe_validate_every, "the recipe's ten");
         assert!(quick.schedule_overrides().is_empty(), "the recipe says it all");

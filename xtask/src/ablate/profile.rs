@@ -43,15 +43,16 @@ impl Profile {
     };
 
     /// At most 2 hours (the default): the six tasks, three seeds, the main comparison
-    /// (Table 1) and retrieval with the reference rows (Table 2b), at the quick recipe
-    /// (on 2 cores, three seeds of a longer recipe do not fit two hours).
+    /// (Table 1) and retrieval with the reference rows (Table 2b), at the standard recipe
+    /// (twice the quick recipe's reverse-network steps; the full recipe's three seeds do
+    /// not fit two hours on 2 cores).
     pub const STANDARD: Profile = Profile {
         name: "standard",
         tasks: "RT,PB,PC,PR,RW,OD",
         train: 200,
         validation: 50,
         test: 50,
-        recipe: Recipe::Quick,
+        recipe: Recipe::Standard,
         seeds: "0,1,2",
         tables: "1,2b",
         sweeps: "n",
