@@ -67,9 +67,9 @@ pub struct Args {
     preset: Preset,
     /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: 4800
     /// motion-VAE steps at KL weight 0.001 (READ, READ-L), then quick 1200 reverse steps at
-    /// batch 8, standard 2400 at batch 16 or full 5000 at batch 16, each at learning rate
-    /// 1e-3, validating ten times with --validation (read_planner::Recipe); flags given
-    /// explicitly override it.
+    /// batch 8 (`--quick`), standard 2400 at batch 8 (the default profile) or full 5000 at
+    /// batch 16 (`--full`), each at learning rate 1e-3, validating ten times with
+    /// --validation (read_planner::Recipe); flags given explicitly override it.
     #[arg(long)]
     recipe: Option<Recipe>,
     /// The model directory to write. A previous model there is replaced once the new one is
