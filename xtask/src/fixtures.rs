@@ -2,7 +2,7 @@
 //! `read-cli infer` runs on when given no arguments.
 //!
 //! A `small` READ model is trained on read-sim's reach_target task (100 expert
-//! demonstrations at 64x64, the quick ablation's schedule) and written with its retrieval
+//! demonstrations at 64x64, the quick recipe) and written with its retrieval
 //! database to `fixtures/default-model/`; the first test episode's RGB-D image goes to
 //! `fixtures/default-observation/{rgb,depth}.png` as a user would give it (8-bit RGB, 16-bit
 //! depth in millimetres). Everything is deterministic given the seeds, and the total is
@@ -27,26 +27,14 @@ pub struct Args {
     out: PathBuf,
 }
 
-/// The task, data size and schedule of the default model.
+/// The task, data size and schedule of the default model: the quick recipe, as `cargo xtask
+/// ablate --quick` trains READ (read_planner::Recipe), so the embedded model gets every
+/// recipe change with it.
 const TASK: Task = Task::RT;
 const TRAIN_EPISODES: usize = 100;
 const RESOLUTION: u32 = 64;
-const TRAIN_FLAGS: [&str; 14] = [
-    "--method",
-    "read",
-    "--preset",
-    "small",
-    "--train-steps",
-    "1200",
-    "--vae-steps",
-    "600",
-    "--batch-size",
-    "8",
-    "--learning-rate",
-    "1e-3",
-    "--seed",
-    "0",
-];
+const TRAIN_FLAGS: [&str; 8] =
+    ["--method", "read", "--preset", "small", "--recipe", "quick", "--seed", "0"];
 /// The files of a READ model directory (read-planner's; the input normalisation is in
 /// `config.json`).
 pub const MODEL_FILES: [&str; 6] = [
