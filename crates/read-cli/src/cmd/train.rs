@@ -65,12 +65,9 @@ pub struct Args {
     /// Network sizes (and, without --recipe, the preset's training schedule).
     #[arg(long, value_parser = crate::flags::preset(), default_value = "small")]
     preset: Preset,
-    /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train: 4800
-    /// motion-VAE steps at KL weight 0.001 (READ, READ-L), then quick 1200 reverse steps at
-    /// batch 8 (`--quick`), standard 2400 at batch 8 (the default profile) or full 5000 at
-    /// batch 16 (`--full`), each at learning rate 1e-3, validating ten times with
-    /// --validation (read_planner::Recipe); flags given explicitly override it.
-    #[arg(long)]
+    /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train
+    /// (read_planner::Recipe); flags given explicitly override it.
+    #[arg(long, long_help = recipe_help())]
     recipe: Option<Recipe>,
     /// The model directory to write. A previous model there is replaced once the new one is
     /// complete; a directory holding anything else, or one that is or contains an input
@@ -263,6 +260,19 @@ impl Args {
     fn checkpoint_path(&self) -> PathBuf {
         self.checkpoint.clone().unwrap_or_else(|| default_checkpoint(&self.out))
     }
+}
+
+/// `--recipe`'s long help, from the recipes themselves (`Recipe::describe`), so it cannot
+/// drift from what they train.
+fn recipe_help() -> String {
+    let recipes: Vec<String> = Recipe::ALL.iter().map(|r| format!("- {}", r.describe())).collect();
+    format!(
+        "A named training schedule, exactly as `cargo xtask ablate`'s profiles train (quick: \
+         --quick, standard: the default profile, full: --full), validating ten times with \
+         --validation (read_planner::Recipe); flags given explicitly override it. The motion \
+         VAE's steps and KL weight apply to READ and READ-L only.\n{}",
+        recipes.join("\n")
+    )
 }
 
 /// Trains and writes the model.
