@@ -53,6 +53,49 @@ pub fn inference_steps(s: &str) -> Result<usize, String> {
         .map(|n| n as usize)
 }
 
+/// The reverse process's start time, in (0.001, 1] (0.001 is the grids' end time).
+pub fn start_time(s: &str) -> Result<f64, String> {
+    let t: f64 = s.trim().parse().map_err(|_| format!("`{s}` is not a number"))?;
+    if !(t.is_finite() && read_sde::AUTHORS_END_TIME < t && t <= 1.0) {
+        return Err(format!(
+            "{t} is outside (0.001, 1]: the reverse process starts after its end time 0.001 \
+             and at most at 1"
+        ));
+    }
+    Ok(t)
+}
+
+/// `--start-time` and `--decoded-start`, shared by the commands that plan with a model:
+/// where READ's reverse process begins.
+#[derive(Debug, Clone, clap::Args)]
+pub struct ReverseStart {
+    /// Begin the reverse process at this time instead of 1: the first call reads the
+    /// retrieved motion as the forward process at T, so the plan keeps more of it (the
+    /// grid becomes linspace(T, 0.001, N + 1)). Not the paper's Alg. 1, which starts at 1
+    /// [default: the model's, 1].
+    #[arg(long = "start-time", value_name = "T", value_parser = start_time)]
+    pub start_time: Option<f64>,
+    /// READ only: the first reverse call reads the motion VAE's decoding of the retrieved
+    /// motion, Dec(Enc(MR)), instead of MR, as every input in training is a decoding. Not
+    /// the paper's Alg. 1, which starts from MR.
+    #[arg(long = "decoded-start")]
+    pub decoded_start: bool,
+}
+
+impl ReverseStart {
+    /// Sets the planner's start time and start input, where given.
+    pub fn apply(&self, planner: &mut read_planner::DiffusionPlanner) -> anyhow::Result<()> {
+        use anyhow::Context;
+        if let Some(t) = self.start_time {
+            planner.set_start_time(t).with_context(|| format!("--start-time {t}"))?;
+        }
+        if self.decoded_start {
+            planner.set_decoded_start(true).context("--decoded-start")?;
+        }
+        Ok(())
+    }
+}
+
 /// K, neighbours per training motion: 1 to [`MAX_NEIGHBOURS`].
 pub fn neighbours(s: &str) -> Result<usize, String> {
     whole(s, 1, MAX_NEIGHBOURS as u64, "K, the neighbours of each training motion")

@@ -367,6 +367,48 @@ fn eval_executes_every_plan_and_writes_the_report() {
         assert!(r["plan_ms"].as_f64().unwrap() > 0.0);
     }
     assert_eq!(report["batch_size"], 1);
+    assert_eq!(report["start_time"], 1.0, "the paper's Alg. 1 starts at 1");
+
+    // Begun part-way: recorded, the same retrievals, other plans.
+    let late_path = f.root.join("report-late.json");
+    let out = ok(&[
+        "eval".as_ref(),
+        "--model".as_ref(),
+        f.model.as_os_str(),
+        "--data".as_ref(),
+        f.test.as_os_str(),
+        "--json".as_ref(),
+        late_path.as_os_str(),
+        "--start-time".as_ref(),
+        "0.4".as_ref(),
+        "--quiet".as_ref(),
+    ]);
+    assert!(out.contains("start time 0.4"), "{out}");
+    let late = json(&std::fs::read_to_string(&late_path).unwrap());
+    assert_eq!(late["start_time"], 0.4);
+    let late_results = late["results"].as_array().unwrap();
+    for (a, b) in results.iter().zip(late_results) {
+        assert_eq!(a["retrieved_index"], b["retrieved_index"]);
+    }
+    assert!(
+        results.iter().zip(late_results).any(|(a, b)| a["plan_distance"] != b["plan_distance"]),
+        "a later start changes the plans"
+    );
+    for bad in ["0", "1.5", "nan", "soon"] {
+        fails(
+            &[
+                "eval".as_ref(),
+                "--model".as_ref(),
+                f.model.as_os_str(),
+                "--data".as_ref(),
+                f.test.as_os_str(),
+                "--start-time".as_ref(),
+                bad.as_ref(),
+            ],
+            2,
+            "--start-time",
+        );
+    }
 
     // Planned as one batch: the same episodes in order, the plans equal up to the last
     // bits of a batched call.

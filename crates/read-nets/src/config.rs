@@ -399,6 +399,15 @@ pub struct MotionVaeConfig {
     pub kl_weight: f64,
     /// Weight of the uv reconstruction term (10 in the authors' code).
     pub uv_weight: f64,
+    /// Weight of the depth reconstruction term (1 in the authors' code, where depth is in
+    /// metres and `u, v` in normalised image units, so a centimetre of depth costs about 40
+    /// times less than a centimetre across the image at read-sim's 1.25 m).
+    #[serde(default = "unit_weight")]
+    pub depth_weight: f64,
+}
+
+fn unit_weight() -> f64 {
+    1.0
 }
 
 impl MotionVaeConfig {
@@ -418,6 +427,7 @@ impl MotionVaeConfig {
             head_hidden,
             kl_weight: 0.01,
             uv_weight: 10.0,
+            depth_weight: 1.0,
         }
     }
 
@@ -443,7 +453,8 @@ impl Validate for MotionVaeConfig {
                 format!("must be finite and >= 0, got {}", self.kl_weight),
             ));
         }
-        finite_positive("uv_weight", self.uv_weight)
+        finite_positive("uv_weight", self.uv_weight)?;
+        finite_positive("depth_weight", self.depth_weight)
     }
 }
 

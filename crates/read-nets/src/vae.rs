@@ -26,7 +26,8 @@ impl VaeHead {
 /// The loss terms of one VAE training step (the total keeps its graph for backward).
 #[derive(Debug, Clone)]
 pub struct VaeLoss {
-    /// `MSE(rot) + uv_weight MSE(uv) + MSE(z) + MSE(g) + kl_weight KL` (scalar tensor).
+    /// `MSE(rot) + uv_weight MSE(uv) + depth_weight MSE(z) + MSE(g) + kl_weight KL` (scalar
+    /// tensor).
     pub total: Tensor,
     /// Reconstruction MSE of every key, in [`PoseKey::ALL`] order.
     pub mse: [f32; 4],
@@ -162,7 +163,11 @@ impl MotionVae {
                 (recon.narrow(2, r.start, r.len())? - motions.narrow(2, r.start, r.len())?)?;
             let term = diff.sqr()?.mean_all()?;
             mse[i] = term.to_scalar::<f32>()?;
-            let weight = if *key == PoseKey::Uv { self.cfg.uv_weight } else { 1.0 };
+            let weight = match key {
+                PoseKey::Uv => self.cfg.uv_weight,
+                PoseKey::Z => self.cfg.depth_weight,
+                PoseKey::Rot | PoseKey::Grip => 1.0,
+            };
             let term = (term * weight)?;
             total = Some(match total {
                 Some(t) => (t + term)?,

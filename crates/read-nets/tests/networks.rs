@@ -285,6 +285,32 @@ fn vae_learns_to_reconstruct_better_than_the_mean_motion() {
 }
 
 #[test]
+fn the_depth_weight_scales_the_depth_term_alone() {
+    let cfg = MotionVaeConfig::preset(Preset::Tiny);
+    assert_eq!(cfg.depth_weight, 1.0, "the authors' loss");
+    let (batch, noise) = (poses(3, cfg.horizon, 31), normal((3, cfg.latent_dim), 32));
+    let loss_at = |w: f64| {
+        let cfg = MotionVaeConfig { depth_weight: w, ..cfg.clone() };
+        let t = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 33).unwrap();
+        t.network.loss(&batch, &noise).unwrap()
+    };
+    let (one, five) = (loss_at(1.0), loss_at(5.0));
+    assert_eq!(one.mse, five.mse, "the weight changes no reconstruction");
+    let depth = f64::from(one.mse[1]);
+    assert!(depth > 0.0);
+    let gap = f64::from(five.total.to_scalar::<f32>().unwrap())
+        - f64::from(one.total.to_scalar::<f32>().unwrap());
+    assert!((gap - 4.0 * depth).abs() < 1e-5 * (1.0 + gap.abs()), "{gap} vs 4 x {depth}");
+    // A model written before the weight existed reads as the authors' loss.
+    let mut json = serde_json::to_value(&cfg).unwrap();
+    json.as_object_mut().unwrap().remove("depth_weight");
+    let old: MotionVaeConfig = serde_json::from_value(json).unwrap();
+    assert_eq!(old, cfg);
+    let bad = MotionVaeConfig { depth_weight: f64::NAN, ..cfg };
+    assert!(read_nets::Validate::validate(&bad).is_err());
+}
+
+#[test]
 fn every_guided_reverse_net_parameter_gets_a_gradient() {
     use read_nets::{Conditioning, GuidedReverseNet};
     let cfg = ReverseNetConfig::preset(Preset::Tiny);

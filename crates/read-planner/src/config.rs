@@ -234,6 +234,11 @@ pub struct PlannerConfig {
     pub inference_steps: usize,
     /// Layout of the N steps between t = 1 and the end (the authors' `linspace(1, 1e-3, N+1)`).
     pub time_grid: TimeGrid,
+    /// READ only: the first reverse call reads `Dec(Enc(MR))`, the VAE's decoding of the
+    /// retrieved motion, instead of MR itself, so that every call's input is a decoding as
+    /// in training (Alg. 2). Not the paper's Alg. 1, which starts from MR (`false`).
+    #[serde(default)]
+    pub decoded_start: bool,
     /// K: training pairs each motion with one of its K nearest other motions.
     pub neighbours: usize,
     /// READ-O's reverse loop (READ always uses the cold-diffusion loop of Alg. 1, READ-L
@@ -262,6 +267,7 @@ impl PlannerConfig {
             inference_steps: Self::default_inference_steps(method, ReverseSolver::EulerMaruyama),
             baselines: BaselineSettings::default(),
             time_grid: TimeGrid::authors(),
+            decoded_start: false,
             neighbours: 3,
             solver: ReverseSolver::EulerMaruyama,
             retrieval: RetrievalSettings::default(),
@@ -302,6 +308,12 @@ impl PlannerConfig {
             self.baselines.validate(self.method, self.inference_steps)?;
         } else if self.inference_steps > 0 {
             self.time_grid.times(self.inference_steps)?;
+        }
+        if self.decoded_start && self.method != Method::Read {
+            return Err(invalid(
+                "decoded_start",
+                format!("{} has no VAE decoding to start from (only read does)", self.method),
+            ));
         }
         self.retrieval.retriever.validate()?;
         self.retrieval.hnsw.validate()?;
@@ -503,6 +515,11 @@ pub struct TrainConfig {
     /// the weight it was trained with in its VAE config. `None` keeps the preset's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_kl_weight: Option<f64>,
+    /// Weight of the depth term in the motion VAE's loss (READ, READ-L), in place of the
+    /// authors' 1 ([`read_nets::MotionVaeConfig::depth_weight`]); recorded in the model's
+    /// VAE config. `None` keeps 1.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub vae_depth_weight: Option<f64>,
 }
 
 fn unit_weight() -> f64 {
@@ -542,6 +559,7 @@ impl TrainConfig {
             retrieval_loss_weight: 0.0,
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: None,
+            vae_depth_weight: None,
         }
     }
 
@@ -597,6 +615,14 @@ impl TrainConfig {
             return Err(invalid(
                 "train.vae_kl_weight",
                 format!("must be finite and non-negative, got {w}"),
+            ));
+        }
+        if let Some(w) = self.vae_depth_weight
+            && !(w.is_finite() && w > 0.0)
+        {
+            return Err(invalid(
+                "train.vae_depth_weight",
+                format!("must be finite and positive, got {w}"),
             ));
         }
         if self.augment_shift > MAX_AUGMENT_SHIFT {

@@ -72,6 +72,8 @@ pub struct TrainOptions {
     pub retrieval_temperature: Option<f64>,
     /// Weight of the KL term in the motion VAE's loss (READ, READ-L).
     pub vae_kl_weight: Option<f64>,
+    /// Weight of the depth term in the motion VAE's loss (READ, READ-L).
+    pub vae_depth_weight: Option<f64>,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -172,6 +174,9 @@ impl TrainOptions {
         if let Some(weight) = self.vae_kl_weight {
             train.vae_kl_weight = Some(weight);
         }
+        if let Some(weight) = self.vae_depth_weight {
+            train.vae_depth_weight = Some(weight);
+        }
         if validated {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
                 train.validate_every
@@ -237,11 +242,17 @@ impl TrainOptions {
                 name(option)
             ));
         }
-        if self.vae_kl_weight.is_some() && !method.uses_vae() {
-            return refuse(format!(
-                "{} weighs the motion VAE's KL term (read, read-l); {method} has no motion VAE",
-                name("vae_kl_weight")
-            ));
+        for (option, given, term) in [
+            ("vae_kl_weight", self.vae_kl_weight.is_some(), "KL"),
+            ("vae_depth_weight", self.vae_depth_weight.is_some(), "depth"),
+        ] {
+            if given && !method.uses_vae() {
+                return refuse(format!(
+                    "{} weighs the motion VAE's {term} term (read, read-l); {method} has no \
+                     motion VAE",
+                    name(option)
+                ));
+            }
         }
         if method.is_baseline() {
             let given = [
@@ -328,17 +339,21 @@ mod tests {
     }
 
     #[test]
-    fn the_vae_kl_weight_is_refused_without_a_motion_vae() {
-        let weighted = TrainOptions { vae_kl_weight: Some(0.001), ..Default::default() };
+    fn the_vae_weights_are_refused_without_a_motion_vae() {
+        let kl = TrainOptions { vae_kl_weight: Some(0.001), ..Default::default() };
+        let depth = TrainOptions { vae_depth_weight: Some(40.0), ..Default::default() };
         for method in Method::ALL {
-            let checked = weighted.check(method, false, false, false, Spelling::Cli);
-            if method.uses_vae() {
-                checked.unwrap();
-                let (_, train) = weighted.resolve(method, Preset::Tiny, 0, false);
-                assert_eq!(train.vae_kl_weight, Some(0.001));
-            } else {
-                let e = checked.unwrap_err().to_string();
-                assert!(e.contains("--vae-kl-weight"), "{method}: {e}");
+            for (options, flag) in [(&kl, "--vae-kl-weight"), (&depth, "--vae-depth-weight")] {
+                let checked = options.check(method, false, false, false, Spelling::Cli);
+                if method.uses_vae() {
+                    checked.unwrap();
+                    let (_, train) = options.resolve(method, Preset::Tiny, 0, false);
+                    let given = (options.vae_kl_weight, options.vae_depth_weight);
+                    assert_eq!((train.vae_kl_weight, train.vae_depth_weight), given, "{method}");
+                } else {
+                    let e = checked.unwrap_err().to_string();
+                    assert!(e.contains(flag), "{method}: {e}");
+                }
             }
         }
     }

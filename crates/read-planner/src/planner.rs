@@ -13,7 +13,7 @@ use crate::baselines;
 use crate::config::{Method, ReverseSolver};
 use crate::data::IMAGE_CHANNELS;
 use crate::database::{RetrievalDatabase, Retrieved};
-use crate::error::{PlannerError, Result};
+use crate::error::{PlannerError, Result, invalid};
 use crate::features::ImageFeatures;
 use crate::model::{Model, Weights};
 use crate::refine::{self, Codec, LatentReverse, TaskSpaceReverse};
@@ -211,6 +211,37 @@ impl DiffusionPlanner {
     pub fn set_inference_steps(&mut self, steps: usize) -> Result<()> {
         let mut config = self.model.config.clone();
         config.inference_steps = steps;
+        config.validate()?;
+        self.model.config = config;
+        Ok(())
+    }
+
+    /// Begins the reverse process at time `start` instead of 1
+    /// ([`TimeGrid::starting_at`](read_sde::TimeGrid::starting_at)): the first call reads
+    /// the retrieved motion as the forward process at `start`, so the plan keeps more of
+    /// it. Not the paper's Alg. 1 (`start` = 1, the default); an error for the baselines,
+    /// whose samplers have their own schedules.
+    pub fn set_start_time(&mut self, start: f64) -> Result<()> {
+        let method = self.model.config.method;
+        if method.is_baseline() {
+            return Err(invalid(
+                "time_grid",
+                format!("{method} has its own sampler schedule and no start time"),
+            ));
+        }
+        let mut config = self.model.config.clone();
+        config.time_grid = (config.time_grid.starting_at(start))
+            .map_err(|e| invalid("time_grid", format!("start time {start}: {e}")))?;
+        config.validate()?;
+        self.model.config = config;
+        Ok(())
+    }
+
+    /// READ only: whether the first reverse call reads the VAE's decoding of the retrieved
+    /// motion instead of the motion itself ([`crate::PlannerConfig::decoded_start`]).
+    pub fn set_decoded_start(&mut self, decoded: bool) -> Result<()> {
+        let mut config = self.model.config.clone();
+        config.decoded_start = decoded;
         config.validate()?;
         self.model.config = config;
         Ok(())
@@ -445,7 +476,16 @@ impl DiffusionPlanner {
                     _ => None,
                 };
                 let denoiser = self.task_space_reverse(features)?;
-                refine::cold_diffusion(&denoiser, codec, &self.sde, &mr, &times, &mut rngs)?
+                let decoded_start = self.model.config.decoded_start;
+                refine::cold_diffusion(
+                    &denoiser,
+                    codec,
+                    &self.sde,
+                    &mr,
+                    &times,
+                    decoded_start,
+                    &mut rngs,
+                )?
             }
             (Weights::ReadO { .. }, ReverseSolver::EulerMaruyama) => {
                 let denoiser = self.task_space_reverse(features)?;

@@ -65,20 +65,25 @@ impl Denoiser for LatentReverse<'_> {
 /// Alg. 1 (READ, and READ-O with the cold-diffusion solver): predict the clean motion,
 /// re-noise it to the next grid time, predict again. With a `codec` (READ) the re-noising
 /// runs in the VAE latent towards `Enc(MR)` and is decoded; without one (READ-O) it runs in
-/// task space towards `MR`. Returns the last prediction; the denoiser is called once per
-/// grid step, at `times[0..N]`.
+/// task space towards `MR`. The first call reads `MR` (Alg. 1), or with `decoded_start` and
+/// a codec its decoding `Dec(Enc(MR))`. Returns the last prediction; the denoiser is called
+/// once per grid step, at `times[0..N]`.
 pub(crate) fn cold_diffusion(
     denoiser: &dyn Denoiser,
     codec: Option<&dyn Codec>,
     sde: &IrSde,
     mr: &Tensor,
     times: &[f64],
+    decoded_start: bool,
     rngs: &mut [ChaCha8Rng],
 ) -> Result<Tensor> {
     let b = mr.dim(0)?;
     let n = times.len() - 1;
     let zr = codec.map(|codec| codec.encode(mr)).transpose()?;
-    let mut x = mr.clone();
+    let mut x = match (codec, &zr) {
+        (Some(codec), Some(zr)) if decoded_start => codec.decode(zr)?,
+        _ => mr.clone(),
+    };
     let mut predicted = mr.clone();
     for i in 0..n {
         let (_, t) = times_tensor(times[i], b, mr)?;
@@ -280,7 +285,8 @@ mod tests {
         let times = TimeGrid::authors().times(5).unwrap();
         for codec in [None, Some(&Means as &dyn Codec)] {
             let oracle = Oracle::new(truth.clone());
-            let out = cold_diffusion(&oracle, codec, &sde(), &mr, &times, &mut rngs(3)).unwrap();
+            let out =
+                cold_diffusion(&oracle, codec, &sde(), &mr, &times, false, &mut rngs(3)).unwrap();
             assert_eq!(max_abs_diff(&out, &truth), 0.0);
         }
     }
@@ -303,6 +309,40 @@ mod tests {
         assert!(max_abs_diff(&out, &truth) < 0.05, "{}", max_abs_diff(&out, &truth));
     }
 
+    /// Records every input it is given and predicts it back.
+    #[derive(Default)]
+    struct Echo {
+        inputs: RefCell<Vec<Tensor>>,
+    }
+
+    impl Denoiser for Echo {
+        fn predict_clean(&self, x: &Tensor, _t: &Tensor) -> Result<Tensor> {
+            self.inputs.borrow_mut().push(x.clone());
+            Ok(x.clone())
+        }
+    }
+
+    #[test]
+    fn a_decoded_start_gives_the_first_call_the_decoding_of_the_retrieved_motion() {
+        let mr = motions(2, 7);
+        let times = TimeGrid::authors().times(3).unwrap();
+        let decoded = Means.decode(&Means.encode(&mr).unwrap()).unwrap();
+        assert!(max_abs_diff(&mr, &decoded) > 0.1, "the codec must change MR");
+        for (decoded_start, expected) in [(false, &mr), (true, &decoded)] {
+            let echo = Echo::default();
+            let sde = sde();
+            cold_diffusion(&echo, Some(&Means), &sde, &mr, &times, decoded_start, &mut rngs(2))
+                .unwrap();
+            let inputs = echo.inputs.borrow();
+            assert_eq!(inputs.len(), 3, "one call per step");
+            assert_eq!(max_abs_diff(&inputs[0], expected), 0.0, "decoded start {decoded_start}");
+        }
+        // Without a codec (READ-O) there is no decoding to start from: MR either way.
+        let echo = Echo::default();
+        cold_diffusion(&echo, None, &sde(), &mr, &times, true, &mut rngs(2)).unwrap();
+        assert_eq!(max_abs_diff(&echo.inputs.borrow()[0], &mr), 0.0);
+    }
+
     /// One refinement loop run with an oracle denoiser.
     type LoopOf<'a> = dyn Fn(&Oracle) -> Result<Tensor> + 'a;
 
@@ -314,8 +354,8 @@ mod tests {
             let expected: Vec<Vec<f32>> =
                 times[..steps].iter().map(|&t| vec![t as f32; 2]).collect();
             let run: [&LoopOf<'_>; 4] = [
-                &|o| cold_diffusion(o, None, &sde(), &mr, &times, &mut rngs(2)),
-                &|o| cold_diffusion(o, Some(&Means), &sde(), &mr, &times, &mut rngs(2)),
+                &|o| cold_diffusion(o, None, &sde(), &mr, &times, false, &mut rngs(2)),
+                &|o| cold_diffusion(o, Some(&Means), &sde(), &mr, &times, false, &mut rngs(2)),
                 &|o| euler_maruyama(o, &sde(), &mr, &mr, &times, &mut rngs(2)),
                 &|o| {
                     let oracle = Oracle::new(Means.encode(&truth)?);

@@ -190,14 +190,19 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
-        if !config.method.uses_vae() && train.vae_kl_weight.is_some() {
-            return Err(PlannerError::InvalidConfig {
-                field: "train.vae_kl_weight".into(),
-                reason: format!(
-                    "the KL weight is of the motion VAE's loss (READ, READ-L); {} has no VAE",
-                    config.method
-                ),
-            });
+        for (field, given) in [
+            ("vae_kl_weight", train.vae_kl_weight.is_some()),
+            ("vae_depth_weight", train.vae_depth_weight.is_some()),
+        ] {
+            if given && !config.method.uses_vae() {
+                return Err(PlannerError::InvalidConfig {
+                    field: format!("train.{field}"),
+                    reason: format!(
+                        "the weight is of the motion VAE's loss (READ, READ-L); {} has no VAE",
+                        config.method
+                    ),
+                });
+            }
         }
         if matches!(config.method, Method::Vinn | Method::DmoEbm) && train.augment_shift > 0 {
             return Err(PlannerError::InvalidConfig {
@@ -228,6 +233,9 @@ impl<'a> Trainer<'a> {
         let mut networks = NetworkConfigs::fitted(config.preset, set.image_size(), set.horizon())?;
         if let Some(weight) = train.vae_kl_weight {
             networks.vae.kl_weight = weight;
+        }
+        if let Some(weight) = train.vae_depth_weight {
+            networks.vae.depth_weight = weight;
         }
         let features = set.motion_features()?;
         let index = MotionIndex::build(&features, features.len() / set.len(), k)?;

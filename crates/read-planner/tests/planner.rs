@@ -121,6 +121,52 @@ fn zero_steps_is_retrieval_alone() {
 }
 
 #[test]
+fn a_later_start_time_changes_the_plan_and_a_start_of_one_restores_it() {
+    let set = set();
+    for method in [Method::Read, Method::ReadO, Method::ReadL] {
+        let mut p = planner(method, &set);
+        let o = observation(&set, 6);
+        let paper = p.plan(&o).unwrap();
+        p.set_start_time(0.3).unwrap();
+        assert_eq!(p.model().config.time_grid.start(), 0.3, "{method}");
+        let late = p.plan(&o).unwrap();
+        assert_eq!(late.retrieved.index, paper.retrieved.index, "{method}: same retrieval");
+        assert_ne!(late.motion, paper.motion, "{method}: the grid's times reach the network");
+        assert!(flat(&late.motion).iter().all(|v| v.is_finite()), "{method}");
+        // Bad start times are refused and leave the planner as it was.
+        for bad in [0.0, 1e-3, 1.5, f64::NAN] {
+            let e = p.set_start_time(bad).unwrap_err();
+            assert!(matches!(e, PlannerError::InvalidConfig { .. }), "{method} {bad}: {e}");
+        }
+        assert_eq!(p.plan(&o).unwrap().motion, late.motion, "{method}");
+        p.set_start_time(1.0).unwrap();
+        assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "{method}: back to Alg. 1");
+    }
+    for method in Method::ALL.into_iter().filter(|m| m.is_baseline()) {
+        let e = planner(method, &set).set_start_time(0.5).unwrap_err();
+        assert!(e.to_string().contains("no start time"), "{method}: {e}");
+    }
+}
+
+#[test]
+fn a_decoded_start_is_reads_alone_and_changes_its_plan() {
+    let set = set();
+    let mut p = planner(Method::Read, &set);
+    let o = observation(&set, 7);
+    let paper = p.plan(&o).unwrap();
+    p.set_decoded_start(true).unwrap();
+    let decoded = p.plan(&o).unwrap();
+    assert_eq!(decoded.retrieved.index, paper.retrieved.index);
+    assert_ne!(decoded.motion, paper.motion, "the first call reads another input");
+    p.set_decoded_start(false).unwrap();
+    assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "back to Alg. 1");
+    for method in [Method::ReadO, Method::ReadL, Method::R2Diff] {
+        let e = planner(method, &set).set_decoded_start(true).unwrap_err();
+        assert!(e.to_string().contains("no VAE decoding"), "{method}: {e}");
+    }
+}
+
+#[test]
 fn read_o_solvers_differ_and_both_run() {
     let set = set();
     let mut p = planner(Method::ReadO, &set);

@@ -33,6 +33,7 @@ fn schedule() -> TrainConfig {
         retrieval_loss_weight: 0.0,
         retrieval_temperature: 0.1,
         vae_kl_weight: None,
+        vae_depth_weight: None,
     }
 }
 
@@ -424,20 +425,26 @@ fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_e
     assert!(bad.validate().unwrap_err().to_string().contains("retrieval_temperature"));
 }
 
-#[test]
-fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
+/// A motion-VAE loss weight of `TrainConfig` (`set`) reaches the VAE's loss and the model's
+/// VAE config (`recorded`, `preset` without one) and is refused for a method without a VAE.
+fn check_vae_weight(
+    field: &str,
+    set_weight: fn(&mut TrainConfig, Option<f64>),
+    recorded: fn(&read_nets::MotionVaeConfig) -> f64,
+    preset: f64,
+) {
     let (set, _) = sets();
     for method in Method::ALL {
         let config = PlannerConfig::new(method, Preset::Tiny);
         let trainer = |weight: Option<f64>| {
-            let schedule = TrainConfig {
+            let mut schedule = TrainConfig {
                 vae_steps: 3,
                 steps: 0,
                 validate_every: 0,
                 selection: Selection::Last,
-                vae_kl_weight: weight,
                 ..schedule()
             };
+            set_weight(&mut schedule, weight);
             Trainer::new(&set, &config, &schedule)
         };
         if method.uses_vae() {
@@ -450,17 +457,28 @@ fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a
             };
             let (plain_losses, plain) = run(None);
             let (losses, model) = run(Some(10.0));
-            assert_eq!(plain.networks.vae.kl_weight, 0.01, "{method}: the preset's weight");
-            assert_eq!(model.networks.vae.kl_weight, 10.0, "{method}: the model records it");
-            // The same first batch and weights: only the KL term's weight differs, and a
-            // fresh encoder's KL is positive.
+            assert_eq!(recorded(&plain.networks.vae), preset, "{method}: the preset's {field}");
+            assert_eq!(recorded(&model.networks.vae), 10.0, "{method}: the model records it");
+            // The same first batch and weights: only the term's weight differs, and a
+            // fresh VAE's KL and depth error are positive.
             assert!(losses[0] > plain_losses[0], "{method}: {losses:?} against {plain_losses:?}");
             assert_ne!(bits(&model), bits(&plain), "{method}: the weight changed nothing");
         } else {
             let e = trainer(Some(0.001)).unwrap_err().to_string();
-            assert!(e.contains("vae_kl_weight"), "{method}: {e}");
+            assert!(e.contains(field), "{method}: {e}");
         }
     }
-    let bad = TrainConfig { vae_kl_weight: Some(f64::NAN), ..schedule() };
-    assert!(bad.validate().unwrap_err().to_string().contains("vae_kl_weight"));
+    let mut bad = schedule();
+    set_weight(&mut bad, Some(f64::NAN));
+    assert!(bad.validate().unwrap_err().to_string().contains(field));
+}
+
+#[test]
+fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
+    check_vae_weight("vae_kl_weight", |t, w| t.vae_kl_weight = w, |v| v.kl_weight, 0.01);
+}
+
+#[test]
+fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
+    check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
 }

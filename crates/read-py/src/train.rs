@@ -62,7 +62,7 @@ where
     validation_success = false, validate_every = None, select = None,
     clean_start_fraction = None, augment_shift = None, depth_loss_weight = None,
     retrieval_loss_weight = None, retrieval_temperature = None, vae_kl_weight = None,
-    guidance_weight = None, vae_from = None, seed = 0, checkpoint_every = None,
+    vae_depth_weight = None, guidance_weight = None, vae_from = None, seed = 0, checkpoint_every = None,
     checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
     callback = None
 ))]
@@ -98,6 +98,7 @@ pub fn train<'py>(
     retrieval_loss_weight: Option<f64>,
     retrieval_temperature: Option<f64>,
     vae_kl_weight: Option<f64>,
+    vae_depth_weight: Option<f64>,
     guidance_weight: Option<f32>,
     vae_from: Option<PathBuf>,
     seed: u64,
@@ -155,6 +156,7 @@ pub fn train<'py>(
         retrieval_loss_weight,
         retrieval_temperature,
         vae_kl_weight,
+        vae_depth_weight,
         guidance_weight,
         checkpoint_every,
     };

@@ -19,6 +19,15 @@ pub enum TimeGrid {
     },
     /// `t_k = 1 - k / N` for `k = 0..=N`, ending at 0 (the paper's Alg. 1).
     Uniform,
+    /// `linspace(start, end, N + 1)` with `start < 1`: the reverse process begun part-way,
+    /// as if its input (the retrieved motion) were the forward process at time `start`
+    /// rather than at 1. Not the paper's grid; [`TimeGrid::starting_at`] builds it.
+    Truncated {
+        /// The first time, in `(end, 1)`.
+        start: f64,
+        /// The last time, in `(0, start)`.
+        end: f64,
+    },
 }
 
 impl TimeGrid {
@@ -27,7 +36,35 @@ impl TimeGrid {
         Self::Linspace { end: AUTHORS_END_TIME }
     }
 
-    /// The `steps + 1` times of a grid with `steps` reverse steps, from 1 down to the end.
+    /// This grid begun at `start` instead of 1: a [`TimeGrid::Linspace`] (or an already
+    /// truncated grid) becomes `linspace(start, end, N + 1)`; `start` = 1 gives the
+    /// linspace grid back. The uniform grid ends at 0, where a truncated grid may not, so
+    /// it has no start time.
+    pub fn starting_at(self, start: f64) -> Result<Self, SdeError> {
+        let end = match self {
+            Self::Linspace { end } | Self::Truncated { end, .. } => end,
+            Self::Uniform => {
+                return Err(SdeError::InvalidGrid {
+                    reason: "the uniform grid always starts at 1 (use the linspace grid)",
+                });
+            }
+        };
+        let grid =
+            if start == 1.0 { Self::Linspace { end } } else { Self::Truncated { start, end } };
+        grid.times(1)?;
+        Ok(grid)
+    }
+
+    /// The first time of the grid: 1, or a truncated grid's start.
+    pub fn start(&self) -> f64 {
+        match *self {
+            Self::Truncated { start, .. } => start,
+            Self::Linspace { .. } | Self::Uniform => 1.0,
+        }
+    }
+
+    /// The `steps + 1` times of a grid with `steps` reverse steps, from its start (1 unless
+    /// truncated) down to the end.
     pub fn times(&self, steps: usize) -> Result<Vec<f64>, SdeError> {
         if steps == 0 {
             return Err(SdeError::InvalidGrid { reason: "a grid needs at least one step" });
@@ -42,6 +79,19 @@ impl TimeGrid {
                 linspace(1.0, end, steps + 1)
             }
             Self::Uniform => Ok((0..=steps).map(|k| 1.0 - k as f64 / steps as f64).collect()),
+            Self::Truncated { start, end } => {
+                if !(end.is_finite() && 0.0 < end && end < 1.0) {
+                    return Err(SdeError::InvalidGrid {
+                        reason: "the end time must lie in (0, 1)",
+                    });
+                }
+                if !(start.is_finite() && end < start && start < 1.0) {
+                    return Err(SdeError::InvalidGrid {
+                        reason: "a truncated grid's start time must lie between its end and 1",
+                    });
+                }
+                linspace(start, end, steps + 1)
+            }
         }
     }
 }
@@ -101,7 +151,45 @@ mod tests {
         assert_eq!(serde_json::from_str::<TimeGrid>(r#""uniform""#).unwrap(), TimeGrid::Uniform);
     }
 
+    #[test]
+    fn a_truncated_grid_is_the_authors_linspace_from_its_start() {
+        let grid = TimeGrid::authors().starting_at(0.5).unwrap();
+        assert_eq!(grid, TimeGrid::Truncated { start: 0.5, end: AUTHORS_END_TIME });
+        assert_eq!(grid.start(), 0.5);
+        let t = grid.times(4).unwrap();
+        let expected = [0.5, 0.37525, 0.2505, 0.12575, 0.001];
+        for (a, b) in t.iter().zip(expected) {
+            assert_relative_eq!(*a, b, epsilon = 1e-15);
+        }
+        // Truncating again moves the start; a start of 1 is the authors' grid.
+        assert_eq!(grid.starting_at(0.3).unwrap().start(), 0.3);
+        assert_eq!(grid.starting_at(1.0).unwrap(), TimeGrid::authors());
+        assert_eq!(TimeGrid::authors().start(), 1.0);
+    }
+
+    #[test]
+    fn bad_start_times_are_errors() {
+        for start in [0.0, 1e-3, 5e-4, 1.5, -0.2, f64::NAN, f64::INFINITY] {
+            assert!(TimeGrid::authors().starting_at(start).is_err(), "start {start}");
+        }
+        assert!(TimeGrid::Uniform.starting_at(0.5).is_err());
+        assert!(TimeGrid::Truncated { start: 0.5, end: 0.6 }.times(3).is_err());
+    }
+
     proptest! {
+        #[test]
+        fn truncated_grids_descend_strictly_from_their_start(
+            steps in 1usize..500,
+            start in 0.01f64..0.999,
+        ) {
+            let grid = TimeGrid::authors().starting_at(start).unwrap();
+            let t = grid.times(steps).unwrap();
+            prop_assert_eq!(t.len(), steps + 1);
+            prop_assert_eq!(t[0], start);
+            prop_assert_eq!(t[steps], AUTHORS_END_TIME);
+            prop_assert!(t.windows(2).all(|w| w[1] < w[0]));
+        }
+
         #[test]
         fn grids_descend_strictly_from_one(steps in 1usize..500, end in 1e-4f64..0.5) {
             for grid in [TimeGrid::Uniform, TimeGrid::Linspace { end }] {

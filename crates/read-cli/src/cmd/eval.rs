@@ -56,7 +56,7 @@ pub struct Args {
     model: Option<PathBuf>,
     /// Evaluate a reference planner that learns nothing instead of a model, answering from
     /// the training demonstrations of `--database`.
-    #[arg(long, value_enum, requires = "database", conflicts_with_all = ["model", "steps", "retrieve_from", "truth_neighbour", "solver"])]
+    #[arg(long, value_enum, requires = "database", conflicts_with_all = ["model", "steps", "retrieve_from", "truth_neighbour", "solver", "start_time", "decoded_start"])]
     reference: Option<ReferenceArg>,
     /// The training dataset `--reference` answers from.
     #[arg(long, requires = "reference")]
@@ -79,6 +79,8 @@ pub struct Args {
     /// 10); rank 1 with `--inference-steps 0` is the "Cheat" upper bound of Table 2b.
     #[arg(long, value_name = "RANK")]
     truth_neighbour: Option<usize>,
+    #[command(flatten)]
+    start: crate::flags::ReverseStart,
     /// READ-O's reverse solver [default: the model's]; changing it does not change N. An
     /// error for READ and READ-L, whose loops are fixed by the method.
     #[arg(long, value_parser = crate::flags::solver())]
@@ -112,6 +114,11 @@ struct Report {
     inference_steps: usize,
     /// READ-O's reverse solver, or the fixed one of READ and READ-L; none for a reference.
     solver: Option<read_planner::ReverseSolver>,
+    /// The time the reverse process starts at (1 in the paper's Alg. 1); none for a
+    /// reference.
+    start_time: Option<f64>,
+    /// Whether READ's first call read the VAE's decoding of the retrieved motion.
+    decoded_start: bool,
     /// `image`, or `truth-neighbour-R` for the R-th motion-space neighbour of the truth;
     /// for a reference planner its kind (`mean`, `random`, `pixel`).
     retrieval: String,
@@ -146,6 +153,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
     if let Some(solver) = args.solver {
         loaded.planner.set_solver(solver).context("--solver")?;
     }
+    args.start.apply(&mut loaded.planner)?;
     let mode = match args.truth_neighbour {
         None => RetrievalMode::Image,
         Some(0) => bail!("--truth-neighbour counts from 1 (the nearest motion)"),
@@ -188,6 +196,8 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         method: planner.model().config.method.to_string(),
         inference_steps: planner.model().config.inference_steps,
         solver: Some(planner.model().config.solver),
+        start_time: Some(planner.model().config.time_grid.start()),
+        decoded_start: planner.model().config.decoded_start,
         retrieval: match mode {
             RetrievalMode::Image => "image".into(),
             RetrievalMode::NearestToTruth { rank } => format!("truth-neighbour-{rank}"),
@@ -265,6 +275,8 @@ fn run_reference(
         method: format!("reference-{kind}"),
         inference_steps: 0,
         solver: None,
+        start_time: None,
+        decoded_start: false,
         retrieval: kind.to_string(),
         database: Some(database.to_path_buf()),
         reference_seed: (kind == ReferenceKind::Random).then_some(args.reference_seed),
@@ -285,8 +297,15 @@ fn summary(r: &Report) -> String {
         (None, Some(db)) => format!("reference over {}", db.display()),
         (None, None) => "-".into(),
     };
+    let mut start = match r.start_time {
+        Some(t) if t != 1.0 => format!(", start time {t}"),
+        _ => String::new(),
+    };
+    if r.decoded_start {
+        start.push_str(", decoded start");
+    }
     let header = format!(
-        "{} ({}, N = {}, retrieval {}) on {} {} episodes of {}\n",
+        "{} ({}, N = {}{start}, retrieval {}) on {} {} episodes of {}\n",
         what,
         r.method,
         r.inference_steps,

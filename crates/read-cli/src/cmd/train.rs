@@ -169,6 +169,12 @@ pub struct Args {
     /// VAE config [default: the preset's, the authors' 0.01].
     #[arg(long, value_name = "W")]
     vae_kl_weight: Option<f64>,
+    /// Weight of the depth term in the motion VAE's loss (read, read-l), stored in the
+    /// model's VAE config: depth is in metres and u, v in normalised image units, so at 1
+    /// a centimetre of depth costs about 40 times less than one across the image
+    /// [default: 1, the authors'].
+    #[arg(long, value_name = "W")]
+    vae_depth_weight: Option<f64>,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -233,6 +239,7 @@ impl Args {
             retrieval_loss_weight: self.retrieval_loss_weight,
             retrieval_temperature: self.retrieval_temperature,
             vae_kl_weight: self.vae_kl_weight,
+            vae_depth_weight: self.vae_depth_weight,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
         }

@@ -241,6 +241,7 @@ def train(
     retrieval_loss_weight: Optional[float] = None,
     retrieval_temperature: Optional[float] = None,
     vae_kl_weight: Optional[float] = None,
+    vae_depth_weight: Optional[float] = None,
     guidance_weight: Optional[float] = None,
     vae_from: Optional[_Path] = None,
     seed: int = 0,

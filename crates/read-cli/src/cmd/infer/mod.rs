@@ -89,6 +89,8 @@ pub struct Args {
     #[arg(long = "inference-steps", short = 'n', alias = "steps", allow_hyphen_values = true,
           value_parser = crate::flags::inference_steps)]
     steps: Option<usize>,
+    #[command(flatten)]
+    start: crate::flags::ReverseStart,
     /// Retrieve from this dataset's demonstrations instead of the model's own database
     /// (a different task's demonstrations switch the task; the paper's section 4.3).
     #[arg(long)]
@@ -137,7 +139,9 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
     } else {
         model_dir.clone()
     };
-    let loaded = load_model(&model_dir, args.retrieve_from.as_deref(), args.steps, args.seed)?;
+    let mut loaded =
+        load_model(&model_dir, args.retrieve_from.as_deref(), args.steps, args.seed)?;
+    args.start.apply(&mut loaded.planner)?;
     let planner = &loaded.planner;
     let input = match (&args.dataset, &args.image, &args.depth) {
         (Some(dir), _, _) => {
@@ -179,6 +183,8 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 model: model_name,
                 method: model.config.method.to_string(),
                 inference_steps: model.config.inference_steps,
+                start_time: model.config.time_grid.start(),
+                decoded_start: model.config.decoded_start,
                 input: input.source,
                 fields: Fields { camera: CAMERA_FIELDS, world: WORLD_FIELDS },
                 motion: BothFrames::new(&motion, &camera),

@@ -69,6 +69,10 @@ pub struct Report {
     pub model: PathBuf,
     pub method: String,
     pub inference_steps: usize,
+    /// The time the reverse process starts at (1 in the paper's Alg. 1).
+    pub start_time: f64,
+    /// Whether READ's first call read the VAE's decoding of the retrieved motion.
+    pub decoded_start: bool,
     pub input: Source,
     pub fields: Fields,
     pub motion: BothFrames,
