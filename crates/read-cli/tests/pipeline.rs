@@ -332,22 +332,30 @@ fn infer_on_png_images_matches_the_model_size_and_rejects_others() {
     );
 }
 
-#[test]
-fn eval_executes_every_plan_and_writes_the_report() {
-    let f = fixture();
-    let report_path = f.root.join("report.json");
-    let out = ok(&[
+/// `read-cli eval` of the fixture's model on its test split with `extra` flags: the
+/// printed summary and the `--json` report (written to `name` in the fixture's root).
+fn eval_fixture(f: &Fixture, name: &str, extra: &[&str]) -> (String, serde_json::Value) {
+    let path = f.root.join(name);
+    let mut args: Vec<&std::ffi::OsStr> = vec![
         "eval".as_ref(),
         "--model".as_ref(),
         f.model.as_os_str(),
         "--data".as_ref(),
         f.test.as_os_str(),
         "--json".as_ref(),
-        report_path.as_os_str(),
+        path.as_os_str(),
         "--quiet".as_ref(),
-    ]);
+    ];
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    let out = ok(&args);
+    (out, json(&std::fs::read_to_string(&path).unwrap()))
+}
+
+#[test]
+fn eval_executes_every_plan_and_writes_the_report() {
+    let f = fixture();
+    let (out, report) = eval_fixture(f, "report.json", &[]);
     assert!(out.contains("95% Wilson interval"), "{out}");
-    let report = json(&std::fs::read_to_string(&report_path).unwrap());
     assert_eq!(report["task"], "reach_target");
     assert_eq!(report["episodes"], 2);
     let successes = report["successes"].as_u64().unwrap();
@@ -368,64 +376,37 @@ fn eval_executes_every_plan_and_writes_the_report() {
     }
     assert_eq!(report["batch_size"], 1);
     assert_eq!(report["start_time"], 1.0, "the paper's Alg. 1 starts at 1");
+    assert_eq!(report["decoded_start"], false, "and from the retrieved motion itself");
 
-    // Begun part-way: recorded, the same retrievals, other plans.
-    let late_path = f.root.join("report-late.json");
-    let out = ok(&[
-        "eval".as_ref(),
-        "--model".as_ref(),
-        f.model.as_os_str(),
-        "--data".as_ref(),
-        f.test.as_os_str(),
-        "--json".as_ref(),
-        late_path.as_os_str(),
-        "--start-time".as_ref(),
-        "0.4".as_ref(),
-        "--quiet".as_ref(),
-    ]);
-    assert!(out.contains("start time 0.4"), "{out}");
-    let late = json(&std::fs::read_to_string(&late_path).unwrap());
-    assert_eq!(late["start_time"], 0.4);
-    let late_results = late["results"].as_array().unwrap();
-    for (a, b) in results.iter().zip(late_results) {
-        assert_eq!(a["retrieved_index"], b["retrieved_index"]);
-    }
-    assert!(
-        results.iter().zip(late_results).any(|(a, b)| a["plan_distance"] != b["plan_distance"]),
-        "a later start changes the plans"
-    );
-    for bad in ["0", "1.5", "nan", "soon"] {
-        fails(
-            &[
-                "eval".as_ref(),
-                "--model".as_ref(),
-                f.model.as_os_str(),
-                "--data".as_ref(),
-                f.test.as_os_str(),
-                "--start-time".as_ref(),
-                bad.as_ref(),
-            ],
-            2,
-            "--start-time",
+    // Begun part-way, or from the VAE's decoding: recorded, the same retrievals, other
+    // plans.
+    for (extra, said, field, value) in [
+        (&["--start-time", "0.4"][..], "start time 0.4", "start_time", serde_json::json!(0.4)),
+        (&["--decoded-start"][..], "decoded start", "decoded_start", serde_json::json!(true)),
+    ] {
+        let (out, other) = eval_fixture(f, "report-start.json", extra);
+        assert!(out.contains(said), "{out}");
+        assert_eq!(other[field], value);
+        let other_results = other["results"].as_array().unwrap();
+        for (a, b) in results.iter().zip(other_results) {
+            assert_eq!(a["retrieved_index"], b["retrieved_index"]);
+        }
+        assert!(
+            results
+                .iter()
+                .zip(other_results)
+                .any(|(a, b)| a["plan_distance"] != b["plan_distance"]),
+            "{extra:?} changes the plans"
         );
+    }
+    for bad in ["0", "1.5", "nan", "soon"] {
+        let args = ["eval", "--model", "m", "--data", "d", "--start-time", bad];
+        fails(&args, 2, "--start-time");
     }
 
     // Planned as one batch: the same episodes in order, the plans equal up to the last
     // bits of a batched call.
-    let batched_path = f.root.join("report-batched.json");
-    ok(&[
-        "eval".as_ref(),
-        "--model".as_ref(),
-        f.model.as_os_str(),
-        "--data".as_ref(),
-        f.test.as_os_str(),
-        "--json".as_ref(),
-        batched_path.as_os_str(),
-        "--batch-size".as_ref(),
-        "2".as_ref(),
-        "--quiet".as_ref(),
-    ]);
-    let batched = json(&std::fs::read_to_string(&batched_path).unwrap());
+    let (_, batched) = eval_fixture(f, "report-batched.json", &["--batch-size", "2"]);
     assert_eq!(batched["batch_size"], 2);
     for (a, b) in results.iter().zip(batched["results"].as_array().unwrap()) {
         assert_eq!(a["seed"], b["seed"]);

@@ -10,7 +10,7 @@ use read_motion::{Motion, POSE_DIM};
 use read_sde::IrSde;
 
 use crate::baselines;
-use crate::config::{Method, ReverseSolver};
+use crate::config::{Method, PlannerConfig, ReverseSolver};
 use crate::data::IMAGE_CHANNELS;
 use crate::database::{RetrievalDatabase, Retrieved};
 use crate::error::{PlannerError, Result, invalid};
@@ -207,13 +207,22 @@ impl DiffusionPlanner {
         self.model.config.seed = seed;
     }
 
-    /// Sets N, the reverse-network calls per plan (0: retrieval alone).
-    pub fn set_inference_steps(&mut self, steps: usize) -> Result<()> {
+    /// Applies `change` to a copy of the planner's configuration and keeps it if it
+    /// validates; on an error the planner is unchanged.
+    fn reconfigure(&mut self, change: impl FnOnce(&mut PlannerConfig) -> Result<()>) -> Result<()> {
         let mut config = self.model.config.clone();
-        config.inference_steps = steps;
+        change(&mut config)?;
         config.validate()?;
         self.model.config = config;
         Ok(())
+    }
+
+    /// Sets N, the reverse-network calls per plan (0: retrieval alone).
+    pub fn set_inference_steps(&mut self, steps: usize) -> Result<()> {
+        self.reconfigure(|c| {
+            c.inference_steps = steps;
+            Ok(())
+        })
     }
 
     /// Begins the reverse process at time `start` instead of 1
@@ -229,22 +238,20 @@ impl DiffusionPlanner {
                 format!("{method} has its own sampler schedule and no start time"),
             ));
         }
-        let mut config = self.model.config.clone();
-        config.time_grid = (config.time_grid.starting_at(start))
-            .map_err(|e| invalid("time_grid", format!("start time {start}: {e}")))?;
-        config.validate()?;
-        self.model.config = config;
-        Ok(())
+        self.reconfigure(|c| {
+            c.time_grid = (c.time_grid.starting_at(start))
+                .map_err(|e| invalid("time_grid", format!("start time {start}: {e}")))?;
+            Ok(())
+        })
     }
 
     /// READ only: whether the first reverse call reads the VAE's decoding of the retrieved
     /// motion instead of the motion itself ([`crate::PlannerConfig::decoded_start`]).
     pub fn set_decoded_start(&mut self, decoded: bool) -> Result<()> {
-        let mut config = self.model.config.clone();
-        config.decoded_start = decoded;
-        config.validate()?;
-        self.model.config = config;
-        Ok(())
+        self.reconfigure(|c| {
+            c.decoded_start = decoded;
+            Ok(())
+        })
     }
 
     /// Sets READ-O's reverse solver. READ always runs the cold-diffusion loop of Alg. 1 and
