@@ -90,7 +90,7 @@ pub fn training_seconds(s: &Settings, t: Training, read_trained: bool) -> f64 {
 /// The estimated one-thread seconds of evaluation `e` on one task's test split.
 pub fn eval_seconds(s: &Settings, e: EvalSpec) -> f64 {
     // Image retrieval re-ranks a shortlist; a truth neighbour is a motion-space lookup.
-    let retrieval = if matches!(e.start, Start::Image) { 0.01 } else { 0.0 };
+    let retrieval = if matches!(e.start, Start::TruthNeighbour(_)) { 0.0 } else { 0.01 };
     let n = calls(e.training.method, e.steps);
     s.test as f64 * (n * CALL_S * area(s) + EXECUTE_S + retrieval)
 }

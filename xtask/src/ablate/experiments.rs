@@ -67,16 +67,21 @@ pub enum Sweep {
     /// The retrieval objective on the image encoder (retrains; a departure from the
     /// paper), evaluated at the default N and at N = 0 beside the default model at N = 0.
     RetrievalLoss,
+    /// READ's first call from the VAE's decoding of the retrieved motion instead of the
+    /// motion itself (inference only; a departure from Alg. 1), at the default N and at
+    /// [`DECODED_START_N`].
+    DecodedStart,
 }
 
 impl Sweep {
-    pub const ALL: [Sweep; 6] = [
+    pub const ALL: [Sweep; 7] = [
         Sweep::N,
         Sweep::K,
         Sweep::Lambda,
         Sweep::ThetaMax,
         Sweep::CleanStart,
         Sweep::RetrievalLoss,
+        Sweep::DecodedStart,
     ];
 
     pub fn name(self) -> &'static str {
@@ -87,6 +92,7 @@ impl Sweep {
             Sweep::ThetaMax => "theta-max",
             Sweep::CleanStart => "clean-start",
             Sweep::RetrievalLoss => "retrieval-loss",
+            Sweep::DecodedStart => "decoded-start",
         }
     }
 }
@@ -95,7 +101,8 @@ impl FromStr for Sweep {
     type Err = anyhow::Error;
     fn from_str(s: &str) -> anyhow::Result<Self> {
         Sweep::ALL.into_iter().find(|w| w.name() == s.trim()).with_context(|| {
-            format!("unknown sweep `{s}` (n, k, lambda, theta-max, clean-start, retrieval-loss)")
+            let names: Vec<&str> = Sweep::ALL.iter().map(|w| w.name()).collect();
+            format!("unknown sweep `{s}` ({})", names.join(", "))
         })
     }
 }
@@ -114,6 +121,10 @@ pub const CLEAN_START_N: [usize; 1] = [1];
 /// succeeded on 166 of 300 validation episodes at 0.3, 159 at 1 and 115 without the
 /// objective; docs/results/README.md).
 pub const SWEEP_RETRIEVAL_LOSS: f64 = 0.3;
+/// The N the decoded start is evaluated at besides the default: one call from the decoding
+/// was the best refined row on the validation split (docs/results/README.md, "Where the
+/// reverse process starts").
+pub const DECODED_START_N: [usize; 1] = [1];
 /// The ranks of Table 2a.
 pub const TRUTH_RANKS: [usize; 3] = [1, 3, 10];
 
@@ -219,6 +230,9 @@ pub enum Start {
     Image,
     /// The rank-th nearest database motion to the ground truth.
     TruthNeighbour(usize),
+    /// Image retrieval, and READ's first call reads the VAE's decoding `Dec(Enc(MR))` of
+    /// the retrieved motion (`read-cli eval --decoded-start`).
+    Decoded,
 }
 
 /// One evaluation on one task: a trained model, N, READ-O's solver, and the start.
@@ -267,8 +281,10 @@ impl EvalSpec {
         if self.training.method == Method::ReadO && self.solver == ReverseSolver::ColdDiffusion {
             s.push_str("-cd");
         }
-        if let Start::TruthNeighbour(rank) = self.start {
-            s.push_str(&format!("-truth{rank}"));
+        match self.start {
+            Start::TruthNeighbour(rank) => s.push_str(&format!("-truth{rank}")),
+            Start::Decoded => s.push_str("-decoded"),
+            Start::Image => {}
         }
         s
     }
@@ -283,8 +299,12 @@ impl EvalSpec {
             };
             flags.extend(["--solver".to_string(), solver.to_string()]);
         }
-        if let Start::TruthNeighbour(rank) = self.start {
-            flags.extend(["--truth-neighbour".to_string(), rank.to_string()]);
+        match self.start {
+            Start::TruthNeighbour(rank) => {
+                flags.extend(["--truth-neighbour".to_string(), rank.to_string()]);
+            }
+            Start::Decoded => flags.push("--decoded-start".to_string()),
+            Start::Image => {}
         }
         flags
     }
@@ -418,6 +438,11 @@ pub fn sweep_specs(sweeps: &BTreeSet<Sweep>) -> Vec<EvalSpec> {
                 rows.push(retrieval);
                 rows.push(retrieval.with_steps(0));
             }
+            Sweep::DecodedStart => {
+                let decoded = read(Variant::Default).with_start(Start::Decoded);
+                rows.push(decoded);
+                rows.extend(DECODED_START_N.map(|n| decoded.with_steps(n)));
+            }
         }
     }
     let mut unique: Vec<EvalSpec> = Vec::new();
@@ -479,8 +504,9 @@ mod tests {
         // Default, K, lambda, theta_max, clean starts, the retrieval objective.
         assert_eq!(r.trainings.len(), 1 + 2 + 2 + 2 + 1 + 1);
         // Default, N = 1 and 100, six retrained rows, clean starts at N = 10 and 1, the
-        // default at N = 0, the retrieval objective at N = 10 and 0.
-        assert_eq!(r.evals.len(), 1 + 2 + 6 + 2 + 3);
+        // default at N = 0, the retrieval objective at N = 10 and 0, the decoded start at
+        // N = 10 and 1 (no training).
+        assert_eq!(r.evals.len(), 1 + 2 + 6 + 2 + 3 + 2);
         let retrieval =
             r.trainings.iter().find(|t| t.variant == Variant::RetrievalLoss(0.3)).unwrap();
         assert_eq!(retrieval.slug(), "read-retrieval-loss0.3");
@@ -505,6 +531,9 @@ mod tests {
         let cheat = cheat_spec(&[Method::Ddpm, Method::Read]).unwrap();
         assert_eq!(cheat.eval_flags(), ["--inference-steps", "0", "--truth-neighbour", "1"]);
         assert_eq!(cheat.slug(), "read-n0-truth1");
+        let decoded = EvalSpec::standard(Method::Read).with_start(Start::Decoded).with_steps(1);
+        assert_eq!(decoded.eval_flags(), ["--inference-steps", "1", "--decoded-start"]);
+        assert_eq!(decoded.slug(), "read-n1-decoded");
         // READ has no solver choice: asking for one changes nothing.
         let read = EvalSpec::standard(Method::Read);
         assert_eq!(read.with_solver(ReverseSolver::ColdDiffusion), read);
@@ -530,6 +559,9 @@ mod tests {
         assert_eq!("2a".parse::<Table>().unwrap(), Table::T2a);
         assert!("4".parse::<Table>().is_err());
         assert_eq!("theta-max".parse::<Sweep>().unwrap(), Sweep::ThetaMax);
+        assert_eq!("decoded-start".parse::<Sweep>().unwrap(), Sweep::DecodedStart);
+        let e = "dropout".parse::<Sweep>().unwrap_err().to_string();
+        assert!(e.contains("retrieval-loss, decoded-start"), "{e}");
         assert!(requirements(&all_tables(), &[], &BTreeSet::new()).is_err());
     }
 }

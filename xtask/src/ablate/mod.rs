@@ -64,8 +64,9 @@ pub struct Args {
     #[arg(long)]
     tables: Option<String>,
     /// Comma-separated Table 3 sweeps (n, k, lambda, theta-max, clean-start,
-    /// retrieval-loss; k, lambda and theta-max retrain READ twice each, clean-start and
-    /// retrieval-loss once) [default: n, clean-start and retrieval-loss with --quick, all with
+    /// retrieval-loss, decoded-start; k, lambda and theta-max retrain READ twice each,
+    /// clean-start and retrieval-loss once, n and decoded-start are inference only)
+    /// [default: n, clean-start, retrieval-loss and decoded-start with --quick, all with
     /// --full].
     #[arg(long)]
     sweeps: Option<String>,

@@ -28,7 +28,8 @@ pub struct Profile {
 
 impl Profile {
     /// At most 30 minutes: three tasks, one seed, every table (Table 3 sweeps N, clean
-    /// starts and the retrieval objective only; 22 min estimated from a fresh directory).
+    /// starts, the retrieval objective and the decoded start only; 22.5 min measured from
+    /// a fresh directory at commit `c8e19ff`, before the decoded start's two evaluations).
     pub const QUICK: Profile = Profile {
         name: "quick",
         tasks: "RT,PB,RW",
@@ -38,7 +39,7 @@ impl Profile {
         recipe: Recipe::Quick,
         seeds: "0",
         tables: "1,2a,2b,2c,3",
-        sweeps: "n,clean-start,retrieval-loss",
+        sweeps: "n,clean-start,retrieval-loss,decoded-start",
         validations: 10,
     };
 
@@ -72,7 +73,7 @@ impl Profile {
         recipe: Recipe::Full,
         seeds: "0,1,2",
         tables: "1,2a,2b,2c,3",
-        sweeps: "n,k,lambda,theta-max,clean-start,retrieval-loss",
+        sweeps: "n,k,lambda,theta-max,clean-start,retrieval-loss,decoded-start",
         validations: 10,
     };
 }

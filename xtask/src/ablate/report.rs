@@ -439,9 +439,20 @@ fn grids(
                          theta_max, the clean-start fraction (training samples at t = 1 with \
                          the retrieved motion as input, a departure from Alg. 2) and the \
                          retrieval objective's weight (InfoNCE on the retrieval score, a \
-                         departure from the paper) retrain. {ci}"
+                         departure from the paper) retrain; the first input is inference \
+                         only: MR, the retrieved motion (Alg. 1), or its motion-VAE decoding \
+                         Dec(Enc(MR)), a departure from Alg. 1. {ci}"
                     ),
-                    &["setting", "N", "K", "lambda", "theta_max", "clean starts", "retrieval loss"],
+                    &[
+                        "setting",
+                        "N",
+                        "K",
+                        "lambda",
+                        "theta_max",
+                        "clean starts",
+                        "retrieval loss",
+                        "first input",
+                    ],
                 );
                 for (i, spec) in sweep_specs(sweeps).into_iter().enumerate() {
                     let h = spec.training.variant.hyper_parameters();
@@ -454,6 +465,10 @@ fn grids(
                         h.theta_max.to_string(),
                         h.clean_start.to_string(),
                         h.retrieval_loss.to_string(),
+                        match spec.start {
+                            Start::Decoded => "Dec(Enc(MR))".to_string(),
+                            _ => "MR".to_string(),
+                        },
                     ];
                     g.row(results, labels, spec);
                 }
@@ -690,6 +705,22 @@ mod tests {
         let cheat = md.find("| Cheat |").unwrap();
         assert!(cheat < md.find("| Mean motion |").unwrap());
         assert!(csvs[0].1.contains("Pixel NN,Avg2,none,9,20,0.4500,"), "{}", csvs[0].1);
+    }
+
+    #[test]
+    fn table_three_names_the_first_input_of_each_row() {
+        let mut results = Results { tasks: vec![Task::RT], ..Results::default() };
+        let read = EvalSpec::standard(Method::Read);
+        let decoded = read.with_start(Start::Decoded).with_steps(1);
+        results.insert(Task::RT, read.slug(), Some(0), report(4, 10));
+        results.insert(Task::RT, decoded.slug(), Some(0), report(7, 10));
+        let tables = BTreeSet::from([Table::T3]);
+        let sweeps = BTreeSet::from([Sweep::DecodedStart]);
+        let (md, _) = render(&results, &tables, &[Method::Read], &sweeps, &provenance());
+        // The default row, the decoded start at N = 10 (no result) and at N = 1.
+        assert!(md.contains("| A | 10 | 3 | 0.5 | 2 | 0 | 0 | MR | 40.0 "), "{md}");
+        assert!(md.contains("| B | 10 | 3 | 0.5 | 2 | 0 | 0 | Dec(Enc(MR)) | - "), "{md}");
+        assert!(md.contains("| C | 1 | 3 | 0.5 | 2 | 0 | 0 | Dec(Enc(MR)) | 70.0 "), "{md}");
     }
 
     #[test]
