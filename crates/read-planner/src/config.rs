@@ -309,6 +309,12 @@ impl PlannerConfig {
         } else if self.inference_steps > 0 {
             self.time_grid.times(self.inference_steps)?;
         }
+        if self.method.is_baseline() && self.time_grid.start() != 1.0 {
+            return Err(invalid(
+                "time_grid",
+                format!("{} has its own sampler schedule and no start time", self.method),
+            ));
+        }
         if self.decoded_start && self.method != Method::Read {
             return Err(invalid(
                 "decoded_start",

@@ -231,13 +231,6 @@ impl DiffusionPlanner {
     /// it. Not the paper's Alg. 1 (`start` = 1, the default); an error for the baselines,
     /// whose samplers have their own schedules.
     pub fn set_start_time(&mut self, start: f64) -> Result<()> {
-        let method = self.model.config.method;
-        if method.is_baseline() {
-            return Err(invalid(
-                "time_grid",
-                format!("{method} has its own sampler schedule and no start time"),
-            ));
-        }
         self.reconfigure(|c| {
             c.time_grid = (c.time_grid.starting_at(start))
                 .map_err(|e| invalid("time_grid", format!("start time {start}: {e}")))?;

@@ -70,21 +70,10 @@ impl TimeGrid {
             return Err(SdeError::InvalidGrid { reason: "a grid needs at least one step" });
         }
         match *self {
-            Self::Linspace { end } => {
-                if !(end.is_finite() && 0.0 < end && end < 1.0) {
-                    return Err(SdeError::InvalidGrid {
-                        reason: "the end time must lie in (0, 1)",
-                    });
-                }
-                linspace(1.0, end, steps + 1)
-            }
+            Self::Linspace { end } => linspace(1.0, checked_end(end)?, steps + 1),
             Self::Uniform => Ok((0..=steps).map(|k| 1.0 - k as f64 / steps as f64).collect()),
             Self::Truncated { start, end } => {
-                if !(end.is_finite() && 0.0 < end && end < 1.0) {
-                    return Err(SdeError::InvalidGrid {
-                        reason: "the end time must lie in (0, 1)",
-                    });
-                }
+                let end = checked_end(end)?;
                 if !(start.is_finite() && end < start && start < 1.0) {
                     return Err(SdeError::InvalidGrid {
                         reason: "a truncated grid's start time must lie between its end and 1",
@@ -93,6 +82,15 @@ impl TimeGrid {
                 linspace(start, end, steps + 1)
             }
         }
+    }
+}
+
+/// A grid's last time, which must lie in `(0, 1)`.
+fn checked_end(end: f64) -> Result<f64, SdeError> {
+    if end.is_finite() && 0.0 < end && end < 1.0 {
+        Ok(end)
+    } else {
+        Err(SdeError::InvalidGrid { reason: "the end time must lie in (0, 1)" })
     }
 }
 
