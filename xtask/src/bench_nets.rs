@@ -5,7 +5,11 @@
 //! Timed operations (medians over `--iters` runs after `--warmup` runs):
 //! - a reverse-network training step (forward + backward + AdamW) at `--batch` (32);
 //! - one reverse-network forward at batch 1 (the inference step);
-//! - a motion-VAE training step at `--batch`.
+//! - a motion-VAE training step at `--batch`;
+//! - with `--trainer-shards S,..`: read-planner's own READ training step (`Trainer`, both
+//!   phases: the batch drawn from a synthetic 64-episode set, loss, backward and Adam) at
+//!   `--batch` in S data-parallel shards (`TrainConfig::shards`), the step `read-cli train`
+//!   runs.
 //!
 //! Threads: candle and rayon read `RAYON_NUM_THREADS` once per process; the same count
 //! is passed to PyTorch (`torch.set_num_threads`). Compare settings by running the command
@@ -25,6 +29,7 @@ use read_nets::{
     MotionVae, MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable,
     standard_normal, uniform,
 };
+use read_planner::{Method, PlannerConfig, Progress, TrainConfig, Trainer, synthetic};
 
 /// Options of `cargo xtask bench nets`.
 #[derive(clap::Args, Debug)]
@@ -54,6 +59,10 @@ pub struct Args {
     /// Also time candle with each fused kernel set (none, one at a time, all).
     #[arg(long)]
     ablate: bool,
+    /// Also time read-planner's READ training step (VAE and reverse phases) with each of
+    /// these shard counts (`read-cli train --shards`).
+    #[arg(long, value_delimiter = ',', value_name = "S,..")]
+    trainer_shards: Vec<usize>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -120,6 +129,35 @@ fn candle_times(
         Ok(())
     })?;
     Ok(CandleTimes { train, infer, vae_train })
+}
+
+/// Median seconds of read-planner's READ step in its VAE phase and in its reverse phase,
+/// at `args.batch` in `shards` shards.
+fn trainer_times(preset: Preset, shards: usize, args: &Args) -> Result<(f64, f64)> {
+    let cfg = ReverseNetConfig::preset(preset);
+    let set = synthetic::reaching_set(64, cfg.image.image_size, cfg.horizon, 0)?;
+    // At least one untimed step per phase: the first reverse step encodes every training
+    // motion once.
+    let warmup = args.warmup.max(1);
+    let steps = (warmup + args.iters.max(1)) as u64;
+    let train = TrainConfig {
+        vae_steps: steps,
+        steps,
+        batch_size: args.batch,
+        shards,
+        checkpoint_every: 0,
+        ..TrainConfig::preset(preset)
+    };
+    let mut trainer = Trainer::new(&set, &PlannerConfig::new(Method::Read, preset), &train)?;
+    let phase = |trainer: &mut Trainer<'_>| -> Result<f64> {
+        time_it(warmup, args.iters, || {
+            let next = trainer.step() + 1;
+            Ok(trainer.run(next, None, Progress::Hidden)?)
+        })
+    };
+    let vae = phase(&mut trainer)?;
+    let reverse = phase(&mut trainer)?;
+    Ok((vae, reverse))
 }
 
 #[derive(serde::Deserialize, Debug)]
@@ -211,6 +249,11 @@ pub fn run(args: Args) -> Result<()> {
     }
     let all = with_fused_ops(FusedOps::ALL, || candle_times(&rcfg, &vcfg, &args))?;
     rows.push(("candle, all fused kernels".into(), all));
+    let trainer_rows = args
+        .trainer_shards
+        .iter()
+        .map(|&shards| Ok((shards, trainer_times(preset, shards, &args)?)))
+        .collect::<Result<Vec<_>>>()?;
 
     println!(
         "| implementation | train step b{} (s) | forward b1 (ms) | VAE train step b{} (s) |",
@@ -242,6 +285,16 @@ pub fn run(args: Args) -> Result<()> {
         println!("- reverse train step: {:.2}x", torch.reverse_train_step_s / all.train);
         println!("- reverse forward b1: {:.2}x", torch.reverse_forward_b1_s / all.infer);
         println!("- VAE train step:     {:.2}x", torch.vae_train_step_s / all.vae_train);
+    }
+    if !trainer_rows.is_empty() {
+        println!(
+            "\n| read-planner READ step, {threads} thread(s) | VAE phase b{} (s) | reverse phase b{} (s) |",
+            args.batch, args.batch
+        );
+        println!("|---|---|---|");
+        for (shards, (vae, reverse)) in &trainer_rows {
+            println!("| {shards} shard(s) | {vae:.4} | {reverse:.4} |");
+        }
     }
     Ok(())
 }

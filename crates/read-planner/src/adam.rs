@@ -50,12 +50,29 @@ impl Adam {
     /// One update with learning rate `lr`. Variables without a gradient are left alone
     /// (their moments too).
     pub fn step(&mut self, grads: &GradStore, lr: f64) -> Result<()> {
+        self.step_summed(std::slice::from_ref(grads), lr)
+    }
+
+    /// One update with the sum of `shards`' gradients, added in their order (so the sum
+    /// does not depend on which thread computed which shard): data-parallel training,
+    /// where each shard's loss was weighted by its share of the batch. A variable without a
+    /// gradient in any shard is left alone; one shard is [`Adam::step`].
+    pub fn step_summed(&mut self, shards: &[GradStore], lr: f64) -> Result<()> {
         self.steps += 1;
         let exponent = i32::try_from(self.steps).unwrap_or(i32::MAX);
         let correction1 = 1.0 - self.beta1.powi(exponent);
         let correction2 = 1.0 - self.beta2.powi(exponent);
         for (i, (_, var)) in self.params.iter().enumerate() {
-            let Some(grad) = grads.get(var.as_tensor()) else { continue };
+            let mut parts = shards.iter().filter_map(|g| g.get(var.as_tensor()));
+            let Some(first) = parts.next() else { continue };
+            let summed;
+            let grad = match parts.next() {
+                None => first,
+                Some(second) => {
+                    summed = parts.try_fold((first + second)?, |total, g| total + g)?;
+                    &summed
+                }
+            };
             let m = ((&self.first[i] * self.beta1)? + (grad * (1.0 - self.beta1))?)?;
             let v = ((&self.second[i] * self.beta2)? + (grad.sqr()? * (1.0 - self.beta2))?)?;
             let denom = ((&v / correction2)?.sqrt()? + self.eps)?;

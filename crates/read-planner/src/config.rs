@@ -526,10 +526,28 @@ pub struct TrainConfig {
     /// VAE config. `None` keeps 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_depth_weight: Option<f64>,
+    /// Data-parallel shards of each step's batch: the batch is drawn as one, cut into this
+    /// many contiguous parts of (nearly) equal size, each part's loss weighted by its share
+    /// of the batch and differentiated on its own (on as many threads as rayon has), and
+    /// the gradients summed in shard order. The result depends on the shard count, never
+    /// on the thread count; 1 (the default) is the unsharded step, bit for bit. Each shard
+    /// draws its noise from its own generator, forked from the step's. Only the paper's
+    /// methods (READ, READ-O, READ-L), whose losses are means over the batch's rows, and
+    /// not with the retrieval objective, whose negatives are the whole batch.
+    #[serde(default = "one_shard", skip_serializing_if = "is_one_shard")]
+    pub shards: usize,
 }
 
 fn unit_weight() -> f64 {
     1.0
+}
+
+fn one_shard() -> usize {
+    1
+}
+
+fn is_one_shard(shards: &usize) -> bool {
+    *shards == 1
 }
 
 /// See [`TrainConfig::retrieval_temperature`].
@@ -566,6 +584,7 @@ impl TrainConfig {
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: None,
             vae_depth_weight: None,
+            shards: 1,
         }
     }
 
@@ -629,6 +648,22 @@ impl TrainConfig {
             return Err(invalid(
                 "train.vae_depth_weight",
                 format!("must be finite and positive, got {w}"),
+            ));
+        }
+        if self.shards == 0 || self.shards > self.batch_size {
+            return Err(invalid(
+                "train.shards",
+                format!(
+                    "{} must be between 1 and the batch size ({})",
+                    self.shards, self.batch_size
+                ),
+            ));
+        }
+        if self.shards > 1 && self.retrieval_loss_weight > 0.0 {
+            return Err(invalid(
+                "train.shards",
+                "the retrieval objective's negatives are the whole batch, so its steps cannot \
+                 be sharded",
             ));
         }
         if self.augment_shift > MAX_AUGMENT_SHIFT {

@@ -78,6 +78,8 @@ pub struct TrainOptions {
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
     pub checkpoint_every: Option<u64>,
+    /// Data-parallel shards of each step's batch ([`TrainConfig::shards`]).
+    pub shards: Option<usize>,
 }
 
 impl TrainOptions {
@@ -177,6 +179,9 @@ impl TrainOptions {
         if let Some(weight) = self.vae_depth_weight {
             train.vae_depth_weight = Some(weight);
         }
+        if let Some(shards) = self.shards {
+            train.shards = shards;
+        }
         if validated {
             train.validate_every = self.validate_every.unwrap_or(if train.validate_every > 0 {
                 train.validate_every
@@ -253,6 +258,15 @@ impl TrainOptions {
                     name(option)
                 ));
             }
+        }
+        if self.shards.is_some_and(|s| s > 1)
+            && !matches!(method, Method::Read | Method::ReadO | Method::ReadL)
+        {
+            return refuse(format!(
+                "{} shards the steps of the paper's methods (read, read-o, read-l), whose \
+                 losses are means over the batch's rows; {method} is trained unsharded",
+                name("shards")
+            ));
         }
         if method.is_baseline() {
             let given = [
@@ -356,5 +370,25 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn shards_reach_the_paper_methods_config_and_are_refused_for_the_baselines() {
+        let sharded = TrainOptions { shards: Some(2), ..Default::default() };
+        for method in Method::ALL {
+            let checked = sharded.check(method, false, false, false, Spelling::Cli);
+            if matches!(method, Method::Read | Method::ReadO | Method::ReadL) {
+                checked.unwrap();
+                let (_, train) = sharded.resolve(method, Preset::Small, 0, false);
+                assert_eq!(train.shards, 2, "{method}");
+            } else {
+                let e = checked.unwrap_err().to_string();
+                assert!(e.contains("--shards") && e.contains("unsharded"), "{method}: {e}");
+            }
+            let single = TrainOptions { shards: Some(1), ..Default::default() };
+            single.check(method, false, false, false, Spelling::Cli).unwrap();
+        }
+        let (_, train) = TrainOptions::default().resolve(Method::Read, Preset::Small, 0, false);
+        assert_eq!(train.shards, 1, "unsharded unless asked");
     }
 }

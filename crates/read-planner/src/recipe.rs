@@ -96,6 +96,7 @@ impl Recipe {
             retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),
             vae_depth_weight: None,
+            shards: 1,
         }
     }
 

@@ -9,14 +9,18 @@
 
 use std::cell::OnceCell;
 use std::collections::HashMap;
+use std::ops::Range;
 use std::path::Path;
+use std::sync::Mutex;
 use std::time::Instant;
 
+use candle_core::backprop::GradStore;
 use candle_core::{DType, Device, Tensor};
 use candle_nn::VarBuilder;
 use indicatif::{ProgressBar, ProgressStyle};
-use rand::{Rng, SeedableRng};
+use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
 use read_motion::distance::FEATURES_PER_POSE;
 use read_nets::{ByolNet, POSE_DIM, PoseKey, ReverseNet, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
@@ -130,8 +134,9 @@ pub struct Trainer<'a> {
     ema: Option<NamedTensors>,
     ema_updates: u64,
     validation: Option<ValidationState<'a>>,
-    /// Executes the plans of each validation, when the run has one.
-    judge: Option<Box<dyn ValidationJudge + 'a>>,
+    /// Executes the plans of each validation, when the run has one (behind a lock only so
+    /// that the trainer is `Sync` and its shards can share it; it is never contended).
+    judge: Option<Mutex<Box<dyn ValidationJudge + Send + 'a>>>,
     history: ValidationHistory,
     best: Option<NamedTensors>,
 }
@@ -174,6 +179,18 @@ impl<'a> Trainer<'a> {
                 field: "train.depth_loss_weight".into(),
                 reason: format!(
                     "the depth weight is of READ's and READ-O's task-space pose loss; {} has none",
+                    config.method
+                ),
+            });
+        }
+        if !matches!(config.method, Method::Read | Method::ReadO | Method::ReadL)
+            && train.shards > 1
+        {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.shards".into(),
+                reason: format!(
+                    "sharded steps are for the paper's methods (READ, READ-O, READ-L), whose \
+                     losses are means over the batch's rows; {} is trained unsharded",
                     config.method
                 ),
             });
@@ -366,7 +383,7 @@ impl<'a> Trainer<'a> {
     /// pretraining one: the VAE this run would train, already trained by another method's
     /// run (READ and READ-L pretrain the same VAE from the same data, seed and schedule,
     /// so READ-L can reuse READ's). The result is bit-identical to training it again;
-    /// anything that would make the VAEs differ (data, seed, VAE steps, batch size,
+    /// anything that would make the VAEs differ (data, seed, VAE steps, batch size, shards,
     /// learning rate, schedule, network shape) is refused. The adopted steps' losses are
     /// recorded as NaN (they were not measured by this run).
     pub fn adopt_vae(&mut self, source: &Model) -> Result<()> {
@@ -389,12 +406,14 @@ impl<'a> Trainer<'a> {
         if source.networks.vae != self.model.networks.vae {
             return refuse("the VAE's network config");
         }
-        if (other.seed, other.vae_steps, other.batch_size)
-            != (mine.seed, mine.vae_steps, mine.batch_size)
+        if (other.seed, other.vae_steps, other.batch_size, other.shards)
+            != (mine.seed, mine.vae_steps, mine.batch_size, mine.shards)
             || other.learning_rate != mine.learning_rate
             || other.schedule != mine.schedule
         {
-            return refuse("the VAE schedule (seed, steps, batch size, learning rate or schedule)");
+            return refuse(
+                "the VAE schedule (seed, steps, batch size, shards, learning rate or schedule)",
+            );
         }
         let tensors: HashMap<String, Tensor> = source
             .weights
@@ -469,8 +488,8 @@ impl<'a> Trainer<'a> {
     /// Also executes the plans of every validation with `judge` and records their success
     /// rate ([`ValidationRecord::success`]); [`Selection::BestSuccess`] needs one. A resumed
     /// run must be given a judge if and only if its earlier validations had one.
-    pub fn with_judge(mut self, judge: Box<dyn ValidationJudge + 'a>) -> Self {
-        self.judge = Some(judge);
+    pub fn with_judge(mut self, judge: Box<dyn ValidationJudge + Send + 'a>) -> Self {
+        self.judge = Some(Mutex::new(judge));
         self
     }
 
@@ -605,7 +624,14 @@ impl<'a> Trainer<'a> {
         let planner = validation_planner(model, self.set, v.set)?;
         let (plans, retrievals) = planned_distances(&planner, v.set)?;
         let success = match &mut self.judge {
-            Some(judge) => Some(judge.success_rate(&planner)?),
+            Some(judge) => Some(
+                judge
+                    .get_mut()
+                    .map_err(|_| {
+                        PlannerError::InvalidData("validation judge lock poisoned".into())
+                    })?
+                    .success_rate(&planner)?,
+            ),
             None => None,
         };
         let (plan_distance, plan_distance_median) = mean_and_median(&plans);
@@ -788,26 +814,62 @@ impl<'a> Trainer<'a> {
             .weights
             .vae()
             .ok_or_else(|| PlannerError::InvalidData("the method has no VAE".into()))?;
-        let motions = self.set.motions_tensor(&indices, &self.device)?;
-        let noise = standard_normal(
-            (indices.len(), self.model.networks.vae.latent_dim),
-            &mut rng,
-            &self.device,
-        )?;
-        let loss = vae.loss(&motions, &noise)?.total;
-        let value = loss.to_scalar::<f32>()?;
+        let latent_dim = self.model.networks.vae.latent_dim;
+        let (value, grads) = self.sharded_backward(indices.len(), rng, |rows, rng| {
+            let motions = self.set.motions_tensor(&indices[rows.clone()], &self.device)?;
+            let noise = standard_normal((rows.len(), latent_dim), rng, &self.device)?;
+            Ok(vae.loss(&motions, &noise)?.total)
+        })?;
         let lr = self.learning_rate();
-        self.adam.step(&loss.backward()?, lr)?;
+        self.adam.step_summed(&grads, lr)?;
         Ok(value)
     }
 
     fn denoiser_step(&mut self) -> Result<f32> {
         let mut rng = self.step_rng();
-        let loss = self.denoiser_loss(&mut rng, self.latents.as_ref(), true)?;
-        let value = loss.to_scalar::<f32>()?;
+        let batch = self.draw_batch(&mut rng, true);
+        let latents = self.latents.as_ref();
+        let (value, grads) = self.sharded_backward(batch.indices.len(), rng, |rows, rng| {
+            self.batch_loss(&batch, rows, latents, rng)
+        })?;
         let lr = self.learning_rate();
-        self.adam.step(&loss.backward()?, lr)?;
+        self.adam.step_summed(&grads, lr)?;
         Ok(value)
+    }
+
+    /// The loss of one step's batch of `b` rows and its gradients, in
+    /// [`TrainConfig::shards`] data-parallel shards: `shard_loss(rows, rng)` is the mean
+    /// loss over `rows`, drawing its noise from `rng` (the step's generator itself when
+    /// there is one shard, so the unsharded step is unchanged; otherwise one generator per
+    /// shard seeded from it in shard order). Each shard's loss is weighted by its share of
+    /// the batch, so the shards' values and gradients sum to the whole batch's mean.
+    /// Shards run on rayon's pool; the result does not depend on its size.
+    fn sharded_backward(
+        &self,
+        b: usize,
+        mut rng: ChaCha8Rng,
+        shard_loss: impl Fn(Range<usize>, &mut ChaCha8Rng) -> Result<Tensor> + Sync,
+    ) -> Result<(f32, Vec<GradStore>)> {
+        let shards = self.model.train.shards.clamp(1, b.max(1));
+        if shards == 1 {
+            let loss = shard_loss(0..b, &mut rng)?;
+            let value = loss.to_scalar::<f32>()?;
+            return Ok((value, vec![loss.backward()?]));
+        }
+        let forks: Vec<ChaCha8Rng> =
+            (0..shards).map(|_| ChaCha8Rng::seed_from_u64(rng.next_u64())).collect();
+        let parts = forks
+            .into_par_iter()
+            .enumerate()
+            .map(|(k, mut rng)| -> Result<(f32, GradStore)> {
+                let rows = k * b / shards..(k + 1) * b / shards;
+                let share = rows.len() as f64 / b as f64;
+                let loss = shard_loss(rows, &mut rng)?.affine(share, 0.0)?;
+                Ok((loss.to_scalar::<f32>()?, loss.backward()?))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let value = parts.iter().map(|(v, _)| v).sum();
+        Ok((value, parts.into_iter().map(|(_, g)| g).collect()))
     }
 
     /// The denoiser loss averaged over `batches` batches drawn from streams reserved for
@@ -824,20 +886,19 @@ impl<'a> Trainer<'a> {
         for b in 0..batches {
             let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
             rng.set_stream(u64::MAX - b);
-            total += self.denoiser_loss(&mut rng, latents.as_ref(), false)?.to_scalar::<f32>()?;
+            let batch = self.draw_batch(&mut rng, false);
+            let rows = 0..batch.indices.len();
+            total +=
+                self.batch_loss(&batch, rows, latents.as_ref(), &mut rng)?.to_scalar::<f32>()?;
         }
         Ok(total / batches.max(1) as f32)
     }
 
-    /// The denoiser loss of the method on one batch drawn from `rng` (Alg. 2's objective),
-    /// plus the retrieval objective when the run has one and `with_retrieval` (training
-    /// steps; the evaluation loss measures the reverse objective alone).
-    fn denoiser_loss(
-        &self,
-        rng: &mut ChaCha8Rng,
-        latents: Option<&Tensor>,
-        with_retrieval: bool,
-    ) -> Result<Tensor> {
+    /// One denoiser batch drawn from `rng`: its episodes, their partners, times, clean
+    /// starts and image shifts. The retrieval objective joins the loss when the run has one
+    /// and `with_retrieval` (training steps; the evaluation loss measures the reverse
+    /// objective alone).
+    fn draw_batch(&self, rng: &mut ChaCha8Rng, with_retrieval: bool) -> DenoiserBatch {
         let indices = self.batch_indices(rng);
         let partners: Vec<usize> = indices
             .iter()
@@ -847,6 +908,19 @@ impl<'a> Trainer<'a> {
             indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
         let starts = self.clean_starts(&mut t, rng);
         let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
+        let retrieval = with_retrieval && self.model.train.retrieval_loss_weight > 0.0;
+        DenoiserBatch { indices, partners, t, starts, shifts, retrieval }
+    }
+
+    /// The denoiser loss of the method (Alg. 2's objective) on rows `rows` of `batch`, with
+    /// the noise from `rng`.
+    fn batch_loss(
+        &self,
+        batch: &DenoiserBatch,
+        rows: Range<usize>,
+        latents: Option<&Tensor>,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Tensor> {
         let pairs = Pairs {
             images: self.set,
             clean: self.set,
@@ -854,9 +928,16 @@ impl<'a> Trainer<'a> {
             retrieved: self.set,
             retrieved_latents: latents,
         };
-        let retrieval = with_retrieval && self.model.train.retrieval_loss_weight > 0.0;
-        let draw = Draw { t: &t, starts: &starts, shifts: &shifts, retrieval };
-        self.loss_on(&self.model.weights, &pairs, &indices, &partners, draw, rng)
+        // No shifts are drawn when the run has none.
+        let shifts = if batch.shifts.is_empty() { &[][..] } else { &batch.shifts[rows.clone()] };
+        let draw = Draw {
+            t: &batch.t[rows.clone()],
+            starts: &batch.starts[rows.clone()],
+            shifts,
+            retrieval: batch.retrieval,
+        };
+        let (indices, partners) = (&batch.indices[rows.clone()], &batch.partners[rows]);
+        self.loss_on(&self.model.weights, &pairs, indices, partners, draw, rng)
     }
 
     /// Marks each sample a clean start with probability `clean_start_fraction` (and sets its
@@ -1186,6 +1267,16 @@ impl<'a> Trainer<'a> {
 
 /// What one loss evaluation draws besides the episodes: each row's time, whether it is a
 /// clean start (1) or not (0), and its image shift (empty: no augmentation).
+/// One denoiser step's batch: what [`Draw`] slices per shard, and its episodes.
+struct DenoiserBatch {
+    indices: Vec<usize>,
+    partners: Vec<usize>,
+    t: Vec<f32>,
+    starts: Vec<f32>,
+    shifts: Vec<ImageShift>,
+    retrieval: bool,
+}
+
 #[derive(Clone, Copy)]
 struct Draw<'a> {
     t: &'a [f32],
@@ -1386,4 +1477,68 @@ pub fn train(
     let mut trainer = Trainer::new(set, config, train)?;
     trainer.run(u64::MAX, checkpoint, progress)?;
     trainer.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use read_nets::Preset;
+
+    /// With a loss that draws nothing, the shards' weighted values and summed gradients are
+    /// the whole batch's, for even and uneven splits: the weighting by share is right.
+    #[test]
+    fn sharded_gradients_sum_to_the_whole_batch_gradient() {
+        let set = crate::synthetic::reaching_set(10, [16, 16], 8, 7).unwrap();
+        let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+        let batch = 6;
+        let run = |shards: usize| {
+            let train =
+                TrainConfig { batch_size: batch, shards, ..TrainConfig::preset(Preset::Tiny) };
+            let trainer = Trainer::new(&set, &config, &train).unwrap();
+            let vae = trainer.model.weights.vae().unwrap();
+            let indices: Vec<usize> = (0..batch).collect();
+            let (value, grads) = trainer
+                .sharded_backward(batch, ChaCha8Rng::seed_from_u64(0), |rows, _| {
+                    let motions = set.motions_tensor(&indices[rows.clone()], &trainer.device)?;
+                    let noise = Tensor::zeros(
+                        (rows.len(), vae.config().latent_dim),
+                        DType::F32,
+                        &trainer.device,
+                    )?;
+                    Ok(vae.loss(&motions, &noise)?.total)
+                })
+                .unwrap();
+            assert_eq!(grads.len(), shards);
+            let varmap = trainer.model.weights.varmap(Phase::Vae).unwrap();
+            let mut named: Vec<(String, Vec<f32>)> = varmap
+                .data()
+                .lock()
+                .unwrap()
+                .iter()
+                .map(|(name, var)| {
+                    let mut total = vec![0f32; var.elem_count()];
+                    for g in grads.iter().filter_map(|g| g.get(var.as_tensor())) {
+                        let g = g.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+                        total.iter_mut().zip(g).for_each(|(t, x)| *t += x);
+                    }
+                    (name.clone(), total)
+                })
+                .collect();
+            named.sort_by(|a, b| a.0.cmp(&b.0));
+            (value, named)
+        };
+        let (whole, expected) = run(1);
+        for shards in [2, 4, 6] {
+            let (value, got) = run(shards);
+            assert!((value - whole).abs() <= 1e-5 * whole.abs(), "{shards}: {value} vs {whole}");
+            for ((name, g), (_, e)) in got.iter().zip(&expected) {
+                let scale = e.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
+                let worst = g.iter().zip(e).fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+                assert!(worst <= 1e-4 * scale, "{shards} shards, `{name}`: {worst} of {scale}");
+            }
+        }
+        // (A cross-attention query over the decoder's single latent token has none.)
+        let nonzero = expected.iter().filter(|(_, e)| e.iter().any(|x| *x != 0.0)).count();
+        assert!(nonzero * 10 >= expected.len() * 9, "{nonzero} of {} compared", expected.len());
+    }
 }

@@ -300,7 +300,7 @@ pub fn start_trainer<'a>(
     resume_from: Option<&Path>,
     vae_from: Option<&Model>,
     validation: Option<&'a TrainingSet>,
-    judge: Option<Box<dyn ValidationJudge + 'a>>,
+    judge: Option<Box<dyn ValidationJudge + Send + 'a>>,
 ) -> Result<Trainer<'a>> {
     let mut trainer = match resume_from {
         Some(checkpoint) => Trainer::resume(set, config, schedule, checkpoint)?,

@@ -34,6 +34,7 @@ fn schedule() -> TrainConfig {
         retrieval_temperature: 0.1,
         vae_kl_weight: None,
         vae_depth_weight: None,
+        shards: 1,
     }
 }
 
@@ -252,7 +253,7 @@ fn clean_starts_feed_the_retrieved_motion_itself_at_t_one() {
 /// A judge that answers a fixed success rate per call and counts its calls.
 struct Scripted {
     rates: Vec<f64>,
-    calls: std::rc::Rc<std::cell::Cell<usize>>,
+    calls: std::sync::Arc<std::sync::atomic::AtomicUsize>,
 }
 
 impl read_planner::ValidationJudge for Scripted {
@@ -261,8 +262,7 @@ impl read_planner::ValidationJudge for Scripted {
         planner: &read_planner::DiffusionPlanner,
     ) -> Result<f64, read_planner::PlannerError> {
         assert_eq!(planner.model().config.inference_steps, 2, "it judges the model's N");
-        let i = self.calls.get();
-        self.calls.set(i + 1);
+        let i = self.calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         Ok(self.rates[i])
     }
 }
@@ -273,7 +273,7 @@ fn best_success_chooses_the_validation_whose_plans_succeeded_most() {
     let config =
         PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
     let schedule = TrainConfig { selection: Selection::BestSuccess, ..schedule() };
-    let calls = std::rc::Rc::new(std::cell::Cell::new(0));
+    let calls = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
     let judge = Scripted { rates: vec![0.2, 0.8, 0.5, 0.4], calls: calls.clone() };
     let mut t = Trainer::new(&set, &config, &schedule)
         .unwrap()
@@ -281,7 +281,7 @@ fn best_success_chooses_the_validation_whose_plans_succeeded_most() {
         .unwrap()
         .with_judge(Box::new(judge));
     t.run(u64::MAX, None, Progress::Hidden).unwrap();
-    assert_eq!(calls.get(), 4, "one judgement per validation");
+    assert_eq!(calls.load(std::sync::atomic::Ordering::Relaxed), 4, "one judgement per validation");
     let (model, history) = t.finish_with_history().unwrap();
     let successes: Vec<Option<f64>> = history.records.iter().map(|r| r.success).collect();
     assert_eq!(successes, [Some(0.2), Some(0.8), Some(0.5), Some(0.4)]);

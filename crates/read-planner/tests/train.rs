@@ -280,3 +280,47 @@ fn a_baseline_refuses_clean_starts() {
         .to_string();
     assert!(e.contains("clean_start_fraction"), "{e}");
 }
+
+fn run_in_pool(threads: usize, method: Method, schedule: &TrainConfig) -> read_planner::Model {
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+    pool.install(|| {
+        let set = tiny_set();
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let mut t = Trainer::new(&set, &config, schedule).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        t.finish().unwrap()
+    })
+}
+
+#[test]
+fn a_sharded_run_is_bit_identical_on_one_thread_and_on_two() {
+    for method in [Method::Read, Method::ReadO, Method::ReadL] {
+        // Batch 3 in 2 shards: an uneven split (1 + 2 rows), both phases.
+        let schedule = TrainConfig { shards: 2, ..tiny_train() };
+        let one = weights_bits(&run_in_pool(1, method, &schedule));
+        let two = weights_bits(&run_in_pool(2, method, &schedule));
+        assert!(one == two, "{method}: the weights depend on the thread count");
+        let unsharded = weights_bits(&run_in_pool(1, method, &tiny_train()));
+        assert!(one != unsharded, "{method}: the shards changed nothing");
+    }
+}
+
+#[test]
+fn shards_are_refused_where_they_would_change_the_objective() {
+    let set = tiny_set();
+    let read = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let refused = |config: &PlannerConfig, schedule: TrainConfig| {
+        Trainer::new(&set, config, &schedule).unwrap_err().to_string()
+    };
+    for shards in [0, 4] {
+        let e = refused(&read, TrainConfig { shards, ..tiny_train() });
+        assert!(e.contains("train.shards") && e.contains("batch size (3)"), "{e}");
+    }
+    let e = refused(&read, TrainConfig { shards: 2, retrieval_loss_weight: 0.3, ..tiny_train() });
+    assert!(e.contains("train.shards") && e.contains("retrieval objective"), "{e}");
+    let ddpm = PlannerConfig::new(Method::Ddpm, Preset::Tiny);
+    let e = refused(&ddpm, TrainConfig { shards: 2, ..tiny_train() });
+    assert!(e.contains("train.shards") && e.contains("ddpm"), "{e}");
+    // One shard is every method's step.
+    Trainer::new(&set, &ddpm, &TrainConfig { shards: 1, ..tiny_train() }).unwrap();
+}

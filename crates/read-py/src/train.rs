@@ -62,7 +62,8 @@ where
     validation_success = false, validate_every = None, select = None,
     clean_start_fraction = None, augment_shift = None, depth_loss_weight = None,
     retrieval_loss_weight = None, retrieval_temperature = None, vae_kl_weight = None,
-    vae_depth_weight = None, guidance_weight = None, vae_from = None, seed = 0, checkpoint_every = None,
+    vae_depth_weight = None, guidance_weight = None, shards = None, vae_from = None, seed = 0,
+    checkpoint_every = None,
     checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
     callback = None
 ))]
@@ -100,6 +101,7 @@ pub fn train<'py>(
     vae_kl_weight: Option<f64>,
     vae_depth_weight: Option<f64>,
     guidance_weight: Option<f32>,
+    shards: Option<usize>,
     vae_from: Option<PathBuf>,
     seed: u64,
     checkpoint_every: Option<u64>,
@@ -159,6 +161,7 @@ pub fn train<'py>(
         vae_depth_weight,
         guidance_weight,
         checkpoint_every,
+        shards,
     };
     if validation_success && validation.is_none() {
         return Err(invalid(py, "validation_success=True needs validation=\"DIR\""));
@@ -228,7 +231,7 @@ pub fn train<'py>(
             resume.then_some(checkpoint.as_path()),
             source.as_ref(),
             held_out.as_ref().map(|(_, held_out)| held_out),
-            judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge>),
+            judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge + Send>),
         ))
     });
     let mut trainer = made.0.py_with(py, || {

@@ -179,6 +179,13 @@ pub struct Args {
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
     guidance_weight: Option<f32>,
+    /// Data-parallel shards of each step's batch (read, read-o, read-l): each shard's loss
+    /// and gradients are computed on their own, on as many threads as RAYON_NUM_THREADS
+    /// allows, and summed in shard order, so the result depends on the shard count and
+    /// not on the threads. Each shard draws its noise from its own generator, so a sharded
+    /// run is not bit-identical to an unsharded one [default: 1, unsharded].
+    #[arg(long, value_name = "S")]
+    shards: Option<usize>,
     /// Reuse the motion VAE of this model directory (trained by read or read-l on the same
     /// data with the same seed and VAE schedule) instead of pretraining it again: the
     /// result is bit-identical, in less time. Anything else is refused.
@@ -242,6 +249,7 @@ impl Args {
             vae_depth_weight: self.vae_depth_weight,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
+            shards: self.shards,
         }
     }
 
@@ -352,7 +360,7 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         resume_from,
         vae_source.as_ref(),
         validation.as_ref().map(|(_, held_out)| held_out),
-        judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge>),
+        judge.map(|j| Box::new(j) as Box<dyn read_planner::ValidationJudge + Send>),
     )
     .with_context(|| match resume_from {
         Some(path) => format!("cannot resume from {}", path.display()),

@@ -243,6 +243,7 @@ def train(
     vae_kl_weight: Optional[float] = None,
     vae_depth_weight: Optional[float] = None,
     guidance_weight: Optional[float] = None,
+    shards: Optional[int] = None,
     vae_from: Optional[_Path] = None,
     seed: int = 0,
     checkpoint_every: Optional[int] = None,
