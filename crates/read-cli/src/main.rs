@@ -67,6 +67,7 @@ struct Cli {
 }
 
 fn main() -> ExitCode {
+    quiet_barrier_pool();
     init_logging();
     match Cli::parse().command.run() {
         Ok(code) => code,
@@ -75,6 +76,20 @@ fn main() -> ExitCode {
             let _ = output::note_line(format_args!("error: {error:#}"));
             ExitCode::FAILURE
         }
+    }
+}
+
+/// candle 0.11 runs its element-wise maps on a barrier pool of `CANDLE_NUM_THREADS - 1`
+/// spinning workers (default: `RAYON_NUM_THREADS - 1`), which on two cores takes the core
+/// a second rayon thread or a second training shard needs: a two-shard step on two threads
+/// took 0.20-0.23 s with the pool's worker and 0.10-0.13 s without it
+/// (docs/performance.md, "Sharded steps"). Without an explicit `CANDLE_NUM_THREADS`,
+/// read-cli runs with none.
+fn quiet_barrier_pool() {
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        // SAFETY: the first statement of `main`, before any thread exists that could read
+        // the environment concurrently.
+        unsafe { std::env::set_var("CANDLE_NUM_THREADS", "1") };
     }
 }
 
