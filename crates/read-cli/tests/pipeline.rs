@@ -161,7 +161,9 @@ fn train_writes_a_complete_model_directory() {
 #[test]
 fn train_shards_a_batch_for_the_paper_methods_and_records_it() {
     let f = fixture();
-    let out = f.root.join("model-sharded");
+    // Its own directory: the fixture's root is checked for leftover staging files.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model-sharded");
     let train = |method: &str, shards: &str, out: &Path| {
         let mut args: Vec<std::ffi::OsString> = [
             "train",
@@ -194,14 +196,16 @@ fn train_shards_a_batch_for_the_paper_methods_and_records_it() {
     // An unsharded model's config does not name the field (older readers stay able to read it).
     let unsharded = json(&std::fs::read_to_string(f.model.join("config.json")).unwrap());
     assert!(unsharded["train"].get("shards").is_none(), "{}", unsharded["train"]);
-    fails(&train("read", "3", &f.root.join("m3")), 1, "between 1 and the batch size (2)");
-    fails(&train("ddpm", "2", &f.root.join("m4")), 1, "--shards");
+    fails(&train("read", "3", &dir.path().join("m3")), 1, "between 1 and the batch size (2)");
+    fails(&train("ddpm", "2", &dir.path().join("m4")), 1, "--shards");
 }
 
 #[test]
 fn validation_success_executes_each_validations_plans_and_best_success_chooses_by_it() {
     let f = fixture();
-    let out = f.root.join("model-best-success");
+    // Its own directory: the fixture's root is checked for leftover staging files.
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("model-best-success");
     let train = |extra: &[&str]| {
         let mut args: Vec<std::ffi::OsString> = [
             "train",
