@@ -123,3 +123,29 @@ def test_the_same_run_from_python_and_read_cli_writes_the_same_weights(sim_datas
     )
     for name in ("config.json", "vae.safetensors", "reverse.safetensors", "database.safetensors"):
         assert (tmp_path / "py" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes(), name
+
+
+def test_importing_read_rs_turns_candles_barrier_pool_off_unless_the_caller_chose():
+    import os
+    import subprocess
+    import sys
+
+    def seen(**env):
+        clean = {k: v for k, v in os.environ.items() if k != "CANDLE_NUM_THREADS"}
+        probe = "import os, read_rs; print(os.environ['CANDLE_NUM_THREADS'])"
+        out = subprocess.run([sys.executable, "-c", probe], env={**clean, **env},
+                             capture_output=True, text=True, check=True)
+        return out.stdout.strip()
+
+    assert seen() == "1"
+    assert seen(CANDLE_NUM_THREADS="3") == "3"
+
+
+def test_shards_are_recorded_and_refused_for_the_baselines(sim_dataset, tmp_path):
+    read_rs.train("read", sim_dataset, tmp_path / "m", shards=2, **TINY)
+    config = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert config["train"]["shards"] == 2
+    with pytest.raises(read_rs.InvalidInputError, match="shards"):
+        read_rs.train("ddpm", sim_dataset, tmp_path / "d", shards=2, **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="batch size"):
+        read_rs.train("read", sim_dataset, tmp_path / "b", shards=3, **TINY)

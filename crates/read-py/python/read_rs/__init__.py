@@ -13,7 +13,15 @@ Errors are ``read_rs.Error``: ``InvalidInputError`` (also a ``ValueError``) for 
 input, ``FileError`` (also an ``OSError``) for missing or unreadable files.
 """
 
-from ._read_rs import (
+import os as _os
+
+# candle's element-wise maps run on a pool of CANDLE_NUM_THREADS - 1 spinning workers, which
+# on a two-core machine take the core a second training shard needs (docs/performance.md,
+# "Sharded steps"); as read-cli, run without them unless the caller chose a count. Read
+# lazily by the extension, so setting it before the first call is enough.
+_os.environ.setdefault("CANDLE_NUM_THREADS", "1")
+
+from ._read_rs import (  # noqa: E402
     Camera,
     Dataset,
     DatasetWriter,
