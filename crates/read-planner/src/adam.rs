@@ -158,6 +158,33 @@ mod tests {
         assert_eq!(adam.steps(), 3);
     }
 
+    /// Two shards' gradients of the halves of a loss make the step the whole loss makes.
+    #[test]
+    fn a_summed_step_over_shards_is_the_step_of_their_total() {
+        let run = |sharded: bool| {
+            let varmap = VarMap::new();
+            let w = varmap.get(3, "w", candle_nn::Init::Const(0.5), DType::F32, &Device::Cpu);
+            let w = w.unwrap();
+            let mut adam = Adam::new(&varmap).unwrap();
+            for _ in 0..3 {
+                let first = (&w - 3.0).unwrap().sqr().unwrap().sum_all().unwrap();
+                let second = (&w * 2.0).unwrap().sqr().unwrap().sum_all().unwrap();
+                if sharded {
+                    let grads = [first.backward().unwrap(), second.backward().unwrap()];
+                    adam.step_summed(&grads, 0.1).unwrap();
+                } else {
+                    adam.step(&(first + second).unwrap().backward().unwrap(), 0.1).unwrap();
+                }
+            }
+            w.to_vec1::<f32>().unwrap()
+        };
+        let (whole, sharded) = (run(false), run(true));
+        assert_ne!(whole, vec![0.5; 3], "the steps moved nothing");
+        for (a, b) in whole.iter().zip(&sharded) {
+            assert!((a - b).abs() < 1e-6, "{whole:?} vs {sharded:?}");
+        }
+    }
+
     #[test]
     fn state_round_trips_and_checks_shapes() {
         let varmap = VarMap::new();
