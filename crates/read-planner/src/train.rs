@@ -1265,8 +1265,6 @@ impl<'a> Trainer<'a> {
     }
 }
 
-/// What one loss evaluation draws besides the episodes: each row's time, whether it is a
-/// clean start (1) or not (0), and its image shift (empty: no augmentation).
 /// One denoiser step's batch: what [`Draw`] slices per shard, and its episodes.
 struct DenoiserBatch {
     indices: Vec<usize>,
@@ -1277,6 +1275,8 @@ struct DenoiserBatch {
     retrieval: bool,
 }
 
+/// What one loss evaluation draws besides the episodes: each row's time, whether it is a
+/// clean start (1) or not (0), and its image shift (empty: no augmentation).
 #[derive(Clone, Copy)]
 struct Draw<'a> {
     t: &'a [f32],
