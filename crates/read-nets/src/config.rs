@@ -335,6 +335,11 @@ pub struct ReverseNetConfig {
     /// The diffusion time t in [0, 1] is multiplied by this before the sinusoidal
     /// embedding (the authors embed raw t, for which the sinusoid barely varies).
     pub time_scale: f64,
+    /// The training motions' statistics, when `Enc^p` reads poses standardised by them and
+    /// the heads' corrections are scaled by their spreads (not the authors' network, which
+    /// reads raw poses and adds raw corrections; `None` is theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standardisation: Option<MotionStatistics>,
 }
 
 impl ReverseNetConfig {
@@ -357,6 +362,7 @@ impl ReverseNetConfig {
             transformer,
             head_hidden,
             time_scale: 1000.0,
+            standardisation: None,
         }
     }
 }
@@ -376,7 +382,11 @@ impl Validate for ReverseNetConfig {
                 ),
             ));
         }
-        finite_positive("time_scale", self.time_scale)
+        finite_positive("time_scale", self.time_scale)?;
+        match &self.standardisation {
+            Some(stats) => stats.validate_for(self.horizon),
+            None => Ok(()),
+        }
     }
 }
 
@@ -404,10 +414,108 @@ pub struct MotionVaeConfig {
     /// times less than a centimetre across the image at read-sim's 1.25 m).
     #[serde(default = "unit_weight")]
     pub depth_weight: f64,
+    /// The training motions' statistics, when the VAE reads and writes poses standardised
+    /// by them (not the authors' VAE, which reads raw poses; `None` is theirs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub standardisation: Option<MotionStatistics>,
 }
 
 fn unit_weight() -> f64 {
     1.0
+}
+
+/// The smallest spread [`MotionStatistics::of`] gives a pose value, so that a value every
+/// training motion shares (a fixed grasp axis, say) is not divided by zero.
+pub const MIN_POSE_SPREAD: f32 = 1e-3;
+
+/// The mean motion of a training set and each pose value's spread about it.
+///
+/// A motion standardised by them is `(M - mean) / std`, pose by pose: read-sim's motions
+/// differ by centimetres around one path, so raw depths are all about 1.25 m and a network
+/// that reads them raw must resolve a few per cent of its input's range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MotionStatistics {
+    /// The mean motion, `S x POSE_DIM` row-major.
+    pub mean: Vec<f32>,
+    /// Each pose value's standard deviation about the mean motion, pooled over the S poses
+    /// (at least [`MIN_POSE_SPREAD`]).
+    pub std: Vec<f32>,
+}
+
+impl MotionStatistics {
+    /// The statistics of `motions`: flat `n x horizon x POSE_DIM`, `n >= 1`, finite.
+    pub fn of(motions: &[f32], horizon: usize) -> Result<Self> {
+        let row = horizon * POSE_DIM;
+        if horizon == 0 || motions.is_empty() || motions.len() % row != 0 {
+            return Err(invalid(
+                "standardisation",
+                format!(
+                    "{} values are not a whole number of {horizon}-pose motions",
+                    motions.len()
+                ),
+            ));
+        }
+        if let Some(i) = motions.iter().position(|x| !x.is_finite()) {
+            return Err(invalid(
+                "standardisation",
+                format!("motion value {i} is not finite ({})", motions[i]),
+            ));
+        }
+        let n = motions.len() / row;
+        let mut mean = vec![0f64; row];
+        for motion in motions.chunks_exact(row) {
+            for (m, &x) in mean.iter_mut().zip(motion) {
+                *m += f64::from(x);
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n as f64);
+        let mut var = [0f64; POSE_DIM];
+        for motion in motions.chunks_exact(row) {
+            for (j, (&x, &m)) in motion.iter().zip(&mean).enumerate() {
+                var[j % POSE_DIM] += (f64::from(x) - m).powi(2);
+            }
+        }
+        let count = (n * horizon) as f64;
+        Ok(MotionStatistics {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: var.iter().map(|&v| ((v / count).sqrt() as f32).max(MIN_POSE_SPREAD)).collect(),
+        })
+    }
+
+    /// The mean motion `[1, horizon, POSE_DIM]` and the spreads `[1, 1, POSE_DIM]` as tensors.
+    pub(crate) fn tensors(
+        &self,
+        horizon: usize,
+        device: &candle_core::Device,
+        dtype: candle_core::DType,
+    ) -> candle_core::Result<(candle_core::Tensor, candle_core::Tensor)> {
+        let mean = candle_core::Tensor::from_slice(&self.mean, (1, horizon, POSE_DIM), device)?;
+        let std = candle_core::Tensor::from_slice(&self.std, (1, 1, POSE_DIM), device)?;
+        Ok((mean.to_dtype(dtype)?, std.to_dtype(dtype)?))
+    }
+
+    fn validate_for(&self, horizon: usize) -> Result<()> {
+        if self.mean.len() != horizon * POSE_DIM || self.std.len() != POSE_DIM {
+            return Err(invalid(
+                "standardisation",
+                format!(
+                    "{} mean values and {} spreads, where {horizon} poses need {} and {POSE_DIM}",
+                    self.mean.len(),
+                    self.std.len(),
+                    horizon * POSE_DIM
+                ),
+            ));
+        }
+        if self.mean.iter().any(|x| !x.is_finite())
+            || self.std.iter().any(|&s| !(s.is_finite() && s > 0.0))
+        {
+            return Err(invalid(
+                "standardisation",
+                "the mean must be finite and every spread finite and positive",
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl MotionVaeConfig {
@@ -428,6 +536,7 @@ impl MotionVaeConfig {
             kl_weight: 0.01,
             uv_weight: 10.0,
             depth_weight: 1.0,
+            standardisation: None,
         }
     }
 
@@ -454,7 +563,11 @@ impl Validate for MotionVaeConfig {
             ));
         }
         finite_positive("uv_weight", self.uv_weight)?;
-        finite_positive("depth_weight", self.depth_weight)
+        finite_positive("depth_weight", self.depth_weight)?;
+        match &self.standardisation {
+            Some(stats) => stats.validate_for(self.horizon),
+            None => Ok(()),
+        }
     }
 }
 

@@ -93,8 +93,8 @@ pub use checkpoint::{
     load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint,
 };
 pub use config::{
-    ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,
-    ReverseNetConfig, TransformerConfig, Validate,
+    ImageEncoderConfig, LatentReverseConfig, MIN_POSE_SPREAD, MotionStatistics, MotionVaeConfig,
+    POSE_DIM, PoseKey, Preset, ReverseNetConfig, TransformerConfig, Validate,
 };
 pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
 pub use energy::EnergyNet;

@@ -66,6 +66,9 @@ pub(crate) fn check_finite(name: &'static str, t: &Tensor) -> Result<()> {
 /// 4. one time token: `Enc^t(time_scale * t)` plus PE(S);
 /// 5. `[S pose, 1 time, S image]` through the post-norm transformer encoder;
 /// 6. per-key heads on the first S outputs, added to the input poses (skip connection).
+///
+/// With [`ReverseNetConfig::standardisation`], step 3 reads `(p - mean) / std` and step 6
+/// adds `std * heads` to the poses.
 #[derive(Debug, Clone)]
 pub struct ReverseNet {
     cfg: ReverseNetConfig,
@@ -75,6 +78,8 @@ pub struct ReverseNet {
     encoder: TransformerEncoder,
     heads: PoseHeads,
     positions: Tensor,
+    /// The standardisation's mean motion `[1, S, 10]` and spreads `[1, 1, 10]`.
+    standardisation: Option<(Tensor, Tensor)>,
 }
 
 impl ReverseNet {
@@ -92,6 +97,11 @@ impl ReverseNet {
             heads: PoseHeads::new(d, cfg.head_hidden, vb.pp("heads"))?,
             positions: positional_encoding(cfg.horizon + 1, d, vb.device())?
                 .to_dtype(vb.dtype())?,
+            standardisation: cfg
+                .standardisation
+                .as_ref()
+                .map(|stats| stats.tensors(cfg.horizon, vb.device(), vb.dtype()))
+                .transpose()?,
         })
     }
 
@@ -180,14 +190,24 @@ impl ReverseNet {
         let (b, s, d) = (poses.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
         let pose_pe = self.positions.narrow(0, 0, s)?;
         let time_pe = self.positions.narrow(0, s, 1)?;
-        let pose_tokens = self.pose_embed.forward(poses)?.broadcast_add(&pose_pe)?;
+        let embedded = match &self.standardisation {
+            Some((mean, std)) => {
+                self.pose_embed.forward(&poses.broadcast_sub(mean)?.broadcast_div(std)?)?
+            }
+            None => self.pose_embed.forward(poses)?,
+        };
+        let pose_tokens = embedded.broadcast_add(&pose_pe)?;
         let time_token = self.time_embed.forward(t)?.reshape((b, 1, d))?.broadcast_add(&time_pe)?;
         let mut tokens = vec![pose_tokens, time_token];
         for stream in streams {
             tokens.push(stream.broadcast_add(&pose_pe)?);
         }
         let out = self.encoder.forward(&Tensor::cat(&tokens, 1)?)?.narrow(1, 0, s)?;
-        Ok((poses + self.heads.forward(&out)?)?)
+        let correction = self.heads.forward(&out)?;
+        Ok(match &self.standardisation {
+            Some((_, std)) => (poses + correction.broadcast_mul(std)?)?,
+            None => (poses + correction)?,
+        })
     }
 
     /// STE samples `[B, S, d]` of `images` under the poses' `(u, v)`, checking the inputs.

@@ -43,6 +43,10 @@ pub struct VaeLoss {
 /// Decoder: `z + bias` is the one memory token; the S queries are PE(0..S); transformer
 /// decoder; per-key heads `Linear(d -> h), PReLU, Linear(h -> dim)`.
 ///
+/// With [`MotionVaeConfig::standardisation`] the encoder reads `(M - mean) / std` and the
+/// heads write it, so that the decoder returns `mean + std * heads`; the loss is the same,
+/// in task units.
+///
 /// With a single memory token the decoder's cross-attention weights are always 1, so its
 /// query projections (`cross_attn.q`) never receive a gradient, exactly as in the
 /// authors' PyTorch model; they are kept so that the layer matches
@@ -58,6 +62,8 @@ pub struct MotionVae {
     decoder: TransformerDecoder,
     heads: Vec<VaeHead>,
     positions: Tensor,
+    /// The standardisation's mean motion `[1, S, 10]` and spreads `[1, 1, 10]`.
+    standardisation: Option<(Tensor, Tensor)>,
 }
 
 impl MotionVae {
@@ -80,6 +86,11 @@ impl MotionVae {
                 })
             })
             .collect::<candle_core::Result<Vec<_>>>()?;
+        let standardisation = cfg
+            .standardisation
+            .as_ref()
+            .map(|stats| stats.tensors(cfg.horizon, vb.device(), vb.dtype()))
+            .transpose()?;
         Ok(MotionVae {
             cfg: cfg.clone(),
             pose_embed: Mlp::new(&[POSE_DIM, d, 2 * d, d], Activation::Gelu, enc.pp("pose_embed"))?,
@@ -91,6 +102,7 @@ impl MotionVae {
             heads,
             positions: positional_encoding(cfg.horizon + 2, d, vb.device())?
                 .to_dtype(vb.dtype())?,
+            standardisation,
         })
     }
 
@@ -111,7 +123,12 @@ impl MotionVae {
     pub fn encode_distribution(&self, motions: &Tensor) -> Result<(Tensor, Tensor)> {
         let b = self.check_motions(motions)?;
         let (s, d) = (self.cfg.horizon, self.cfg.latent_dim);
-        let poses = self.pose_embed.forward(motions)?;
+        let poses = match &self.standardisation {
+            Some((mean, std)) => {
+                self.pose_embed.forward(&motions.broadcast_sub(mean)?.broadcast_div(std)?)?
+            }
+            None => self.pose_embed.forward(motions)?,
+        };
         let tokens = Tensor::stack(&[&self.mu_token, &self.sigma_token], 0)?
             .unsqueeze(0)?
             .broadcast_as((b, 2, d))?;
@@ -140,7 +157,11 @@ impl MotionVae {
         let out = self.decoder.forward(&queries, &memory)?;
         let parts =
             self.heads.iter().map(|h| h.forward(&out)).collect::<candle_core::Result<Vec<_>>>()?;
-        Ok(Tensor::cat(&parts, 2)?)
+        let poses = Tensor::cat(&parts, 2)?;
+        Ok(match &self.standardisation {
+            Some((mean, std)) => poses.broadcast_mul(std)?.broadcast_add(mean)?,
+            None => poses,
+        })
     }
 
     /// `Dec^M(Enc^M(motions))`.

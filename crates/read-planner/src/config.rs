@@ -526,6 +526,18 @@ pub struct TrainConfig {
     /// VAE config. `None` keeps 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_depth_weight: Option<f64>,
+    /// The motion VAE (READ, READ-L) reads and writes poses standardised by the training
+    /// motions' mean motion and spreads ([`read_nets::MotionStatistics`], stored in the
+    /// model's VAE config); its loss stays in task units. `false` is the authors' VAE,
+    /// which reads raw poses.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub vae_standardise: bool,
+    /// The task-space reverse network (READ, READ-O) reads poses standardised by the
+    /// training motions' statistics and scales its corrections by their spreads
+    /// ([`read_nets::ReverseNetConfig::standardisation`]); its loss stays in task units.
+    /// `false` is the authors' network, which reads raw poses.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub reverse_standardise: bool,
     /// Data-parallel shards of each step's batch: the batch is drawn as one, cut into this
     /// many contiguous parts of (nearly) equal size, each part's loss weighted by its share
     /// of the batch and differentiated on its own (on as many threads as rayon has), and
@@ -584,6 +596,8 @@ impl TrainConfig {
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: None,
             vae_depth_weight: None,
+            vae_standardise: false,
+            reverse_standardise: false,
             shards: 1,
         }
     }

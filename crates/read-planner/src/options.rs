@@ -74,6 +74,10 @@ pub struct TrainOptions {
     pub vae_kl_weight: Option<f64>,
     /// Weight of the depth term in the motion VAE's loss (READ, READ-L).
     pub vae_depth_weight: Option<f64>,
+    /// The motion VAE reads and writes standardised poses (READ, READ-L).
+    pub vae_standardise: bool,
+    /// The task-space reverse network reads standardised poses (READ, READ-O).
+    pub reverse_standardise: bool,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -179,6 +183,12 @@ impl TrainOptions {
         if let Some(weight) = self.vae_depth_weight {
             train.vae_depth_weight = Some(weight);
         }
+        if self.vae_standardise {
+            train.vae_standardise = true;
+        }
+        if self.reverse_standardise {
+            train.reverse_standardise = true;
+        }
         if let Some(shards) = self.shards {
             train.shards = shards;
         }
@@ -238,6 +248,13 @@ impl TrainOptions {
             ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
             ("retrieval_temperature", self.retrieval_temperature.is_some()),
         ];
+        if !matches!(method, Method::Read | Method::ReadO) && self.reverse_standardise {
+            return refuse(format!(
+                "{} standardises the task-space reverse network's poses (read, read-o); \
+                 {method} has none",
+                name("reverse_standardise")
+            ));
+        }
         if !matches!(method, Method::Read | Method::ReadO)
             && let Some((option, _)) = retrieval_options.iter().find(|(_, given)| *given)
         {
@@ -247,14 +264,18 @@ impl TrainOptions {
                 name(option)
             ));
         }
-        for (option, given, term) in [
-            ("vae_kl_weight", self.vae_kl_weight.is_some(), "KL"),
-            ("vae_depth_weight", self.vae_depth_weight.is_some(), "depth"),
+        for (option, given, what) in [
+            ("vae_kl_weight", self.vae_kl_weight.is_some(), "weighs the motion VAE's KL term"),
+            (
+                "vae_depth_weight",
+                self.vae_depth_weight.is_some(),
+                "weighs the motion VAE's depth term",
+            ),
+            ("vae_standardise", self.vae_standardise, "standardises the motion VAE's poses"),
         ] {
             if given && !method.uses_vae() {
                 return refuse(format!(
-                    "{} weighs the motion VAE's {term} term (read, read-l); {method} has no \
-                     motion VAE",
+                    "{} {what} (read, read-l); {method} has no motion VAE",
                     name(option)
                 ));
             }

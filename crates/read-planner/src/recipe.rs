@@ -96,6 +96,8 @@ impl Recipe {
             retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),
             vae_depth_weight: None,
+            vae_standardise: false,
+            reverse_standardise: false,
             shards: 1,
         }
     }

@@ -22,7 +22,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use read_motion::distance::FEATURES_PER_POSE;
-use read_nets::{ByolNet, POSE_DIM, PoseKey, ReverseNet, standard_normal};
+use read_nets::{ByolNet, MotionStatistics, POSE_DIM, PoseKey, ReverseNet, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -183,6 +183,16 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
+        if !matches!(config.method, Method::Read | Method::ReadO) && train.reverse_standardise {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.reverse_standardise".into(),
+                reason: format!(
+                    "standardised poses are an option of READ's and READ-O's task-space reverse \
+                     network; {} is trained as its authors built it",
+                    config.method
+                ),
+            });
+        }
         if !matches!(config.method, Method::Read | Method::ReadO | Method::ReadL)
             && train.shards > 1
         {
@@ -210,12 +220,13 @@ impl<'a> Trainer<'a> {
         for (field, given) in [
             ("vae_kl_weight", train.vae_kl_weight.is_some()),
             ("vae_depth_weight", train.vae_depth_weight.is_some()),
+            ("vae_standardise", train.vae_standardise),
         ] {
             if given && !config.method.uses_vae() {
                 return Err(PlannerError::InvalidConfig {
                     field: format!("train.{field}"),
                     reason: format!(
-                        "the weight is of the motion VAE's loss (READ, READ-L); {} has no VAE",
+                        "the setting is of the motion VAE (READ, READ-L); {} has no VAE",
                         config.method
                     ),
                 });
@@ -253,6 +264,15 @@ impl<'a> Trainer<'a> {
         }
         if let Some(weight) = train.vae_depth_weight {
             networks.vae.depth_weight = weight;
+        }
+        if train.vae_standardise || train.reverse_standardise {
+            let stats = MotionStatistics::of(set.motions_flat(), set.horizon())?;
+            if train.vae_standardise {
+                networks.vae.standardisation = Some(stats.clone());
+            }
+            if train.reverse_standardise {
+                networks.reverse.standardisation = Some(stats);
+            }
         }
         let features = set.motion_features()?;
         let index = MotionIndex::build(&features, features.len() / set.len(), k)?;

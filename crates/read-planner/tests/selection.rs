@@ -34,6 +34,8 @@ fn schedule() -> TrainConfig {
         retrieval_temperature: 0.1,
         vae_kl_weight: None,
         vae_depth_weight: None,
+        vae_standardise: false,
+        reverse_standardise: false,
         shards: 1,
     }
 }
@@ -481,4 +483,70 @@ fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a
 #[test]
 fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
     check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
+}
+
+#[test]
+fn standardising_stores_the_training_motions_statistics_and_survives_the_model_directory() {
+    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
+    let (set, _) = sets();
+    let dir = tempfile::tempdir().unwrap();
+    let expected = read_nets::MotionStatistics::of(set.motions_flat(), set.horizon()).unwrap();
+    let vae_flag: fn(&mut TrainConfig) = |t| t.vae_standardise = true;
+    let reverse_flag: fn(&mut TrainConfig) = |t| t.reverse_standardise = true;
+    for (field, set_flag, applies) in [
+        ("vae_standardise", vae_flag, Method::uses_vae as fn(Method) -> bool),
+        ("reverse_standardise", reverse_flag, |m| matches!(m, Method::Read | Method::ReadO)),
+    ] {
+        for method in Method::ALL {
+            let config = PlannerConfig::new(method, Preset::Tiny);
+            let plain = TrainConfig {
+                vae_steps: 3,
+                steps: 2,
+                validate_every: 0,
+                selection: Selection::Last,
+                ..schedule()
+            };
+            let mut schedule = plain;
+            set_flag(&mut schedule);
+            if !applies(method) {
+                let e = Trainer::new(&set, &config, &schedule).unwrap_err().to_string();
+                assert!(e.contains(field), "{method}: {e}");
+                continue;
+            }
+            let train = |schedule: &TrainConfig| {
+                let mut t = Trainer::new(&set, &config, schedule).unwrap();
+                t.run(u64::MAX, None, Progress::Hidden).unwrap();
+                t.finish().unwrap()
+            };
+            let (model, plain) = (train(&schedule), train(&plain));
+            let stored = |m: &read_planner::Model| {
+                let n = &m.networks;
+                [n.vae.standardisation.clone(), n.reverse.standardisation.clone()]
+            };
+            let wanted = if field == "vae_standardise" {
+                [Some(expected.clone()), None]
+            } else {
+                [None, Some(expected.clone())]
+            };
+            assert_eq!(stored(&model), wanted, "{method} {field}");
+            assert_eq!(stored(&plain), [None, None], "{method}: off by default");
+            assert_ne!(bits(&model), bits(&plain), "{method}: {field} changed nothing");
+            // The saved model plans with the statistics it was trained with.
+            let database =
+                RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
+            let path = dir.path().join(format!("{field}-{method}"));
+            ModelDir::save(&path, &model, &database).unwrap();
+            let networks = model.networks.clone();
+            let planner = DiffusionPlanner::new(model, database).unwrap();
+            let loaded = ModelDir::load_planner(&path).unwrap();
+            assert_eq!(loaded.model().networks, networks, "{method}");
+            let observation =
+                read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
+            assert_eq!(
+                loaded.plan(&observation).unwrap().motion,
+                planner.plan(&observation).unwrap().motion,
+                "{method}"
+            );
+        }
+    }
 }

@@ -175,6 +175,17 @@ pub struct Args {
     /// [default: 1, the authors'].
     #[arg(long, value_name = "W")]
     vae_depth_weight: Option<f64>,
+    /// The motion VAE (read, read-l) reads and writes poses standardised by the training
+    /// motions' mean motion and per-value spreads, stored in its config; its loss stays in
+    /// task units [default: off, the authors' VAE reads raw poses].
+    #[arg(long)]
+    vae_standardise: bool,
+    /// The task-space reverse network (read, read-o) reads poses standardised by the
+    /// training motions' mean motion and per-value spreads and scales its corrections by
+    /// the spreads, stored in its config; its loss stays in task units [default: off, the
+    /// authors' network reads raw poses].
+    #[arg(long)]
+    reverse_standardise: bool,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -247,6 +258,8 @@ impl Args {
             retrieval_temperature: self.retrieval_temperature,
             vae_kl_weight: self.vae_kl_weight,
             vae_depth_weight: self.vae_depth_weight,
+            vae_standardise: self.vae_standardise,
+            reverse_standardise: self.reverse_standardise,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
             shards: self.shards,

@@ -242,6 +242,8 @@ def train(
     retrieval_temperature: Optional[float] = None,
     vae_kl_weight: Optional[float] = None,
     vae_depth_weight: Optional[float] = None,
+    vae_standardise: bool = False,
+    reverse_standardise: bool = False,
     guidance_weight: Optional[float] = None,
     shards: Optional[int] = None,
     vae_from: Optional[_Path] = None,
