@@ -394,6 +394,30 @@ mod tests {
     }
 
     #[test]
+    fn the_standardising_flags_reach_the_config_of_the_networks_that_have_them() {
+        let vae = TrainOptions { vae_standardise: true, ..Default::default() };
+        let reverse = TrainOptions { reverse_standardise: true, ..Default::default() };
+        for method in Method::ALL {
+            let has_reverse = matches!(method, Method::Read | Method::ReadO);
+            for (options, flag, applies) in [
+                (&vae, "--vae-standardise", method.uses_vae()),
+                (&reverse, "--reverse-standardise", has_reverse),
+            ] {
+                let checked = options.check(method, false, false, false, Spelling::Cli);
+                if applies {
+                    checked.unwrap();
+                    let (_, train) = options.resolve(method, Preset::Tiny, 0, false);
+                    let given = (options.vae_standardise, options.reverse_standardise);
+                    assert_eq!((train.vae_standardise, train.reverse_standardise), given);
+                } else {
+                    let e = checked.unwrap_err().to_string();
+                    assert!(e.contains(flag), "{method}: {e}");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn shards_reach_the_paper_methods_config_and_are_refused_for_the_baselines() {
         let sharded = TrainOptions { shards: Some(2), ..Default::default() };
         for method in Method::ALL {

@@ -149,3 +149,16 @@ def test_shards_are_recorded_and_refused_for_the_baselines(sim_dataset, tmp_path
         read_rs.train("ddpm", sim_dataset, tmp_path / "d", shards=2, **TINY)
     with pytest.raises(read_rs.InvalidInputError, match="batch size"):
         read_rs.train("read", sim_dataset, tmp_path / "b", shards=3, **TINY)
+
+
+def test_standardised_poses_are_stored_in_the_network_configs(sim_dataset, tmp_path):
+    read_rs.train("read", sim_dataset, tmp_path / "m", vae_standardise=True,
+                  reverse_standardise=True, **TINY)
+    for name in ("vae.json", "reverse.json"):
+        stats = json.loads((tmp_path / "m" / name).read_text())["config"]["standardisation"]
+        assert len(stats["std"]) == 10 and all(s > 0 for s in stats["std"])
+        assert len(stats["mean"]) % 10 == 0
+    with pytest.raises(read_rs.InvalidInputError, match="reverse_standardise"):
+        read_rs.train("read-l", sim_dataset, tmp_path / "l", reverse_standardise=True, **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="vae_standardise"):
+        read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_standardise=True, **TINY)
