@@ -446,7 +446,7 @@ impl MotionStatistics {
     /// The statistics of `motions`: flat `n x horizon x POSE_DIM`, `n >= 1`, finite.
     pub fn of(motions: &[f32], horizon: usize) -> Result<Self> {
         let row = horizon * POSE_DIM;
-        if horizon == 0 || motions.is_empty() || motions.len() % row != 0 {
+        if horizon == 0 || motions.is_empty() || !motions.len().is_multiple_of(row) {
             return Err(invalid(
                 "standardisation",
                 format!(
