@@ -428,6 +428,40 @@ fn unit_weight() -> f64 {
 /// training motion shares (a fixed grasp axis, say) is not divided by zero.
 pub const MIN_POSE_SPREAD: f32 = 1e-3;
 
+/// [`MotionStatistics`] as the networks apply them: the mean motion `[1, S, POSE_DIM]` and
+/// the spreads `[1, 1, POSE_DIM]`, broadcast over a batch of motions `[B, S, POSE_DIM]`.
+#[derive(Debug, Clone)]
+pub(crate) struct Standardiser {
+    mean: candle_core::Tensor,
+    std: candle_core::Tensor,
+}
+
+impl Standardiser {
+    /// `(poses - mean) / std`.
+    pub(crate) fn standardise(
+        &self,
+        poses: &candle_core::Tensor,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        poses.broadcast_sub(&self.mean)?.broadcast_div(&self.std)
+    }
+
+    /// `mean + std * standardised`, the inverse of [`Standardiser::standardise`].
+    pub(crate) fn restore(
+        &self,
+        standardised: &candle_core::Tensor,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        standardised.broadcast_mul(&self.std)?.broadcast_add(&self.mean)
+    }
+
+    /// `std * difference`: a difference of standardised poses in task units.
+    pub(crate) fn scale(
+        &self,
+        difference: &candle_core::Tensor,
+    ) -> candle_core::Result<candle_core::Tensor> {
+        difference.broadcast_mul(&self.std)
+    }
+}
+
 /// The mean motion of a training set and each pose value's spread about it.
 ///
 /// A motion standardised by them is `(M - mean) / std`, pose by pose: read-sim's motions
@@ -482,16 +516,16 @@ impl MotionStatistics {
         })
     }
 
-    /// The mean motion `[1, horizon, POSE_DIM]` and the spreads `[1, 1, POSE_DIM]` as tensors.
-    pub(crate) fn tensors(
+    /// The statistics as tensors, for a network of `horizon` poses on `device`.
+    pub(crate) fn standardiser(
         &self,
         horizon: usize,
         device: &candle_core::Device,
         dtype: candle_core::DType,
-    ) -> candle_core::Result<(candle_core::Tensor, candle_core::Tensor)> {
+    ) -> candle_core::Result<Standardiser> {
         let mean = candle_core::Tensor::from_slice(&self.mean, (1, horizon, POSE_DIM), device)?;
         let std = candle_core::Tensor::from_slice(&self.std, (1, 1, POSE_DIM), device)?;
-        Ok((mean.to_dtype(dtype)?, std.to_dtype(dtype)?))
+        Ok(Standardiser { mean: mean.to_dtype(dtype)?, std: std.to_dtype(dtype)? })
     }
 
     fn validate_for(&self, horizon: usize) -> Result<()> {

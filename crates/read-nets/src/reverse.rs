@@ -3,7 +3,7 @@
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::config::{POSE_DIM, PoseKey, ReverseNetConfig, Validate};
+use crate::config::{POSE_DIM, PoseKey, ReverseNetConfig, Standardiser, Validate};
 use crate::encoding::{TimeEmbedding, positional_encoding};
 use crate::error::{NetsError, Result};
 use crate::layers::{Activation, Mlp};
@@ -78,8 +78,7 @@ pub struct ReverseNet {
     encoder: TransformerEncoder,
     heads: PoseHeads,
     positions: Tensor,
-    /// The standardisation's mean motion `[1, S, 10]` and spreads `[1, 1, 10]`.
-    standardisation: Option<(Tensor, Tensor)>,
+    standardisation: Option<Standardiser>,
 }
 
 impl ReverseNet {
@@ -100,7 +99,7 @@ impl ReverseNet {
             standardisation: cfg
                 .standardisation
                 .as_ref()
-                .map(|stats| stats.tensors(cfg.horizon, vb.device(), vb.dtype()))
+                .map(|stats| stats.standardiser(cfg.horizon, vb.device(), vb.dtype()))
                 .transpose()?,
         })
     }
@@ -191,9 +190,7 @@ impl ReverseNet {
         let pose_pe = self.positions.narrow(0, 0, s)?;
         let time_pe = self.positions.narrow(0, s, 1)?;
         let embedded = match &self.standardisation {
-            Some((mean, std)) => {
-                self.pose_embed.forward(&poses.broadcast_sub(mean)?.broadcast_div(std)?)?
-            }
+            Some(standardiser) => self.pose_embed.forward(&standardiser.standardise(poses)?)?,
             None => self.pose_embed.forward(poses)?,
         };
         let pose_tokens = embedded.broadcast_add(&pose_pe)?;
@@ -205,7 +202,7 @@ impl ReverseNet {
         let out = self.encoder.forward(&Tensor::cat(&tokens, 1)?)?.narrow(1, 0, s)?;
         let correction = self.heads.forward(&out)?;
         Ok(match &self.standardisation {
-            Some((_, std)) => (poses + correction.broadcast_mul(std)?)?,
+            Some(standardiser) => (poses + standardiser.scale(&correction)?)?,
             None => (poses + correction)?,
         })
     }

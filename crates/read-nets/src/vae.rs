@@ -3,7 +3,7 @@
 use candle_core::{D, Module, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::config::{MotionVaeConfig, POSE_DIM, PoseKey, Validate};
+use crate::config::{MotionVaeConfig, POSE_DIM, PoseKey, Standardiser, Validate};
 use crate::encoding::positional_encoding;
 use crate::error::Result;
 use crate::layers::{Activation, Dense, Mlp, PRelu};
@@ -62,8 +62,7 @@ pub struct MotionVae {
     decoder: TransformerDecoder,
     heads: Vec<VaeHead>,
     positions: Tensor,
-    /// The standardisation's mean motion `[1, S, 10]` and spreads `[1, 1, 10]`.
-    standardisation: Option<(Tensor, Tensor)>,
+    standardisation: Option<Standardiser>,
 }
 
 impl MotionVae {
@@ -89,7 +88,7 @@ impl MotionVae {
         let standardisation = cfg
             .standardisation
             .as_ref()
-            .map(|stats| stats.tensors(cfg.horizon, vb.device(), vb.dtype()))
+            .map(|stats| stats.standardiser(cfg.horizon, vb.device(), vb.dtype()))
             .transpose()?;
         Ok(MotionVae {
             cfg: cfg.clone(),
@@ -124,9 +123,7 @@ impl MotionVae {
         let b = self.check_motions(motions)?;
         let (s, d) = (self.cfg.horizon, self.cfg.latent_dim);
         let poses = match &self.standardisation {
-            Some((mean, std)) => {
-                self.pose_embed.forward(&motions.broadcast_sub(mean)?.broadcast_div(std)?)?
-            }
+            Some(standardiser) => self.pose_embed.forward(&standardiser.standardise(motions)?)?,
             None => self.pose_embed.forward(motions)?,
         };
         let tokens = Tensor::stack(&[&self.mu_token, &self.sigma_token], 0)?
@@ -159,7 +156,7 @@ impl MotionVae {
             self.heads.iter().map(|h| h.forward(&out)).collect::<candle_core::Result<Vec<_>>>()?;
         let poses = Tensor::cat(&parts, 2)?;
         Ok(match &self.standardisation {
-            Some((mean, std)) => poses.broadcast_mul(std)?.broadcast_add(mean)?,
+            Some(standardiser) => standardiser.restore(&poses)?,
             None => poses,
         })
     }
