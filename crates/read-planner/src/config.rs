@@ -503,6 +503,14 @@ pub struct TrainConfig {
     /// read-sim's 1.25 m: contact tasks (PB's press) fail on the depth. 1 is the paper's.
     #[serde(default = "unit_weight")]
     pub depth_loss_weight: f64,
+    /// Extra weight of the poses around the target motion's grip switches in the
+    /// task-space reverse network's loss (READ, READ-O): pose `i` weighs
+    /// `1 + w * exp(-(i - s)^2 / (2 * CONTACT_WINDOW_POSES^2))` for its nearest switch `s`
+    /// (where the grip crosses 0.5: the grasps and releases, where read-sim's plans fail),
+    /// normalised to a mean of 1 over the batch ([`crate::contact_pose_weights`]). Motions
+    /// without a switch weigh 1 everywhere. 0 is the paper's loss, every pose alike.
+    #[serde(default)]
+    pub contact_loss_weight: f64,
     /// Weight of a retrieval objective on the reverse network's image encoder (READ,
     /// READ-O), added to the pose loss: InfoNCE on the trajectory-aligned retrieval score,
     /// each training image scoring lowest on the candidate demonstration whose motion is
@@ -592,6 +600,7 @@ impl TrainConfig {
             clean_start_fraction: 0.0,
             augment_shift: 0,
             depth_loss_weight: 1.0,
+            contact_loss_weight: 0.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: None,
@@ -634,6 +643,12 @@ impl TrainConfig {
             return Err(invalid(
                 "train.depth_loss_weight",
                 format!("must be finite and positive, got {}", self.depth_loss_weight),
+            ));
+        }
+        if !(self.contact_loss_weight.is_finite() && self.contact_loss_weight >= 0.0) {
+            return Err(invalid(
+                "train.contact_loss_weight",
+                format!("must be finite and non-negative, got {}", self.contact_loss_weight),
             ));
         }
         if !(self.retrieval_loss_weight.is_finite() && self.retrieval_loss_weight >= 0.0) {

@@ -144,7 +144,7 @@ pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, Retr
 pub use recipe::{RECIPE_VAE_KL_WEIGHT, RECIPE_VAE_STEPS, Recipe};
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
 pub use train::{
-    CHECKPOINT_VERSION, MIN_TRAIN_TIME, Phase, Progress, Trainer, pose_loss, train,
-    weighted_pose_loss,
+    CHECKPOINT_VERSION, CONTACT_WINDOW_POSES, MIN_TRAIN_TIME, Phase, Progress, Trainer,
+    contact_pose_weights, pose_loss, pose_loss_weighted_by, train, weighted_pose_loss,
 };
 pub use validation::{ValidationHistory, ValidationJudge, ValidationRecord};

@@ -66,6 +66,8 @@ pub struct TrainOptions {
     pub augment_shift: Option<u32>,
     /// Weight of the depth's MSE in the task-space loss.
     pub depth_loss_weight: Option<f64>,
+    /// Extra weight of the poses around the grip's switches in the task-space loss.
+    pub contact_loss_weight: Option<f64>,
     /// Weight of the retrieval objective on the image encoder (READ, READ-O).
     pub retrieval_loss_weight: Option<f64>,
     /// The retrieval objective's temperature.
@@ -170,6 +172,9 @@ impl TrainOptions {
         }
         if let Some(weight) = self.depth_loss_weight {
             train.depth_loss_weight = weight;
+        }
+        if let Some(weight) = self.contact_loss_weight {
+            train.contact_loss_weight = weight;
         }
         if let Some(weight) = self.retrieval_loss_weight {
             train.retrieval_loss_weight = weight;

@@ -92,6 +92,7 @@ impl Recipe {
             clean_start_fraction: 0.0,
             augment_shift: 0,
             depth_loss_weight: 1.0,
+            contact_loss_weight: 0.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),

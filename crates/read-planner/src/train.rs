@@ -183,6 +183,18 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
+        if !matches!(config.method, Method::Read | Method::ReadO)
+            && train.contact_loss_weight != 0.0
+        {
+            return Err(PlannerError::InvalidConfig {
+                field: "train.contact_loss_weight".into(),
+                reason: format!(
+                    "the contact weight is of READ's and READ-O's task-space pose loss; {} has \
+                     none",
+                    config.method
+                ),
+            });
+        }
         if !matches!(config.method, Method::Read | Method::ReadO) && train.reverse_standardise {
             return Err(PlannerError::InvalidConfig {
                 field: "train.reverse_standardise".into(),
@@ -995,6 +1007,7 @@ impl<'a> Trainer<'a> {
     ) -> Result<Tensor> {
         let Draw { t, starts, shifts, retrieval } = draw;
         let depth_weight = self.model.train.depth_loss_weight;
+        let contact_weight = self.model.train.contact_loss_weight;
         let any_start = starts.iter().any(|&s| s > 0.0);
         // noisy * (1 - m) + retrieved * m, row by row.
         let with_starts = |noisy: Tensor, retrieved: &Tensor| -> Result<Tensor> {
@@ -1051,7 +1064,8 @@ impl<'a> Trainer<'a> {
             let clean = clean_motions()?;
             if !retrieval {
                 let prediction = network.forward(&images, noisy, &t_tensor)?;
-                return weighted_pose_loss(&prediction, &clean, depth_weight);
+                let poses = contact_pose_weights(&clean, contact_weight)?;
+                return pose_loss_weighted_by(&prediction, &clean, depth_weight, poses.as_ref());
             }
             if !std::ptr::eq(pairs.clean, pairs.retrieved) {
                 return Err(PlannerError::InvalidData(
@@ -1082,7 +1096,8 @@ impl<'a> Trainer<'a> {
             let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
             let train = &self.model.train;
             let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
-            let pose = weighted_pose_loss(&prediction, &clean, depth_weight)?;
+            let poses = contact_pose_weights(&clean, contact_weight)?;
+            let pose = pose_loss_weighted_by(&prediction, &clean, depth_weight, poses.as_ref())?;
             Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
         };
         let loss = match weights {
@@ -1378,13 +1393,72 @@ pub fn weighted_pose_loss(
     target: &Tensor,
     depth_weight: f64,
 ) -> Result<Tensor> {
+    pose_loss_weighted_by(predicted, target, depth_weight, None)
+}
+
+/// Width, in poses, of the window around a grip switch that
+/// [`TrainConfig::contact_loss_weight`] weighs (about an eighth of the 101-pose horizon:
+/// read-sim's grasps close over 6-9 poses, and its failed plans touch the objects within
+/// 15 poses of the switch). Set once, not tuned.
+pub const CONTACT_WINDOW_POSES: f64 = 8.0;
+
+/// Per-pose weights `[B, S, 1]` of the task-space loss from the target motions `[B, S, 10]`
+/// ([`TrainConfig::contact_loss_weight`]): `1 + weight * exp(-(i - s)^2 / (2 w^2))` for the
+/// nearest pose `s` where the target's grip crosses 0.5 (`w` = [`CONTACT_WINDOW_POSES`]; no
+/// switch: 1), divided by their mean over the batch. `None` when `weight` is 0, the
+/// paper's loss.
+pub fn contact_pose_weights(target: &Tensor, weight: f64) -> Result<Option<Tensor>> {
+    if weight == 0.0 {
+        return Ok(None);
+    }
+    let (b, s, dim) = target.dims3()?;
+    if dim != POSE_DIM {
+        return Err(PlannerError::InvalidInput {
+            name: "target",
+            reason: format!("poses of {dim} values, expected {POSE_DIM}"),
+        });
+    }
+    let grip = PoseKey::Grip.range().start;
+    let grips: Vec<Vec<f32>> = target.narrow(2, grip, 1)?.squeeze(2)?.to_vec2()?;
+    let mut weights = Vec::with_capacity(b * s);
+    for row in &grips {
+        // A switch sits half-way between the two poses whose grips straddle 0.5.
+        let switches: Vec<f64> = row
+            .windows(2)
+            .enumerate()
+            .filter(|(_, w)| (w[0] - 0.5) * (w[1] - 0.5) < 0.0)
+            .map(|(i, _)| i as f64 + 0.5)
+            .collect();
+        weights.extend((0..s).map(|i| {
+            let nearest =
+                switches.iter().map(|&x| (i as f64 - x).abs()).fold(f64::INFINITY, f64::min);
+            1.0 + weight * (-(nearest * nearest) / (2.0 * CONTACT_WINDOW_POSES.powi(2))).exp()
+        }));
+    }
+    let mean = weights.iter().sum::<f64>() / weights.len() as f64;
+    let normalised: Vec<f32> = weights.iter().map(|w| (w / mean) as f32).collect();
+    Ok(Some(Tensor::from_vec(normalised, (b, s, 1), target.device())?))
+}
+
+/// [`weighted_pose_loss`] with each pose's squared errors multiplied by `pose_weights
+/// [B, S, 1]` (mean 1: [`contact_pose_weights`]) before the keys' means; `None` weighs every
+/// pose alike.
+pub fn pose_loss_weighted_by(
+    predicted: &Tensor,
+    target: &Tensor,
+    depth_weight: f64,
+    pose_weights: Option<&Tensor>,
+) -> Result<Tensor> {
     let mut total: Option<Tensor> = None;
     for key in PoseKey::ALL {
         let r = key.range();
-        let term = (predicted.narrow(2, r.start, r.len())?
+        let squared = (predicted.narrow(2, r.start, r.len())?
             - target.narrow(2, r.start, r.len())?)?
-        .sqr()?
-        .mean_all()?;
+        .sqr()?;
+        let term = match pose_weights {
+            Some(w) => squared.broadcast_mul(w)?.mean_all()?,
+            None => squared.mean_all()?,
+        };
         let term = if key == PoseKey::Z && depth_weight != 1.0 {
             term.affine(depth_weight, 0.0)?
         } else {

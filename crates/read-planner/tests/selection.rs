@@ -30,6 +30,7 @@ fn schedule() -> TrainConfig {
         clean_start_fraction: 0.0,
         augment_shift: 0,
         depth_loss_weight: 1.0,
+        contact_loss_weight: 0.0,
         retrieval_loss_weight: 0.0,
         retrieval_temperature: 0.1,
         vae_kl_weight: None,
@@ -384,6 +385,31 @@ fn the_depth_loss_weight_reaches_the_task_space_losses_and_is_refused_elsewhere(
             assert!(e.contains("depth_loss_weight"), "{method}: {e}");
         }
     }
+}
+
+#[test]
+fn the_contact_loss_weight_is_refused_without_a_task_space_pose_loss() {
+    let (set, _) = sets();
+    for method in Method::ALL {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        let schedule = TrainConfig {
+            validate_every: 0,
+            selection: Selection::Last,
+            contact_loss_weight: 3.0,
+            ..schedule()
+        };
+        let trainer = Trainer::new(&set, &config, &schedule);
+        if matches!(method, Method::Read | Method::ReadO) {
+            trainer.unwrap().evaluation_loss(2).unwrap();
+        } else {
+            let e = trainer.unwrap_err().to_string();
+            assert!(e.contains("contact_loss_weight"), "{method}: {e}");
+        }
+    }
+    let negative = TrainConfig { contact_loss_weight: -1.0, ..schedule() };
+    let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let e = Trainer::new(&set, &config, &negative).unwrap_err().to_string();
+    assert!(e.contains("contact_loss_weight") && e.contains("non-negative"), "{e}");
 }
 
 #[test]

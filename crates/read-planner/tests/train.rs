@@ -222,6 +222,74 @@ fn the_depth_loss_weight_scales_the_depth_term_alone() {
     );
 }
 
+/// Two motions of 40 poses: the first's grip closes between poses 19 and 20, the second's
+/// never changes.
+fn grasp_and_reach(dev: &candle_core::Device) -> candle_core::Tensor {
+    let mut values = vec![0.1f32; 2 * 40 * 10];
+    for i in 0..40 {
+        values[i * 10 + 9] = if i < 20 { 1.0 } else { 0.0 };
+        values[(40 + i) * 10 + 9] = 1.0;
+    }
+    candle_core::Tensor::from_vec(values, (2, 40, 10), dev).unwrap()
+}
+
+#[test]
+fn contact_pose_weights_peak_at_the_grip_switch_and_average_one() {
+    use read_planner::{CONTACT_WINDOW_POSES, contact_pose_weights};
+    let dev = candle_core::Device::Cpu;
+    let target = grasp_and_reach(&dev);
+    assert!(contact_pose_weights(&target, 0.0).unwrap().is_none(), "0 is the paper's loss");
+    let weights = contact_pose_weights(&target, 4.0).unwrap().unwrap();
+    assert_eq!(weights.dims(), &[2, 40, 1]);
+    let w: Vec<Vec<f32>> = weights.squeeze(2).unwrap().to_vec2().unwrap();
+    let mean = w.iter().flatten().map(|&x| f64::from(x)).sum::<f64>() / 80.0;
+    assert!((mean - 1.0).abs() < 1e-6, "mean {mean}");
+    // Golden values from the formula: before normalisation pose i of the grasp weighs
+    // 1 + 4 exp(-(i - 19.5)^2 / 128), every pose of the reach 1.
+    let raw = |i: usize| {
+        1.0 + 4.0 * (-((i as f64 - 19.5).powi(2)) / (2.0 * CONTACT_WINDOW_POSES.powi(2))).exp()
+    };
+    let norm = ((0..40).map(raw).sum::<f64>() + 40.0) / 80.0;
+    for i in [0, 10, 19, 20, 39] {
+        assert!((f64::from(w[0][i]) - raw(i) / norm).abs() < 1e-6, "pose {i}: {}", w[0][i]);
+    }
+    assert_eq!(w[0][19], w[0][20], "symmetric about the switch");
+    assert!(w[0][19] > w[0][10] && w[0][10] > w[0][0]);
+    assert!(w[1].iter().all(|&x| (f64::from(x) - 1.0 / norm).abs() < 1e-6), "no switch: flat");
+    let wrong = candle_core::Tensor::zeros((2, 40, 9), candle_core::DType::F32, &dev).unwrap();
+    assert!(contact_pose_weights(&wrong, 1.0).unwrap_err().to_string().contains("10"));
+}
+
+#[test]
+fn pose_loss_weighted_by_weighs_each_poses_squared_errors() {
+    use candle_core::{Device, Tensor};
+    use read_planner::{contact_pose_weights, pose_loss_weighted_by, weighted_pose_loss};
+    let dev = Device::Cpu;
+    let target = grasp_and_reach(&dev);
+    let scalar = |t: Tensor| t.to_scalar::<f32>().unwrap();
+    // An error at the grasp alone counts more with the contact weight; one far from it, less.
+    let error_at = |pose: usize| {
+        let mut e = vec![0f32; 2 * 40 * 10];
+        e[pose * 10] = 0.3;
+        (&target + Tensor::from_vec(e, (2, 40, 10), &dev).unwrap()).unwrap()
+    };
+    let weights = contact_pose_weights(&target, 4.0).unwrap().unwrap();
+    let ones = Tensor::ones((2, 40, 1), candle_core::DType::F32, &dev).unwrap();
+    for pose in [0, 19] {
+        let predicted = error_at(pose);
+        let plain = scalar(weighted_pose_loss(&predicted, &target, 2.0).unwrap());
+        let uniform = scalar(pose_loss_weighted_by(&predicted, &target, 2.0, Some(&ones)).unwrap());
+        assert_eq!(plain, uniform, "weights of 1 are the plain loss");
+        let weighted =
+            scalar(pose_loss_weighted_by(&predicted, &target, 2.0, Some(&weights)).unwrap());
+        let w = weights.squeeze(2).unwrap().to_vec2::<f32>().unwrap()[0][pose];
+        assert!(
+            (weighted - w * plain).abs() < 1e-6 * plain,
+            "pose {pose}: {weighted} vs {w} x {plain}"
+        );
+    }
+}
+
 #[test]
 fn each_baselines_evaluation_loss_falls_with_training() {
     let set = synthetic::reaching_set(16, [16, 16], 8, 3).unwrap();

@@ -162,3 +162,11 @@ def test_standardised_poses_are_stored_in_the_network_configs(sim_dataset, tmp_p
         read_rs.train("read-l", sim_dataset, tmp_path / "l", reverse_standardise=True, **TINY)
     with pytest.raises(read_rs.InvalidInputError, match="vae_standardise"):
         read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_standardise=True, **TINY)
+
+
+def test_the_contact_loss_weight_is_recorded_and_refused_without_a_pose_loss(sim_dataset, tmp_path):
+    read_rs.train("read", sim_dataset, tmp_path / "m", contact_loss_weight=2.0, **TINY)
+    config = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert config["train"]["contact_loss_weight"] == 2.0
+    with pytest.raises(read_rs.InvalidInputError, match="contact_loss_weight"):
+        read_rs.train("read-l", sim_dataset, tmp_path / "l", contact_loss_weight=2.0, **TINY)

@@ -157,6 +157,11 @@ pub struct Args {
     /// weighing 1 [default: 1, the paper's].
     #[arg(long, value_name = "W")]
     depth_loss_weight: Option<f64>,
+    /// Extra weight of the poses around the target motion's grip switches (grasps,
+    /// releases) in the reverse network's loss (read, read-o): a Gaussian window of 8 poses
+    /// adding W at the switch, normalised to a mean of 1 [default: 0, the paper's].
+    #[arg(long, value_name = "W")]
+    contact_loss_weight: Option<f64>,
     /// Weight of a retrieval objective on the image encoder (read, read-o): InfoNCE on the
     /// trajectory-aligned retrieval score, each training image scoring lowest on the
     /// candidate whose motion is nearest its own [default: 0, the paper's].
@@ -254,6 +259,7 @@ impl Args {
             clean_start_fraction: self.clean_start_fraction,
             augment_shift: self.augment_shift,
             depth_loss_weight: self.depth_loss_weight,
+            contact_loss_weight: self.contact_loss_weight,
             retrieval_loss_weight: self.retrieval_loss_weight,
             retrieval_temperature: self.retrieval_temperature,
             vae_kl_weight: self.vae_kl_weight,

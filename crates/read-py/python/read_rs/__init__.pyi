@@ -238,6 +238,7 @@ def train(
     clean_start_fraction: Optional[float] = None,
     augment_shift: Optional[int] = None,
     depth_loss_weight: Optional[float] = None,
+    contact_loss_weight: Optional[float] = None,
     retrieval_loss_weight: Optional[float] = None,
     retrieval_temperature: Optional[float] = None,
     vae_kl_weight: Optional[float] = None,
