@@ -1398,8 +1398,8 @@ pub fn weighted_pose_loss(
 
 /// Width, in poses, of the window around a grip switch that
 /// [`TrainConfig::contact_loss_weight`] weighs (about an eighth of the 101-pose horizon:
-/// read-sim's grasps close over 6-9 poses, and its failed plans touch the objects within
-/// 15 poses of the switch). Set once, not tuned.
+/// read-sim's grippers close over about 8 poses, and OD's failed plans touch the cabinet up
+/// to 17 poses before the switch). Set once, not tuned.
 pub const CONTACT_WINDOW_POSES: f64 = 8.0;
 
 /// Per-pose weights `[B, S, 1]` of the task-space loss from the target motions `[B, S, 10]`
