@@ -24,6 +24,7 @@
 //! is printed).
 
 use rayon::prelude::*;
+use read_motion::distance::motion_features;
 use read_motion::{Camera, Motion, WorldPose};
 use read_sim::execute::{ExecuteConfig, execute, execute_world};
 use read_sim::expert::{ExpertConfig, expert_rng, propose};
@@ -44,22 +45,13 @@ struct SceneResult {
 }
 
 /// The position part of the motion distance, and the whole of it (with `0.1 x` the 6D
-/// rotations, `read_motion::motion_distance`).
+/// rotations): L2 over the first `3 S` of `read_motion::distance::motion_features`, and over
+/// all of them.
 fn distances(a: &Motion, b: &Motion, camera: &Camera) -> [f64; 2] {
-    let position = a
-        .poses()
-        .iter()
-        .zip(b.poses())
-        .map(|(p, q)| {
-            let (x, y) = (
-                camera.unproject_to_camera_frame(p.u, p.v, p.z),
-                camera.unproject_to_camera_frame(q.u, q.v, q.z),
-            );
-            (x - y).norm_squared()
-        })
-        .sum::<f64>()
-        .sqrt();
-    [position, read_motion::distance::motion_distance(a, b, camera).unwrap_or(f64::NAN)]
+    let (fa, fb) = (motion_features(a, camera), motion_features(b, camera));
+    let squares: Vec<f64> = fa.iter().zip(&fb).map(|(x, y)| f64::from(x - y).powi(2)).collect();
+    let position = 3 * a.len();
+    [squares[..position].iter().sum::<f64>().sqrt(), squares.iter().sum::<f64>().sqrt()]
 }
 
 /// The pose-wise mean of camera-frame motions, value by value.

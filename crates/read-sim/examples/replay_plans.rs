@@ -113,14 +113,20 @@ fn run(args: &[String]) -> Result<(), String> {
         for (&seed, plans) in &episodes {
             let scene = Scene::sample(task, seed, 64).map_err(|e| format!("scene {seed}: {e}"))?;
             let plans = &plans[..draws.min(plans.len())];
-            let n = plans.len() as f32;
-            let mean: Vec<f32> =
-                (0..plans[0].len()).map(|i| plans.iter().map(|p| p[i]).sum::<f32>() / n).collect();
-            averaged += usize::from(succeeds(&scene, &smooth(&mean, horizon, sigma), horizon)?);
             let wins = plans
                 .iter()
                 .map(|p| succeeds(&scene, &smooth(p, horizon, sigma), horizon))
                 .collect::<Result<Vec<bool>, String>>()?;
+            // The mean of one draw is that draw: no second execution.
+            averaged += usize::from(if plans.len() == 1 {
+                wins[0]
+            } else {
+                let n = plans.len() as f32;
+                let mean: Vec<f32> = (0..plans[0].len())
+                    .map(|i| plans.iter().map(|p| p[i]).sum::<f32>() / n)
+                    .collect();
+                succeeds(&scene, &smooth(&mean, horizon, sigma), horizon)?
+            });
             single += wins.iter().filter(|&&w| w).count() as f64 / wins.len() as f64;
             any += usize::from(wins.contains(&true));
         }
