@@ -108,6 +108,20 @@ impl<N: Network> Trainable<N> {
     pub fn parameter_count(&self) -> usize {
         parameter_count(&self.varmap)
     }
+
+    /// The same network with its weights read as constants, for inference: built on
+    /// detached views of these variables (`cfg` must be the one `self` was built with).
+    /// The views share the variables' storage, so it computes what `self.network` computes,
+    /// updates included, but records no autograd graph: candle otherwise keeps every
+    /// intermediate tensor of a forward alive until its output is dropped. Its outputs
+    /// carry no gradient to the variables, so it cannot be trained.
+    pub fn frozen(&self, cfg: &N::Config) -> Result<N> {
+        let data = self.varmap.data().lock().expect("VarMap lock poisoned");
+        let device = data.values().next().map_or(Device::Cpu, |v| v.device().clone());
+        let constants: HashMap<String, Tensor> =
+            data.iter().map(|(name, var)| (name.clone(), var.as_tensor().detach())).collect();
+        N::build(cfg, VarBuilder::from_tensors(constants, DType::F32, &device))
+    }
 }
 
 /// Number of scalars in all variables of `varmap`.

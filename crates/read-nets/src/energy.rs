@@ -95,8 +95,10 @@ impl EnergyNet {
         let poses = motions.reshape((b * q, s, POSE_DIM))?;
         let pose_tokens = self.pose_embed.forward(&poses)?.broadcast_add(&self.positions)?;
         let image_tokens = sampled.broadcast_add(&self.positions)?;
-        let out = self.encoder.forward(&Tensor::cat(&[pose_tokens, image_tokens], 1)?)?;
-        let pooled = out.narrow(1, 0, s)?.mean(1)?;
+        let pooled = self
+            .encoder
+            .forward_first(&Tensor::cat(&[pose_tokens, image_tokens], 1)?, s)?
+            .mean(1)?;
         Ok(self.out.forward(&self.head.forward(&pooled)?)?.reshape((b, q))?)
     }
 }

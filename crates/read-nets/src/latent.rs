@@ -105,8 +105,8 @@ impl LatentReverseNet {
         let head_tokens = Tensor::cat(&[&latent_token, &time_token], 1)?
             .broadcast_add(&self.positions.narrow(0, 0, 2)?)?;
         let image = image_tokens.broadcast_add(&self.positions.narrow(0, 0, g2)?)?;
-        let out = self.encoder.forward(&Tensor::cat(&[&head_tokens, &image], 1)?)?;
-        let first = out.narrow(1, 0, 1)?.squeeze(1)?;
+        let first =
+            self.encoder.forward_first(&Tensor::cat(&[&head_tokens, &image], 1)?, 1)?.squeeze(1)?;
         Ok((latents + self.head.forward(&first)?)?)
     }
 }

@@ -199,7 +199,7 @@ impl ReverseNet {
         for stream in streams {
             tokens.push(stream.broadcast_add(&pose_pe)?);
         }
-        let out = self.encoder.forward(&Tensor::cat(&tokens, 1)?)?.narrow(1, 0, s)?;
+        let out = self.encoder.forward_first(&Tensor::cat(&tokens, 1)?, s)?;
         let correction = self.heads.forward(&out)?;
         Ok(match &self.standardisation {
             Some(standardiser) => (poses + standardiser.scale(&correction)?)?,

@@ -134,7 +134,7 @@ impl MotionVae {
             0,
             s + 2,
         )?)?;
-        let out = self.encoder.forward(&seq)?;
+        let out = self.encoder.forward_first(&seq, 2)?;
         Ok((out.narrow(1, 0, 1)?.squeeze(1)?, out.narrow(1, 1, 1)?.squeeze(1)?))
     }
 
@@ -145,13 +145,26 @@ impl MotionVae {
 
     /// Dec^M: `z [B, d]` -> motions `[B, S, 10]`.
     pub fn decode(&self, z: &Tensor) -> Result<Tensor> {
+        self.decode_from(&self.decoder_queries()?, z)
+    }
+
+    /// The decoder's first self-attention block over its positional queries, `[1, S, d]`.
+    /// It reads no latent, so it depends on the weights alone: one computation serves
+    /// every [`MotionVae::decode_from`] made with the same weights.
+    pub fn decoder_queries(&self) -> Result<Tensor> {
+        let queries = self.positions.narrow(0, 0, self.cfg.horizon)?.unsqueeze(0)?;
+        Ok(self.decoder.first_self_attention(&queries)?)
+    }
+
+    /// Dec^M from [`MotionVae::decoder_queries`] computed with these weights:
+    /// `z [B, d]` -> motions `[B, S, 10]`.
+    pub fn decode_from(&self, queries: &Tensor, z: &Tensor) -> Result<Tensor> {
         let (s, d) = (self.cfg.horizon, self.cfg.latent_dim);
         let b = z.dims().first().copied().unwrap_or(0);
         check_shape("z", z, &[b, d], format!("[B, {d}]"))?;
+        check_shape("queries", queries, &[1, s, d], format!("[1, {s}, {d}]"))?;
         let memory = z.broadcast_add(&self.latent_bias)?.unsqueeze(1)?;
-        let queries =
-            self.positions.narrow(0, 0, s)?.unsqueeze(0)?.broadcast_as((b, s, d))?.contiguous()?;
-        let out = self.decoder.forward(&queries, &memory)?;
+        let out = self.decoder.forward_after_first_self_attention(queries, &memory)?;
         let parts =
             self.heads.iter().map(|h| h.forward(&out)).collect::<candle_core::Result<Vec<_>>>()?;
         let poses = Tensor::cat(&parts, 2)?;

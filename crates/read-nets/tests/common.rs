@@ -37,7 +37,7 @@ pub fn assert_every_parameter_learns(varmap: &VarMap, loss: &Tensor) {
 }
 
 /// As [`assert_every_parameter_learns`], but variables whose name contains one of
-/// `structurally_zero` must get an all-zero gradient instead (checked, not skipped).
+/// `structurally_zero` must get an all-zero gradient or none at all (checked, not skipped).
 pub fn assert_every_parameter_learns_except(
     varmap: &VarMap,
     loss: &Tensor,
@@ -50,12 +50,16 @@ pub fn assert_every_parameter_learns_except(
     assert!(!names.is_empty());
     for name in names {
         let var = &data[name];
-        let grad =
-            grads.get(var.as_tensor()).unwrap_or_else(|| panic!("`{name}` received no gradient"));
+        let expected_zero = structurally_zero.iter().any(|p| name.contains(p));
+        let Some(grad) = grads.get(var.as_tensor()) else {
+            // A parameter that takes no part in the loss has, exactly, a zero gradient.
+            assert!(expected_zero, "`{name}` received no gradient");
+            continue;
+        };
         let g = grad.flatten_all().unwrap().to_dtype(DType::F64).unwrap().to_vec1::<f64>().unwrap();
         assert!(g.iter().all(|x| x.is_finite()), "`{name}` has a non-finite gradient");
         let norm: f64 = g.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if structurally_zero.iter().any(|p| name.contains(p)) {
+        if expected_zero {
             assert!(norm < 1e-6, "`{name}` was expected to have a zero gradient, got norm {norm}");
         } else {
             assert!(norm > 0.0, "`{name}` has an all-zero gradient");

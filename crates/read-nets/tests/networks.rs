@@ -97,6 +97,23 @@ fn reverse_forward_equals_forward_from_features() {
 }
 
 #[test]
+fn a_frozen_network_computes_the_same_without_a_graph_and_follows_its_variables() {
+    let cfg = ReverseNetConfig::preset(Preset::Tiny);
+    let trainable = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 35).unwrap();
+    let frozen = trainable.frozen(&cfg).unwrap();
+    let (img, m, t) =
+        (images(2, cfg.image.image_size, 36), poses(2, cfg.horizon, 37), times(2, 38));
+    let values = |x: &Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    let live = trainable.network.forward(&img, &m, &t).unwrap();
+    let constant = frozen.forward(&img, &m, &t).unwrap();
+    assert!(live.track_op() && !constant.track_op(), "only the variables' forward has a graph");
+    assert_eq!(values(&live), values(&constant));
+    // The frozen network reads the variables' storage: a training step shows in it.
+    zero_head_outputs(&trainable.varmap, "heads.");
+    assert_eq!(values(&frozen.forward(&img, &m, &t).unwrap()), values(&m));
+}
+
+#[test]
 fn probed_forward_predicts_as_forward_and_probes_the_feature_map() {
     let cfg = ReverseNetConfig::preset(Preset::Tiny);
     let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 41).unwrap();

@@ -6,7 +6,8 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use candle_nn::VarMap;
 use read_nets::{
-    ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, ReverseNet, Trainable,
+    ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, Network, ReverseNet,
+    Trainable,
 };
 
 use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
@@ -156,6 +157,38 @@ impl Weights {
                 method: baseline,
                 reverse: Trainable::new(&networks.reverse, device, denoiser_seed)?,
             },
+        })
+    }
+
+    /// These networks with their weights read as constants ([`Trainable::frozen`]), for
+    /// planning: the same weights, shared, without an autograd graph. The variables are
+    /// kept for saving; networks frozen this way give no gradient to them.
+    pub(crate) fn frozen(&self, networks: &NetworkConfigs) -> Result<Self> {
+        fn freeze<N: Network>(t: &Trainable<N>, cfg: &N::Config) -> Result<Trainable<N>> {
+            Ok(Trainable { network: t.frozen(cfg)?, varmap: t.varmap.clone() })
+        }
+        Ok(match self {
+            Weights::Read { vae, reverse } => Weights::Read {
+                vae: freeze(vae, &networks.vae)?,
+                reverse: freeze(reverse, &networks.reverse)?,
+            },
+            Weights::ReadO { reverse } => {
+                Weights::ReadO { reverse: freeze(reverse, &networks.reverse)? }
+            }
+            Weights::ReadL { vae, latent } => Weights::ReadL {
+                vae: freeze(vae, &networks.vae)?,
+                latent: freeze(latent, &networks.latent)?,
+            },
+            Weights::Baseline { method, reverse } => {
+                Weights::Baseline { method: *method, reverse: freeze(reverse, &networks.reverse)? }
+            }
+            Weights::Guided { reverse } => {
+                Weights::Guided { reverse: freeze(reverse, &networks.reverse)? }
+            }
+            Weights::Vinn { byol } => Weights::Vinn { byol: freeze(byol, &networks.reverse)? },
+            Weights::Energy { energy } => {
+                Weights::Energy { energy: freeze(energy, &networks.reverse)? }
+            }
         })
     }
 

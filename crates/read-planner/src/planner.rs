@@ -16,7 +16,7 @@ use crate::database::{RetrievalDatabase, Retrieved};
 use crate::error::{PlannerError, Result, invalid};
 use crate::features::ImageFeatures;
 use crate::model::{Model, Weights};
-use crate::refine::{self, Codec, LatentReverse, TaskSpaceReverse};
+use crate::refine::{self, Codec, LatentReverse, PlanningVae, TaskSpaceReverse};
 
 /// What a planner sees: one channels-last RGB-D network image `[H, W, 4]` (RGB and depth
 /// in [0, 1], as `read_dataset::EpisodeView::network_input` makes them).
@@ -171,6 +171,8 @@ impl DiffusionPlanner {
                 ),
             });
         }
+        // Plans never train: the networks read their weights as constants.
+        let model = Model { weights: model.weights.frozen(&model.networks)?, ..model };
         Ok(DiffusionPlanner { sde: model.config.irsde()?, model, database, device: Device::Cpu })
     }
 
@@ -469,12 +471,13 @@ impl DiffusionPlanner {
         let out = match (weights, self.model.config.solver) {
             (Weights::Read { .. }, _) | (Weights::ReadO { .. }, ReverseSolver::ColdDiffusion) => {
                 // READ re-noises in the VAE latent, READ-O (w/ CD) in task space.
-                let codec = match weights.vae() {
+                let planning_vae = match weights.vae() {
                     Some(vae) if self.model.config.method == Method::Read => {
-                        Some(vae as &dyn Codec)
+                        Some(PlanningVae::new(vae)?)
                     }
                     _ => None,
                 };
+                let codec = planning_vae.as_ref().map(|vae| vae as &dyn Codec);
                 let denoiser = self.task_space_reverse(features)?;
                 let decoded_start = self.model.config.decoded_start;
                 refine::cold_diffusion(

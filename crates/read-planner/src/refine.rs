@@ -35,6 +35,30 @@ impl Codec for MotionVae {
     }
 }
 
+/// The VAE with its decoder's query block ([`MotionVae::decoder_queries`]) computed once:
+/// it depends on the weights alone, which a plan never changes, so the refinement's
+/// decodes share it.
+pub(crate) struct PlanningVae<'a> {
+    vae: &'a MotionVae,
+    queries: Tensor,
+}
+
+impl<'a> PlanningVae<'a> {
+    pub fn new(vae: &'a MotionVae) -> Result<Self> {
+        Ok(PlanningVae { vae, queries: vae.decoder_queries()?.detach() })
+    }
+}
+
+impl Codec for PlanningVae<'_> {
+    fn encode(&self, motions: &Tensor) -> Result<Tensor> {
+        Codec::encode(self.vae, motions)
+    }
+
+    fn decode(&self, latents: &Tensor) -> Result<Tensor> {
+        Ok(self.vae.decode_from(&self.queries, latents)?.detach())
+    }
+}
+
 /// The task-space reverse network with a batch's image feature map bound in.
 pub(crate) struct TaskSpaceReverse<'a> {
     pub network: &'a ReverseNet,
