@@ -49,19 +49,7 @@ pub(crate) fn sample_taps(
     h: usize,
     w: usize,
 ) -> Result<(Vec<u32>, Vec<f32>)> {
-    let uv_dims = uv.dims();
-    if uv_dims.len() != 3 || uv_dims[0] != b || uv_dims[2] != 2 {
-        return Err(NetsError::InputShape {
-            name: "uv",
-            expected: format!("[{b}, S, 2]"),
-            actual: uv_dims.to_vec(),
-        });
-    }
-    let s = uv_dims[1];
-    let coords = uv.detach().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
-    if let Some(index) = coords.iter().position(|x| !x.is_finite()) {
-        return Err(NetsError::NonFinite { name: "uv", index });
-    }
+    let (s, coords) = coordinates(uv, b)?;
     let mut index = Vec::with_capacity(b * s * 4);
     let mut weight = Vec::with_capacity(b * s * 4);
     for bi in 0..b {
@@ -75,10 +63,45 @@ pub(crate) fn sample_taps(
     Ok((index, weight))
 }
 
+/// The number of samples `S` of `uv [B, S, 2]` and its values, checked for shape and
+/// finiteness.
+fn coordinates(uv: &Tensor, b: usize) -> Result<(usize, Vec<f32>)> {
+    let uv_dims = uv.dims();
+    if uv_dims.len() != 3 || uv_dims[0] != b || uv_dims[2] != 2 {
+        return Err(NetsError::InputShape {
+            name: "uv",
+            expected: format!("[{b}, S, 2]"),
+            actual: uv_dims.to_vec(),
+        });
+    }
+    let coords = uv.detach().to_dtype(DType::F32)?.flatten_all()?.to_vec1::<f32>()?;
+    if let Some(index) = coords.iter().position(|x| !x.is_finite()) {
+        return Err(NetsError::NonFinite { name: "uv", index });
+    }
+    Ok((uv_dims[1], coords))
+}
+
 /// Samples `features [B, H, W, C]` at `uv [B, S, 2]` (`u, v` in [-1, 1], clamped) and
 /// returns `[B, S, C]`. Differentiable in `features`.
+///
+/// A map that needs no gradient (planning's cached features) is sampled in place with
+/// [`sample_bilinear_slice`], the same values bit for bit, without gathering its taps
+/// into tensors.
 pub fn sample_bilinear(features: &Tensor, uv: &Tensor) -> Result<Tensor> {
     let (b, h, w, c) = features.dims4()?;
+    if !features.track_op() && features.dtype() == DType::F32 && features.device().is_cpu() {
+        let (s, coords) = coordinates(uv, b)?;
+        let mut out = vec![0f32; b * s * c];
+        let sampled = crate::fused::with_data(features, |maps| {
+            let samples = maps.chunks_exact(h * w * c).zip(coords.chunks_exact(s * 2));
+            for ((map, uv), out) in samples.zip(out.chunks_exact_mut(s * c)) {
+                sample_bilinear_slice(map, [h, w, c], uv, out).map_err(candle_core::Error::wrap)?;
+            }
+            Ok(())
+        });
+        sampled?;
+        return Ok(Tensor::from_vec(out, (b, s, c), features.device())?);
+    }
     let (index, weight) = sample_taps(uv, b, h, w)?;
     let s = uv.dim(1)?;
     let device: &Device = features.device();
@@ -128,30 +151,50 @@ mod tests {
     use super::*;
     use candle_core::{DType, Var};
 
+    fn bits(x: &Tensor) -> Vec<u32> {
+        x.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+    }
+
     #[test]
     fn the_slice_sampler_gives_the_tensor_samplers_values_bit_for_bit() {
         let (h, w, c) = (7, 9, 5);
         let features = map(h, w, c, DType::F32);
         let coords: Vec<f32> = (0..2 * 40).map(|i| ((i * 53 % 97) as f32) / 40.0 - 1.2).collect();
         let uv = Tensor::from_vec(coords.clone(), (1, 40, 2), &Device::Cpu).unwrap();
-        let expected = sample_bilinear(&features, &uv)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1::<f32>()
-            .unwrap();
+        // A variable's map takes the differentiable tensor path.
+        let tracked = Var::from_tensor(&features).unwrap();
+        let expected = bits(&sample_bilinear(tracked.as_tensor(), &uv).unwrap());
         let flat = features.flatten_all().unwrap().to_vec1::<f32>().unwrap();
         let mut out = vec![0.0; 40 * c];
         sample_bilinear_slice(&flat, [h, w, c], &coords, &mut out).unwrap();
-        assert_eq!(
-            out.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
-            expected.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
-        );
+        assert_eq!(out.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), expected);
         let mut short = vec![0.0; 3];
         assert!(sample_bilinear_slice(&flat, [h, w, c], &coords, &mut short).is_err());
         let nan = [0.1, f32::NAN];
         let mut one = vec![0.0; c];
         assert!(sample_bilinear_slice(&flat, [h, w, c], &nan, &mut one).is_err());
+    }
+
+    #[test]
+    fn a_map_without_gradient_is_sampled_in_place_with_the_same_bits() {
+        let (h, w, c) = (6, 5, 3);
+        let features =
+            Tensor::cat(&[map(h, w, c, DType::F32), map(h, w, c, DType::F32).neg().unwrap()], 0)
+                .unwrap();
+        let coords: Vec<f32> =
+            (0..2 * 2 * 30).map(|i| ((i * 29 % 83) as f32) / 35.0 - 1.1).collect();
+        let uv = Tensor::from_vec(coords, (2, 30, 2), &Device::Cpu).unwrap();
+        let tracked = Var::from_tensor(&features).unwrap();
+        let through_tensors = sample_bilinear(tracked.as_tensor(), &uv).unwrap();
+        assert!(through_tensors.track_op());
+        let in_place = sample_bilinear(&features, &uv).unwrap();
+        assert!(!in_place.track_op());
+        assert_eq!(in_place.dims(), &[2, 30, c]);
+        assert_eq!(bits(&in_place), bits(&through_tensors));
+        let nan = Tensor::from_vec(vec![0.0f32, f32::NAN], (1, 1, 2), &Device::Cpu).unwrap();
+        let one_map = map(h, w, c, DType::F32);
+        assert!(matches!(sample_bilinear(&one_map, &nan), Err(NetsError::NonFinite { .. })));
+        assert!(matches!(sample_bilinear(&features, &nan), Err(NetsError::InputShape { .. })));
     }
 
     fn map(h: usize, w: usize, c: usize, dtype: DType) -> Tensor {

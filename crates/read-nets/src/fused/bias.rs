@@ -25,13 +25,22 @@ impl CustomOp2 for BiasAdd {
         if c == 0 || x.len() % c != 0 {
             bail!("bias add: {} values do not split into rows of {c}", x.len());
         }
-        let mut y = x.to_vec();
-        let add = |row: &mut [f32]| row.iter_mut().zip(b).for_each(|(v, bv)| *v += bv);
-        if parallel(y.len()) {
-            y.par_chunks_mut(c).with_min_len(PARALLEL_MIN / c + 1).for_each(add);
+        // The sums are written in one pass (a copy of `x`, or zeroing, first would be two).
+        let y = if parallel(x.len()) {
+            let mut y = vec![0f32; x.len()];
+            let add = |(out, row): (&mut [f32], &[f32])| {
+                out.iter_mut().zip(row).zip(b).for_each(|((o, v), bv)| *o = v + bv)
+            };
+            let rows = y.par_chunks_mut(c).zip(x.par_chunks(c));
+            rows.with_min_len(PARALLEL_MIN / c + 1).for_each(add);
+            y
         } else {
-            y.chunks_mut(c).for_each(add);
-        }
+            let mut y = Vec::with_capacity(x.len());
+            for row in x.chunks(c) {
+                y.extend(row.iter().zip(b).map(|(v, bv)| v + bv));
+            }
+            y
+        };
         Ok((CpuStorage::F32(y), l1.shape().clone()))
     }
 
