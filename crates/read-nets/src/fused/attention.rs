@@ -19,7 +19,10 @@ use candle_core::{
 };
 use rayon::prelude::*;
 
+use super::math::{MulAdd, Plain};
 use super::{fast_exp, multithreaded, slice_of, with_data};
+#[cfg(target_arch = "x86_64")]
+use super::{has_avx2_fma, math::Fused};
 
 /// Vector width of the inner loops (one AVX2 register of f32).
 const LANES: usize = 8;
@@ -28,34 +31,6 @@ const BLOCK: usize = 8;
 
 fn round_up(n: usize, to: usize) -> usize {
     n.div_ceil(to) * to
-}
-
-/// Multiply-add, fused (one rounding, for code compiled with FMA) or plain.
-trait MulAdd {
-    fn mul_add(a: f32, b: f32, c: f32) -> f32;
-}
-
-/// `a.mul_add(b, c)`: only used inside functions compiled with the `fma` target feature,
-/// where it is one instruction (elsewhere it would be a libm call).
-#[cfg(target_arch = "x86_64")]
-struct Fused;
-
-#[cfg(target_arch = "x86_64")]
-impl MulAdd for Fused {
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
-        a.mul_add(b, c)
-    }
-}
-
-/// `a * b + c`, two roundings.
-struct Plain;
-
-impl MulAdd for Plain {
-    #[inline(always)]
-    fn mul_add(a: f32, b: f32, c: f32) -> f32 {
-        a * b + c
-    }
 }
 
 #[inline(always)]
@@ -448,15 +423,6 @@ fn scatter(
             dst[at..at + dh].copy_from_slice(&src[r * dp..r * dp + dh]);
         }
     }
-}
-
-/// Whether AVX2 and FMA are available (checked once).
-#[cfg(target_arch = "x86_64")]
-fn has_avx2_fma() -> bool {
-    static FEATURES: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *FEATURES.get_or_init(|| {
-        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
-    })
 }
 
 /// Self-attention on a packed `qkv [B, T, 3 d]`.

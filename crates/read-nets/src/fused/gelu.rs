@@ -1,12 +1,15 @@
-//! Exact GELU with its derivative, dispatched to AVX2 at run time.
+//! Exact GELU with its derivative, dispatched to AVX2 and FMA at run time.
 
+use super::math::{MulAdd, Plain, fast_erf_with, fast_exp_with};
 use super::*;
+#[cfg(target_arch = "x86_64")]
+use super::{has_avx2_fma, math::Fused};
 
 pub(super) const FRAC_1_SQRT_2PI: f32 = 0.398_942_3;
 
 #[inline(always)]
-pub(super) fn phi_cdf(x: f32) -> f32 {
-    0.5 * (1.0 + fast_erf(x * std::f32::consts::FRAC_1_SQRT_2))
+fn phi_cdf_with<A: MulAdd>(x: f32) -> f32 {
+    0.5 * (1.0 + fast_erf_with::<A>(x * std::f32::consts::FRAC_1_SQRT_2))
 }
 
 /// Exact GELU `x Phi(x)` with derivative `Phi(x) + x phi(x)`.
@@ -14,64 +17,64 @@ pub(super) fn phi_cdf(x: f32) -> f32 {
 pub struct Gelu;
 
 #[inline(always)]
-pub(super) fn gelu_value(v: f32) -> f32 {
-    v * phi_cdf(v)
+fn gelu_value<A: MulAdd>(v: f32) -> f32 {
+    v * phi_cdf_with::<A>(v)
 }
 
 #[inline(always)]
-pub(super) fn gelu_grad(v: f32, g: f32) -> f32 {
-    let pdf = FRAC_1_SQRT_2PI * fast_exp(-0.5 * v * v);
-    g * (phi_cdf(v) + v * pdf)
+fn gelu_grad<A: MulAdd>(v: f32, g: f32) -> f32 {
+    let pdf = FRAC_1_SQRT_2PI * fast_exp_with::<A>(-0.5 * v * v);
+    g * A::mul_add(v, pdf, phi_cdf_with::<A>(v))
 }
 
 #[inline(always)]
-pub(super) fn gelu_forward_generic(x: &[f32], y: &mut [f32]) {
+fn gelu_forward_generic<A: MulAdd>(x: &[f32], y: &mut [f32]) {
     // Index loops over equal-length slices, not iterator adaptors: `Zip::fold` can stay
     // out of line and would then miss the caller's AVX2 target feature.
     let n = x.len().min(y.len());
     let (x, y) = (&x[..n], &mut y[..n]);
     for i in 0..n {
-        y[i] = gelu_value(x[i]);
+        y[i] = gelu_value::<A>(x[i]);
     }
 }
 
 #[inline(always)]
-pub(super) fn gelu_backward_generic(x: &[f32], g: &[f32], dx: &mut [f32]) {
+fn gelu_backward_generic<A: MulAdd>(x: &[f32], g: &[f32], dx: &mut [f32]) {
     let n = x.len().min(g.len()).min(dx.len());
     let (x, g, dx) = (&x[..n], &g[..n], &mut dx[..n]);
     for i in 0..n {
-        dx[i] = gelu_grad(x[i], g[i]);
+        dx[i] = gelu_grad::<A>(x[i], g[i]);
     }
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-pub(super) fn gelu_forward_avx2(x: &[f32], y: &mut [f32]) {
-    gelu_forward_generic(x, y)
+#[target_feature(enable = "avx2,fma")]
+fn gelu_forward_avx2(x: &[f32], y: &mut [f32]) {
+    gelu_forward_generic::<Fused>(x, y)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-pub(super) fn gelu_backward_avx2(x: &[f32], g: &[f32], dx: &mut [f32]) {
-    gelu_backward_generic(x, g, dx)
+#[target_feature(enable = "avx2,fma")]
+fn gelu_backward_avx2(x: &[f32], g: &[f32], dx: &mut [f32]) {
+    gelu_backward_generic::<Fused>(x, g, dx)
 }
 
 pub(super) fn gelu_forward_block(x: &[f32], y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: AVX2 support was checked at run time.
+    if has_avx2_fma() {
+        // SAFETY: AVX2 and FMA support was checked at run time.
         return unsafe { gelu_forward_avx2(x, y) };
     }
-    gelu_forward_generic(x, y)
+    gelu_forward_generic::<Plain>(x, y)
 }
 
 pub(super) fn gelu_backward_block(x: &[f32], g: &[f32], dx: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if has_avx2() {
-        // SAFETY: AVX2 support was checked at run time.
+    if has_avx2_fma() {
+        // SAFETY: AVX2 and FMA support was checked at run time.
         return unsafe { gelu_backward_avx2(x, g, dx) };
     }
-    gelu_backward_generic(x, g, dx)
+    gelu_backward_generic::<Plain>(x, g, dx)
 }
 
 impl CustomOp1 for Gelu {

@@ -92,6 +92,13 @@ fn has_avx2() -> bool {
     *AVX2.get_or_init(|| std::is_x86_feature_detected!("avx2"))
 }
 
+/// Whether AVX2 and FMA are available (checked once), for the kernels compiled with both.
+#[cfg(target_arch = "x86_64")]
+fn has_avx2_fma() -> bool {
+    static FEATURES: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FEATURES.get_or_init(|| has_avx2() && std::is_x86_feature_detected!("fma"))
+}
+
 /// Whether the fused kernels can run on `t` (f32 on the CPU).
 pub fn supported(t: &Tensor) -> bool {
     t.dtype() == DType::F32 && t.device().is_cpu()
