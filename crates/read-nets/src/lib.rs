@@ -47,6 +47,13 @@
 //! PyTorch, and which thread count is faster here, are in `docs/performance.md`
 //! (`cargo xtask bench nets`).
 //!
+//! The networks skip work that cannot reach their outputs: the last transformer layer
+//! computes only the tokens that are read out ([`TransformerEncoder::forward_first`]),
+//! cross-attention over one memory token is that token's value, and the VAE decoder's
+//! first self-attention block, which reads no latent, is computed once per batch
+//! ([`MotionVae::decoder_queries`]). For inference, [`Trainable::frozen`] builds a
+//! network on its weights read as constants, so that a forward records no autograd graph.
+//!
 //! ## Example
 //!
 //! ```

@@ -114,6 +114,19 @@ fn a_frozen_network_computes_the_same_without_a_graph_and_follows_its_variables(
 }
 
 #[test]
+fn decoding_from_precomputed_queries_is_decoding() {
+    let cfg = MotionVaeConfig::preset(Preset::Tiny);
+    let vae = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 39).unwrap().network;
+    let z = normal((3, cfg.latent_dim), 40);
+    let queries = vae.decoder_queries().unwrap();
+    assert_eq!(queries.dims(), &[1, cfg.horizon, cfg.latent_dim]);
+    let values = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
+    assert_eq!(values(vae.decode_from(&queries, &z).unwrap()), values(vae.decode(&z).unwrap()));
+    let e = vae.decode_from(&queries.repeat((2, 1, 1)).unwrap(), &z).unwrap_err().to_string();
+    assert!(e.contains("queries"), "{e}");
+}
+
+#[test]
 fn probed_forward_predicts_as_forward_and_probes_the_feature_map() {
     let cfg = ReverseNetConfig::preset(Preset::Tiny);
     let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 41).unwrap();
