@@ -171,9 +171,7 @@ impl EncoderLayer {
             norm2: LayerNorm::new(cfg.d_model, vb.pp("norm2"))?,
         })
     }
-}
 
-impl EncoderLayer {
     /// The layer's output for the first `keep` tokens of `x [B, T, d]` only, `[B, keep, d]`:
     /// every token is still attended to, but only the kept ones are queries and go through
     /// the feed-forward block (the rest of the layer is per token).
@@ -205,9 +203,7 @@ impl TransformerEncoder {
             .collect::<Result<Vec<_>>>()?;
         Ok(TransformerEncoder { layers })
     }
-}
 
-impl TransformerEncoder {
     /// The output `[B, keep, d]` for the first `keep` tokens of `x [B, T, d]`, equal to the
     /// first `keep` rows of the full forward. Only the last layer can skip work: it computes
     /// the attention and feed-forward of the kept tokens alone.
