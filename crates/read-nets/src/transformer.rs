@@ -110,10 +110,10 @@ impl MultiHeadAttention {
         let Projection::SelfAttention { qkv } = &self.projection else {
             candle_core::bail!("forward_first is self-attention's")
         };
-        let packed = qkv.forward(x)?;
         if keep == x.dim(1)? {
-            return self.out.forward(&ops::self_attention(&packed, self.heads)?);
+            return self.forward(x, None);
         }
+        let packed = qkv.forward(x)?;
         let d = x.dim(2)?;
         let queries = packed.narrow(1, 0, keep)?.narrow(2, 0, d)?;
         let attended = ops::cross_attention(&queries, &packed.narrow(2, d, 2 * d)?, self.heads)?;

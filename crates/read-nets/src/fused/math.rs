@@ -40,9 +40,9 @@ pub fn fast_exp(x: f32) -> f32 {
 }
 
 /// [`fast_exp`] with its reduction and polynomial evaluated by `A`'s multiply-adds
-/// ([`Plain`] gives `fast_exp`'s bits). GELU's AVX2 copy uses [`Fused`] (1.2x faster
-/// there); the attention kernel keeps `fast_exp`, because with `Fused` LLVM no longer
-/// vectorised its softmax lanes cleanly (a 203-token self-attention took 1.6x as long).
+/// ([`Plain`] gives `fast_exp`'s bits). GELU's AVX2 copy uses [`Fused`]; the attention
+/// kernel keeps `fast_exp`, because with `Fused` LLVM no longer vectorised its softmax
+/// lanes cleanly.
 #[inline(always)]
 pub(crate) fn fast_exp_with<A: MulAdd>(x: f32) -> f32 {
     let x = x.clamp(-87.0, 88.0);
