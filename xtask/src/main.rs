@@ -44,6 +44,8 @@ enum Bench {
 
 fn main() -> std::process::ExitCode {
     init_logging();
+    // As read-cli: the benches and trainings keep freed tensor memory for the next step.
+    read_nets::retain_freed_memory();
     // Errors are printed as one line with their causes (`{:#}`), not as `main`'s Debug
     // output, which adds a stack trace when RUST_BACKTRACE is set.
     match run(Cli::parse().command) {

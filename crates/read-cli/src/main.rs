@@ -68,6 +68,9 @@ struct Cli {
 
 fn main() -> ExitCode {
     quiet_barrier_pool();
+    // Training and planning free and allocate the same tensors every step; keep their
+    // memory (docs/performance.md, "The allocator").
+    read_nets::retain_freed_memory();
     init_logging();
     match Cli::parse().command.run() {
         Ok(code) => code,

@@ -75,6 +75,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod allocator;
 mod byol;
 mod checkpoint;
 mod config;
@@ -94,6 +95,7 @@ mod transformer;
 mod unet;
 mod vae;
 
+pub use allocator::retain_freed_memory;
 pub use byol::{ByolNet, ProjectionMlp, byol_loss};
 pub use checkpoint::{
     CHECKPOINT_FORMAT_VERSION, CheckpointPaths, Network, Trainable, load_checkpoint,

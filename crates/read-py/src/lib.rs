@@ -44,6 +44,9 @@ use pyo3::prelude::*;
 /// The native module `read_rs._read_rs`, re-exported by `read_rs/__init__.py`.
 #[pymodule]
 fn _read_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // As read-cli, unless the caller set glibc's allocator (docs/performance.md, "The
+    // allocator"): training frees and allocates the same tensors every step.
+    read_nets::retain_freed_memory();
     error::register(m)?;
     camera::register(m)?;
     dataset::register(m)?;
