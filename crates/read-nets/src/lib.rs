@@ -45,7 +45,9 @@
 //! primitive formula; [`ops::with_fused_ops`] switches them off on one thread for comparison. Threads
 //! follow `RAYON_NUM_THREADS` (candle and the kernels alike). Measurements against
 //! PyTorch, and which thread count is faster here, are in `docs/performance.md`
-//! (`cargo xtask bench nets`).
+//! (`cargo xtask bench nets`). Binaries that train or plan should call [`retain_freed_memory`] at start:
+//! candle allocates every result afresh, and glibc would otherwise map and unmap the same
+//! large blocks every step.
 //!
 //! The networks skip work that cannot reach their outputs: the last transformer layer
 //! computes only the tokens that are read out ([`TransformerEncoder::forward_first`]),

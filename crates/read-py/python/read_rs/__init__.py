@@ -20,6 +20,9 @@ import os as _os
 # "Sharded steps"); as read-cli, run without them unless the caller chose a count. Read
 # lazily by the extension, so setting it before the first call is enough.
 _os.environ.setdefault("CANDLE_NUM_THREADS", "1")
+# The extension also keeps freed tensor memory in glibc's heap when it loads
+# (read_nets::retain_freed_memory), unless MALLOC_* variables or a glibc.malloc tunable
+# say otherwise.
 
 from ._read_rs import (  # noqa: E402
     Camera,
