@@ -65,8 +65,8 @@ pub fn start_time(s: &str) -> Result<f64, String> {
     Ok(t)
 }
 
-/// `--start-time` and `--decoded-start`, shared by the commands that plan with a model:
-/// where READ's reverse process begins.
+/// `--start-time`, `--decoded-start` and `--residual-decoding`, shared by the commands
+/// that plan with a model: where READ's reverse process begins and what its calls read.
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReverseStart {
     /// Begin the reverse process at this time instead of 1: the first call reads the
@@ -80,10 +80,16 @@ pub struct ReverseStart {
     /// the paper's Alg. 1, which starts from MR.
     #[arg(long = "decoded-start")]
     pub decoded_start: bool,
+    /// READ only: every call after the first reads the re-noised decoding plus what the
+    /// motion VAE cannot reconstruct of the previous prediction M, Dec(z_t) + M -
+    /// Dec(Enc(M)), so that re-noising keeps the detail the decoder loses. Not the paper's
+    /// Alg. 1, whose calls read plain decodings.
+    #[arg(long = "residual-decoding")]
+    pub residual_decoding: bool,
 }
 
 impl ReverseStart {
-    /// Sets the planner's start time and start input, where given.
+    /// Sets the planner's start time and the calls' inputs, where given.
     pub fn apply(&self, planner: &mut read_planner::DiffusionPlanner) -> anyhow::Result<()> {
         use anyhow::Context;
         if let Some(t) = self.start_time {
@@ -91,6 +97,9 @@ impl ReverseStart {
         }
         if self.decoded_start {
             planner.set_decoded_start(true).context("--decoded-start")?;
+        }
+        if self.residual_decoding {
+            planner.set_residual_decoding(true).context("--residual-decoding")?;
         }
         Ok(())
     }

@@ -239,6 +239,14 @@ pub struct PlannerConfig {
     /// in training (Alg. 2). Not the paper's Alg. 1, which starts from MR (`false`).
     #[serde(default)]
     pub decoded_start: bool,
+    /// READ only: every call after the first reads `Dec(z_t) + (M - Dec(Enc(M)))`, the
+    /// re-noised decoding plus the residual the VAE cannot reconstruct of the previous
+    /// prediction `M`, so that the re-noising keeps the detail of `M` that the decoder
+    /// loses (at `t -> 0` the input tends to `M` itself, not to its decoding). Not the
+    /// paper's Alg. 1, whose inputs are plain decodings (`false`); the reverse network is
+    /// trained on plain decodings either way (Alg. 2).
+    #[serde(default)]
+    pub residual_decoding: bool,
     /// K: training pairs each motion with one of its K nearest other motions.
     pub neighbours: usize,
     /// READ-O's reverse loop (READ always uses the cold-diffusion loop of Alg. 1, READ-L
@@ -268,6 +276,7 @@ impl PlannerConfig {
             baselines: BaselineSettings::default(),
             time_grid: TimeGrid::authors(),
             decoded_start: false,
+            residual_decoding: false,
             neighbours: 3,
             solver: ReverseSolver::EulerMaruyama,
             retrieval: RetrievalSettings::default(),
@@ -319,6 +328,12 @@ impl PlannerConfig {
             return Err(invalid(
                 "decoded_start",
                 format!("{} has no VAE decoding to start from (only read does)", self.method),
+            ));
+        }
+        if self.residual_decoding && self.method != Method::Read {
+            return Err(invalid(
+                "residual_decoding",
+                format!("{} has no VAE decoding to correct (only read does)", self.method),
             ));
         }
         self.retrieval.retriever.validate()?;

@@ -80,6 +80,9 @@ pub struct TrainOptions {
     pub vae_standardise: bool,
     /// The task-space reverse network reads standardised poses (READ, READ-O).
     pub reverse_standardise: bool,
+    /// READ's later calls read their decodings plus the VAE's residual of the previous
+    /// prediction, in training as in planning ([`PlannerConfig::residual_decoding`]).
+    pub residual_decoding: bool,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -114,6 +117,7 @@ impl TrainOptions {
         if let Some(w) = self.guidance_weight {
             planner.baselines.guidance_weight = f64::from(w);
         }
+        planner.residual_decoding = self.residual_decoding;
         if let Some(lambda) = self.lambda {
             planner.sde.lambda = lambda;
         }
@@ -253,6 +257,13 @@ impl TrainOptions {
             ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
             ("retrieval_temperature", self.retrieval_temperature.is_some()),
         ];
+        if method != Method::Read && self.residual_decoding {
+            return refuse(format!(
+                "{} corrects READ's decodings of its latent forward process; {method} has \
+                 none",
+                name("residual_decoding")
+            ));
+        }
         if !matches!(method, Method::Read | Method::ReadO) && self.reverse_standardise {
             return refuse(format!(
                 "{} standardises the task-space reverse network's poses (read, read-o); \
@@ -396,6 +407,24 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn residual_decoding_is_reads_and_reaches_its_planner_config() {
+        let options = TrainOptions { residual_decoding: true, ..Default::default() };
+        for method in Method::ALL {
+            let checked = options.check(method, false, false, false, Spelling::Cli);
+            if method == Method::Read {
+                checked.unwrap();
+                let (planner, _) = options.resolve(method, Preset::Tiny, 0, false);
+                assert!(planner.residual_decoding);
+            } else {
+                let e = checked.unwrap_err().to_string();
+                assert!(e.contains("--residual-decoding"), "{method}: {e}");
+            }
+        }
+        let (planner, _) = TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
+        assert!(!planner.residual_decoding, "Alg. 1 by default");
     }
 
     #[test]

@@ -1105,6 +1105,14 @@ impl<'a> Trainer<'a> {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
+                // The inputs the planning loop gives its later calls, with the clean motion
+                // as the previous prediction (crate::refine::CallInputs).
+                let noisy = if self.model.config.residual_decoding {
+                    let lost = (clean_motions()? - vae.network.decode(&z0)?)?.detach();
+                    (noisy + lost)?
+                } else {
+                    noisy
+                };
                 let noisy =
                     if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
                 task_space_loss(&reverse.network, &noisy)?

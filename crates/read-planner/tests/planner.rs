@@ -167,6 +167,24 @@ fn a_decoded_start_is_reads_alone_and_changes_its_plan() {
 }
 
 #[test]
+fn residual_decoding_is_reads_alone_and_changes_its_plan() {
+    let set = set();
+    let mut p = planner(Method::Read, &set);
+    let o = observation(&set, 7);
+    let paper = p.plan(&o).unwrap();
+    p.set_residual_decoding(true).unwrap();
+    let residual = p.plan(&o).unwrap();
+    assert_eq!(residual.retrieved.index, paper.retrieved.index);
+    assert_ne!(residual.motion, paper.motion, "the later calls read other inputs");
+    p.set_residual_decoding(false).unwrap();
+    assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "back to Alg. 1");
+    for method in [Method::ReadO, Method::ReadL, Method::R2Diff] {
+        let e = planner(method, &set).set_residual_decoding(true).unwrap_err();
+        assert!(e.to_string().contains("no VAE decoding"), "{method}: {e}");
+    }
+}
+
+#[test]
 fn read_o_solvers_differ_and_both_run() {
     let set = set();
     let mut p = planner(Method::ReadO, &set);

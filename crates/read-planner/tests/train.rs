@@ -199,6 +199,29 @@ fn the_losses_decrease_on_the_tiny_fixture() {
 }
 
 #[test]
+fn residual_decoding_changes_reads_denoiser_inputs_and_is_kept_for_planning() {
+    let set = tiny_set();
+    let schedule = loss_schedule(6);
+    let run = |residual_decoding: bool| {
+        let config =
+            PlannerConfig { residual_decoding, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
+        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
+        t.run(6, None, Progress::Hidden).unwrap();
+        let vae = weights_bits(t.model());
+        let objective = t.evaluation_loss(4).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        (vae, objective, t.finish().unwrap())
+    };
+    let (plain_vae, plain, plain_model) = run(false);
+    let (residual_vae, residual, residual_model) = run(true);
+    assert_eq!(plain_vae, residual_vae, "the VAE phase is the same");
+    assert_ne!(plain, residual, "the denoiser reads other inputs");
+    assert!(residual.is_finite());
+    assert!(!plain_model.config.residual_decoding);
+    assert!(residual_model.config.residual_decoding, "the model plans as it was trained");
+}
+
+#[test]
 fn the_depth_loss_weight_scales_the_depth_term_alone() {
     use candle_core::{Device, Tensor};
     use read_planner::{pose_loss, weighted_pose_loss};

@@ -191,6 +191,12 @@ pub struct Args {
     /// authors' network reads raw poses].
     #[arg(long)]
     reverse_standardise: bool,
+    /// READ: each call after the first reads the re-noised decoding plus what the motion
+    /// VAE cannot reconstruct of the previous prediction M, Dec(z_t) + M - Dec(Enc(M)), and
+    /// Alg. 2 trains on the same inputs (with M the clean motion); stored in the model, so
+    /// its plans use it [default: off, the paper's plain decodings].
+    #[arg(long)]
+    residual_decoding: bool,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -266,6 +272,7 @@ impl Args {
             vae_depth_weight: self.vae_depth_weight,
             vae_standardise: self.vae_standardise,
             reverse_standardise: self.reverse_standardise,
+            residual_decoding: self.residual_decoding,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
             shards: self.shards,

@@ -245,6 +245,7 @@ def train(
     vae_depth_weight: Optional[float] = None,
     vae_standardise: bool = False,
     reverse_standardise: bool = False,
+    residual_decoding: bool = False,
     guidance_weight: Optional[float] = None,
     shards: Optional[int] = None,
     vae_from: Optional[_Path] = None,
