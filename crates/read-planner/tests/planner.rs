@@ -148,39 +148,30 @@ fn a_later_start_time_changes_the_plan_and_a_start_of_one_restores_it() {
     }
 }
 
-#[test]
-fn a_decoded_start_is_reads_alone_and_changes_its_plan() {
-    let set = set();
-    let mut p = planner(Method::Read, &set);
-    let o = observation(&set, 7);
-    let paper = p.plan(&o).unwrap();
-    p.set_decoded_start(true).unwrap();
-    let decoded = p.plan(&o).unwrap();
-    assert_eq!(decoded.retrieved.index, paper.retrieved.index);
-    assert_ne!(decoded.motion, paper.motion, "the first call reads another input");
-    p.set_decoded_start(false).unwrap();
-    assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "back to Alg. 1");
-    for method in [Method::ReadO, Method::ReadL, Method::R2Diff] {
-        let e = planner(method, &set).set_decoded_start(true).unwrap_err();
-        assert!(e.to_string().contains("no VAE decoding"), "{method}: {e}");
-    }
-}
+/// One of READ's options for what its reverse calls read.
+type CallInputSetter = fn(&mut DiffusionPlanner, bool) -> read_planner::Result<()>;
 
 #[test]
-fn residual_decoding_is_reads_alone_and_changes_its_plan() {
+fn the_call_input_options_are_reads_alone_and_change_its_plan() {
     let set = set();
-    let mut p = planner(Method::Read, &set);
-    let o = observation(&set, 7);
-    let paper = p.plan(&o).unwrap();
-    p.set_residual_decoding(true).unwrap();
-    let residual = p.plan(&o).unwrap();
-    assert_eq!(residual.retrieved.index, paper.retrieved.index);
-    assert_ne!(residual.motion, paper.motion, "the later calls read other inputs");
-    p.set_residual_decoding(false).unwrap();
-    assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "back to Alg. 1");
-    for method in [Method::ReadO, Method::ReadL, Method::R2Diff] {
-        let e = planner(method, &set).set_residual_decoding(true).unwrap_err();
-        assert!(e.to_string().contains("no VAE decoding"), "{method}: {e}");
+    let options: [(&str, CallInputSetter); 2] = [
+        ("decoded start", DiffusionPlanner::set_decoded_start),
+        ("residual decoding", DiffusionPlanner::set_residual_decoding),
+    ];
+    for (option, set_option) in options {
+        let mut p = planner(Method::Read, &set);
+        let o = observation(&set, 7);
+        let paper = p.plan(&o).unwrap();
+        set_option(&mut p, true).unwrap();
+        let changed = p.plan(&o).unwrap();
+        assert_eq!(changed.retrieved.index, paper.retrieved.index, "{option}");
+        assert_ne!(changed.motion, paper.motion, "{option}: the calls read other inputs");
+        set_option(&mut p, false).unwrap();
+        assert_eq!(p.plan(&o).unwrap().motion, paper.motion, "{option}: back to Alg. 1");
+        for method in [Method::ReadO, Method::ReadL, Method::R2Diff] {
+            let e = set_option(&mut planner(method, &set), true).unwrap_err();
+            assert!(e.to_string().contains("no VAE decoding"), "{option}, {method}: {e}");
+        }
     }
 }
 
