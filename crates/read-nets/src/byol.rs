@@ -53,7 +53,7 @@ impl ByolNet {
 
     /// The representation `y`: `images [B, H, W, 4]` -> `[B, C]`.
     pub fn represent(&self, images: &Tensor) -> Result<Tensor> {
-        Ok(self.encode_image(images)?.mean(2)?.mean(1)?)
+        Ok(crate::ops::pixel_mean(&self.encode_image(images)?)?)
     }
 
     /// The projection `z = g(y)`: `[B, C]` (the target branch's output).

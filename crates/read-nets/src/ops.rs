@@ -14,7 +14,7 @@
 
 use std::cell::Cell;
 
-use candle_core::{D, Result, Tensor};
+use candle_core::{CpuStorage, D, Result, Tensor};
 
 use crate::fused::{
     self, Attention, BiasAdd, BiasGelu, Gelu, Im2Col3x3, MatMulConstLhs, RowNorm, SoftmaxLast,
@@ -355,6 +355,43 @@ pub fn im2col3x3(x: &Tensor) -> Result<Tensor> {
     primitive::im2col3x3(x)
 }
 
+/// The mean of a channels-last map `[B, H, W, C]` over its pixels, `[B, C]`:
+/// `map.mean(2)?.mean(1)?`, bit for bit. A contiguous f32 CPU map that needs no gradient
+/// (planning's and retrieval's features) is summed on its slice in candle's order (each
+/// row's pixels, then the rows, each scaled as candle's `mean` scales), without candle's
+/// strided reduction over the middle axes; any other map goes through candle, so a
+/// gradient still flows where one is needed.
+pub fn pixel_mean(map: &Tensor) -> Result<Tensor> {
+    let (b, h, w, c) = map.dims4()?;
+    if map.track_op() {
+        return map.mean(2)?.mean(1);
+    }
+    let (storage, layout) = map.storage_and_layout();
+    let values = match (&*storage, layout.contiguous_offsets()) {
+        (candle_core::Storage::Cpu(CpuStorage::F32(data)), Some((start, end))) => &data[start..end],
+        _ => {
+            drop(storage);
+            return map.mean(2)?.mean(1);
+        }
+    };
+    let (row_scale, column_scale) = ((1.0 / w as f64) as f32, (1.0 / h as f64) as f32);
+    let mut out = Vec::with_capacity(b * c);
+    let mut row = vec![0f32; c];
+    for image in values.chunks_exact(h * w * c) {
+        let mut total = vec![0f32; c];
+        for pixels in image.chunks_exact(w * c) {
+            row.fill(0.0);
+            for pixel in pixels.chunks_exact(c) {
+                row.iter_mut().zip(pixel).for_each(|(r, p)| *r += p);
+            }
+            // candle's `mean` multiplies by the reciprocal and adds 0 (its affine map).
+            total.iter_mut().zip(&row).for_each(|(t, r)| *t += r * row_scale + 0.0);
+        }
+        out.extend(total.iter().map(|t| t * column_scale + 0.0));
+    }
+    Tensor::from_vec(out, (b, c), map.device())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -364,6 +401,30 @@ mod tests {
         use rand::SeedableRng;
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         crate::rng::standard_normal(shape, &mut rng, &Device::Cpu).unwrap()
+    }
+
+    #[test]
+    fn the_pixel_mean_is_candles_mean_over_rows_and_columns_bit_for_bit() {
+        use rand::SeedableRng;
+        let bits = |x: &Tensor| -> Vec<u32> {
+            x.flatten_all().unwrap().to_vec1::<f32>().unwrap().iter().map(|x| x.to_bits()).collect()
+        };
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let map =
+            crate::standard_normal((3, 7, 11, 5), &mut rng, &candle_core::Device::Cpu).unwrap();
+        let expected = map.mean(2).unwrap().mean(1).unwrap();
+        let fast = pixel_mean(&map).unwrap();
+        assert_eq!(fast.dims(), &[3, 5]);
+        assert_eq!(bits(&fast), bits(&expected));
+        // A strided map takes candle's path, with the same result.
+        let tracked = candle_core::Var::from_tensor(&map).unwrap();
+        let strided = tracked.as_tensor().transpose(1, 2).unwrap();
+        let strided_mean = pixel_mean(&strided).unwrap();
+        assert_eq!(bits(&strided_mean), bits(&strided.mean(2).unwrap().mean(1).unwrap()));
+        // A map that needs a gradient keeps it.
+        let mean = pixel_mean(tracked.as_tensor()).unwrap();
+        assert!(mean.track_op());
+        assert_eq!(bits(&mean), bits(&expected));
     }
 
     #[test]
