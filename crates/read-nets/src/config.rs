@@ -418,6 +418,57 @@ pub struct MotionVaeConfig {
     /// by them (not the authors' VAE, which reads raw poses; `None` is theirs).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub standardisation: Option<MotionStatistics>,
+    /// The encoder and decoder's form: the authors' transformer, or a linear map fitted in
+    /// closed form ([`VaeCodec::Linear`]; not the paper's VAE).
+    #[serde(default, skip_serializing_if = "VaeCodec::is_transformer")]
+    pub codec: VaeCodec,
+}
+
+/// The form of the motion VAE's encoder and decoder.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VaeCodec {
+    /// The ACTOR-style transformer of the authors' code, trained by gradient descent.
+    #[default]
+    Transformer,
+    /// Probabilistic PCA in its noise-free limit: `Enc^M` projects a motion, weighed as the
+    /// VAE's loss weighs it, on the training motions' first `latent_dim` principal
+    /// components and whitens them; `Dec^M` maps back. Fitted in closed form from the
+    /// training motions (`crate::fit_linear_vae`), so it needs no VAE steps, and its
+    /// latents have the prior's unit variance over the training motions.
+    Linear,
+}
+
+impl VaeCodec {
+    /// Every codec, in the order of their names.
+    pub const ALL: [VaeCodec; 2] = [VaeCodec::Transformer, VaeCodec::Linear];
+
+    /// The name on the command line and in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            VaeCodec::Transformer => "transformer",
+            VaeCodec::Linear => "linear",
+        }
+    }
+
+    fn is_transformer(&self) -> bool {
+        *self == VaeCodec::Transformer
+    }
+}
+
+impl fmt::Display for VaeCodec {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for VaeCodec {
+    type Err = NetsError;
+    fn from_str(s: &str) -> Result<Self> {
+        VaeCodec::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            invalid("codec", format!("unknown VAE codec {s:?}; expected transformer or linear"))
+        })
+    }
 }
 
 fn unit_weight() -> f64 {
@@ -571,6 +622,7 @@ impl MotionVaeConfig {
             uv_weight: 10.0,
             depth_weight: 1.0,
             standardisation: None,
+            codec: VaeCodec::Transformer,
         }
     }
 
@@ -598,6 +650,12 @@ impl Validate for MotionVaeConfig {
         }
         finite_positive("uv_weight", self.uv_weight)?;
         finite_positive("depth_weight", self.depth_weight)?;
+        if self.codec == VaeCodec::Linear && self.standardisation.is_some() {
+            return Err(invalid(
+                "standardisation",
+                "the linear codec whitens the motions itself; it takes no standardisation",
+            ));
+        }
         match &self.standardisation {
             Some(stats) => stats.validate_for(self.horizon),
             None => Ok(()),

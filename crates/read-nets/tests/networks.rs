@@ -7,7 +7,7 @@ use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use common::*;
 use read_nets::{
     LatentReverseConfig, LatentReverseNet, MIN_POSE_SPREAD, MotionStatistics, MotionVae,
-    MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable,
+    MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable, VaeCodec,
 };
 
 #[test]
@@ -119,11 +119,22 @@ fn decoding_from_precomputed_queries_is_decoding() {
     let vae = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 39).unwrap().network;
     let z = normal((3, cfg.latent_dim), 40);
     let queries = vae.decoder_queries().unwrap();
-    assert_eq!(queries.dims(), &[1, cfg.horizon, cfg.latent_dim]);
+    assert_eq!(queries.tensor().unwrap().dims(), &[1, cfg.horizon, cfg.latent_dim]);
     let values = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(values(vae.decode_from(&queries, &z).unwrap()), values(vae.decode(&z).unwrap()));
-    let e = vae.decode_from(&queries.repeat((2, 1, 1)).unwrap(), &z).unwrap_err().to_string();
-    assert!(e.contains("queries"), "{e}");
+    // Queries of another codec or horizon are refused, naming them.
+    let linear_cfg = MotionVaeConfig { codec: VaeCodec::Linear, ..cfg.clone() };
+    let linear = Trainable::<MotionVae>::new(&linear_cfg, &Device::Cpu, 39).unwrap().network;
+    let none = linear.decoder_queries().unwrap();
+    assert!(none.tensor().is_none());
+    let longer_cfg = MotionVaeConfig { horizon: cfg.horizon + 1, ..cfg.clone() };
+    let longer = Trainable::<MotionVae>::new(&longer_cfg, &Device::Cpu, 39).unwrap().network;
+    for wrong in [none, longer.decoder_queries().unwrap()] {
+        let e = vae.decode_from(&wrong, &z).unwrap_err().to_string();
+        assert!(e.contains("queries"), "{e}");
+    }
+    let e = linear.decode_from(&queries, &z).unwrap_err().to_string();
+    assert!(e.contains("queries") && e.contains("linear"), "{e}");
 }
 
 #[test]

@@ -555,6 +555,11 @@ pub struct TrainConfig {
     /// which reads raw poses.
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub vae_standardise: bool,
+    /// The motion VAE (READ, READ-L) is linear and fitted in closed form to the training
+    /// motions ([`read_nets::VaeCodec::Linear`], recorded in the model's VAE config), so the
+    /// run has no VAE steps. `false` is the authors' transformer VAE.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub vae_linear: bool,
     /// The task-space reverse network (READ, READ-O) reads poses standardised by the
     /// training motions' statistics and scales its corrections by their spreads
     /// ([`read_nets::ReverseNetConfig::standardisation`]); its loss stays in task units.
@@ -621,6 +626,7 @@ impl TrainConfig {
             vae_kl_weight: None,
             vae_depth_weight: None,
             vae_standardise: false,
+            vae_linear: false,
             reverse_standardise: false,
             shards: 1,
         }

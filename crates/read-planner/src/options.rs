@@ -78,6 +78,9 @@ pub struct TrainOptions {
     pub vae_depth_weight: Option<f64>,
     /// The motion VAE reads and writes standardised poses (READ, READ-L).
     pub vae_standardise: bool,
+    /// The motion VAE is the linear one fitted in closed form (READ, READ-L;
+    /// [`TrainConfig::vae_linear`]).
+    pub vae_linear: bool,
     /// The task-space reverse network reads standardised poses (READ, READ-O).
     pub reverse_standardise: bool,
     /// READ's later calls read their decodings plus the VAE's residual of the previous
@@ -195,6 +198,9 @@ impl TrainOptions {
         if self.vae_standardise {
             train.vae_standardise = true;
         }
+        if self.vae_linear {
+            train.vae_linear = true;
+        }
         if self.reverse_standardise {
             train.reverse_standardise = true;
         }
@@ -288,6 +294,7 @@ impl TrainOptions {
                 "weighs the motion VAE's depth term",
             ),
             ("vae_standardise", self.vae_standardise, "standardises the motion VAE's poses"),
+            ("vae_linear", self.vae_linear, "fits a linear motion VAE"),
         ] {
             if given && !method.uses_vae() {
                 return refuse(format!(
@@ -295,6 +302,13 @@ impl TrainOptions {
                     name(option)
                 ));
             }
+        }
+        if self.vae_linear && self.vae_standardise {
+            return refuse(format!(
+                "{} whitens the motions itself; it takes no {}",
+                name("vae_linear"),
+                name("vae_standardise")
+            ));
         }
         if self.shards.is_some_and(|s| s > 1)
             && !matches!(method, Method::Read | Method::ReadO | Method::ReadL)
@@ -425,6 +439,28 @@ mod tests {
         }
         let (planner, _) = TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
         assert!(!planner.residual_decoding, "Alg. 1 by default");
+    }
+
+    #[test]
+    fn the_linear_vae_flag_reaches_the_training_config_of_vae_methods_alone() {
+        let linear = TrainOptions { vae_linear: true, ..Default::default() };
+        for method in Method::ALL {
+            let checked = linear.check(method, false, false, false, Spelling::Cli);
+            if method.uses_vae() {
+                checked.unwrap();
+                let (_, train) = linear.resolve(method, Preset::Tiny, 0, false);
+                assert!(train.vae_linear, "{method}");
+            } else {
+                let e = checked.unwrap_err().to_string();
+                assert!(e.contains("--vae-linear"), "{method}: {e}");
+            }
+        }
+        let both = TrainOptions { vae_standardise: true, ..linear };
+        let e = both.check(Method::Read, false, false, false, Spelling::Python).unwrap_err();
+        let e = e.to_string();
+        assert!(e.contains("vae_linear") && e.contains("vae_standardise"), "{e}");
+        let (_, train) = TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
+        assert!(!train.vae_linear, "the authors' transformer VAE by default");
     }
 
     #[test]

@@ -98,6 +98,7 @@ impl Recipe {
             vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),
             vae_depth_weight: None,
             vae_standardise: false,
+            vae_linear: false,
             reverse_standardise: false,
             shards: 1,
         }

@@ -8,7 +8,7 @@
 
 use candle_core::Tensor;
 use rand_chacha::ChaCha8Rng;
-use read_nets::{LatentReverseNet, MotionVae, ReverseNet, standard_normal};
+use read_nets::{DecoderQueries, LatentReverseNet, MotionVae, ReverseNet, standard_normal};
 use read_sde::IrSde;
 
 use crate::error::Result;
@@ -40,7 +40,7 @@ impl Codec for MotionVae {
 /// decodes share it.
 pub(crate) struct PlanningVae<'a> {
     vae: &'a MotionVae,
-    queries: Tensor,
+    queries: DecoderQueries,
 }
 
 impl<'a> PlanningVae<'a> {

@@ -22,7 +22,10 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use read_motion::distance::FEATURES_PER_POSE;
-use read_nets::{ByolNet, MotionStatistics, POSE_DIM, PoseKey, ReverseNet, standard_normal};
+use read_nets::{
+    ByolNet, MotionStatistics, POSE_DIM, PoseKey, ReverseNet, VaeCodec, fit_linear_vae,
+    standard_normal,
+};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -233,6 +236,7 @@ impl<'a> Trainer<'a> {
             ("vae_kl_weight", train.vae_kl_weight.is_some()),
             ("vae_depth_weight", train.vae_depth_weight.is_some()),
             ("vae_standardise", train.vae_standardise),
+            ("vae_linear", train.vae_linear),
         ] {
             if given && !config.method.uses_vae() {
                 return Err(PlannerError::InvalidConfig {
@@ -263,6 +267,10 @@ impl<'a> Trainer<'a> {
         if config.method == Method::Vinn && train.ema_decay.is_none() {
             train.ema_decay = Some(config.baselines.vinn.target_decay);
         }
+        // A linear VAE is fitted, not trained: the run has no VAE steps.
+        if train.vae_linear {
+            train.vae_steps = 0;
+        }
         let train = &train;
         let mut config = config.clone();
         if config.method == Method::R2Diff {
@@ -276,6 +284,9 @@ impl<'a> Trainer<'a> {
         }
         if let Some(weight) = train.vae_depth_weight {
             networks.vae.depth_weight = weight;
+        }
+        if train.vae_linear {
+            networks.vae.codec = VaeCodec::Linear;
         }
         if train.vae_standardise || train.reverse_standardise {
             let stats = MotionStatistics::of(set.motions_flat(), set.horizon())?;
@@ -294,6 +305,10 @@ impl<'a> Trainer<'a> {
             .concat();
         let device = Device::Cpu;
         let weights = Weights::initial(config.method, &networks, &device, train.seed)?;
+        if train.vae_linear {
+            let fit = fit_linear_vae(&networks.vae, set.motions_flat(), &device)?;
+            set_variables(weights.varmap(Phase::Vae)?, &fit.named())?;
+        }
         let model = Model {
             config: config.clone(),
             train: *train,
@@ -1579,6 +1594,21 @@ pub fn train(
     let mut trainer = Trainer::new(set, config, train)?;
     trainer.run(u64::MAX, checkpoint, progress)?;
     trainer.finish()
+}
+
+/// Sets each named variable of `varmap` to its value (a fitted network's weights).
+fn set_variables(varmap: &candle_nn::VarMap, values: &[(&str, &Tensor)]) -> Result<()> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
+    for (name, value) in values {
+        let var = data.get(*name).ok_or_else(|| {
+            PlannerError::InvalidData(format!("the network has no variable `{name}` to set"))
+        })?;
+        var.set(value)?;
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -36,6 +36,7 @@ fn schedule() -> TrainConfig {
         vae_kl_weight: None,
         vae_depth_weight: None,
         vae_standardise: false,
+        vae_linear: false,
         reverse_standardise: false,
         shards: 1,
     }
@@ -575,4 +576,72 @@ fn standardising_stores_the_training_motions_statistics_and_survives_the_model_d
             );
         }
     }
+}
+
+#[test]
+fn the_linear_vae_is_fitted_without_vae_steps_and_survives_the_model_directory() {
+    use read_nets::VaeCodec;
+    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
+    let (set, _) = sets();
+    let dir = tempfile::tempdir().unwrap();
+    let plain = TrainConfig {
+        vae_steps: 3,
+        steps: 2,
+        validate_every: 0,
+        selection: Selection::Last,
+        ..schedule()
+    };
+    let linear = TrainConfig { vae_linear: true, ..plain };
+    let motions = candle_core::Tensor::from_slice(
+        set.motions_flat(),
+        (set.len(), set.horizon(), read_nets::POSE_DIM),
+        &candle_core::Device::Cpu,
+    )
+    .unwrap();
+    let worst_reconstruction = |model: &read_planner::Model| {
+        let vae = model.weights.vae().unwrap();
+        let rec = vae.reconstruct(&motions).unwrap();
+        (rec - &motions).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
+    };
+    for method in Method::ALL {
+        let config = PlannerConfig::new(method, Preset::Tiny);
+        if !method.uses_vae() {
+            let e = Trainer::new(&set, &config, &linear).unwrap_err().to_string();
+            assert!(e.contains("vae_linear"), "{method}: {e}");
+            continue;
+        }
+        let train = |schedule: &TrainConfig| {
+            let mut t = Trainer::new(&set, &config, schedule).unwrap();
+            t.run(u64::MAX, None, Progress::Hidden).unwrap();
+            (t.losses().len(), t.finish().unwrap())
+        };
+        let (steps, model) = train(&linear);
+        assert_eq!(model.networks.vae.codec, VaeCodec::Linear, "{method}");
+        assert_eq!((model.train.vae_steps, steps), (0, 2), "{method}: fitted, not trained");
+        // Twelve motions span at most eleven directions; the latent has sixteen, so the
+        // fit returns every training motion, where three steps of the transformer do not.
+        let (_, transformer) = train(&plain);
+        assert_eq!(transformer.networks.vae.codec, VaeCodec::Transformer, "{method}");
+        assert!(worst_reconstruction(&model) < 1e-4, "{method}");
+        assert!(worst_reconstruction(&transformer) > 1e-2, "{method}");
+        let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
+        let path = dir.path().join(format!("linear-{method}"));
+        ModelDir::save(&path, &model, &database).unwrap();
+        let networks = model.networks.clone();
+        let planner = DiffusionPlanner::new(model, database).unwrap();
+        let loaded = ModelDir::load_planner(&path).unwrap();
+        assert_eq!(loaded.model().networks, networks, "{method}");
+        let observation =
+            read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
+        assert_eq!(
+            loaded.plan(&observation).unwrap().motion,
+            planner.plan(&observation).unwrap().motion,
+            "{method}"
+        );
+    }
+    // Standardised poses are the transformer's; the linear fit whitens by itself.
+    let both = TrainConfig { vae_standardise: true, ..linear };
+    let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let e = Trainer::new(&set, &config, &both).unwrap_err().to_string();
+    assert!(e.contains("standardisation") && e.contains("linear"), "{e}");
 }

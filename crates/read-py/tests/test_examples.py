@@ -41,3 +41,16 @@ def test_the_read_rs_example_writes_the_numpy_references_dataset(tmp_path):
             np.testing.assert_array_equal(a[key], b[key], err_msg=key)
         # numpy's projection and read-motion's agree to float32 rounding.
         np.testing.assert_allclose(a["motion"], b["motion"], atol=1e-5)
+
+
+def test_the_pca_example_reconstructs_its_own_training_motions_exactly_at_full_rank(sim_dataset):
+    # Six motions span five directions about their mean: five components return them.
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLES / "motion_pca.py"), str(sim_dataset), str(sim_dataset)],
+        capture_output=True, text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    rows = {int(line.split()[0]): [float(x) for x in line.split()[1:]]
+            for line in done.stdout.splitlines()[2:]}
+    assert rows[0][0] > 1e-3, "the mean motion is not every motion"
+    assert all(e < 1e-6 for k in rows if k >= 6 for e in rows[k]), rows

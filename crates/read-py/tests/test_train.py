@@ -164,6 +164,19 @@ def test_standardised_poses_are_stored_in_the_network_configs(sim_dataset, tmp_p
         read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_standardise=True, **TINY)
 
 
+def test_the_linear_vae_is_fitted_and_recorded(sim_dataset, tmp_path):
+    read_rs.train("read", sim_dataset, tmp_path / "m", vae_linear=True, **TINY)
+    vae = json.loads((tmp_path / "m" / "vae.json").read_text())["config"]
+    assert vae["codec"] == "linear"
+    train = json.loads((tmp_path / "m" / "config.json").read_text())["train"]
+    assert train["vae_linear"] is True and train["vae_steps"] == 0
+    with pytest.raises(read_rs.InvalidInputError, match="vae_linear"):
+        read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_linear=True, **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="vae_standardise"):
+        read_rs.train("read", sim_dataset, tmp_path / "s", vae_linear=True,
+                      vae_standardise=True, **TINY)
+
+
 def test_the_contact_loss_weight_is_recorded_and_refused_without_a_pose_loss(sim_dataset, tmp_path):
     read_rs.train("read", sim_dataset, tmp_path / "m", contact_loss_weight=2.0, **TINY)
     config = json.loads((tmp_path / "m" / "config.json").read_text())

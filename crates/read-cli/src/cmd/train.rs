@@ -185,6 +185,12 @@ pub struct Args {
     /// task units [default: off, the authors' VAE reads raw poses].
     #[arg(long)]
     vae_standardise: bool,
+    /// The motion VAE (read, read-l) is linear: probabilistic PCA in its noise-free limit,
+    /// fitted in closed form to the training motions (their leading principal components
+    /// in the VAE loss's metric, whitened), so the run has no VAE steps; not the paper's
+    /// VAE [default: off, the authors' transformer VAE].
+    #[arg(long)]
+    vae_linear: bool,
     /// The task-space reverse network (read, read-o) reads poses standardised by the
     /// training motions' mean motion and per-value spreads and scales its corrections by
     /// the spreads, stored in its config; its loss stays in task units [default: off, the
@@ -271,6 +277,7 @@ impl Args {
             vae_kl_weight: self.vae_kl_weight,
             vae_depth_weight: self.vae_depth_weight,
             vae_standardise: self.vae_standardise,
+            vae_linear: self.vae_linear,
             reverse_standardise: self.reverse_standardise,
             residual_decoding: self.residual_decoding,
             guidance_weight: self.guidance_weight,

@@ -244,6 +244,7 @@ def train(
     vae_kl_weight: Optional[float] = None,
     vae_depth_weight: Optional[float] = None,
     vae_standardise: bool = False,
+    vae_linear: bool = False,
     reverse_standardise: bool = False,
     residual_decoding: bool = False,
     guidance_weight: Optional[float] = None,
