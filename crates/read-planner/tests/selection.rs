@@ -512,9 +512,34 @@ fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_withou
     check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
 }
 
+/// `model`, saved under `parent/METHOD` and loaded, has its networks and plans the first
+/// training image as the model in memory does.
+fn saved_model_plans_as_trained(
+    model: read_planner::Model,
+    set: &TrainingSet,
+    config: &PlannerConfig,
+    parent: &std::path::Path,
+) {
+    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
+    let method = config.method;
+    let database = RetrievalDatabase::build(&model.weights, set, &config.retrieval).unwrap();
+    let path = parent.join(method.to_string());
+    ModelDir::save(&path, &model, &database).unwrap();
+    let networks = model.networks.clone();
+    let planner = DiffusionPlanner::new(model, database).unwrap();
+    let loaded = ModelDir::load_planner(&path).unwrap();
+    assert_eq!(loaded.model().networks, networks, "{method}");
+    let observation =
+        read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
+    assert_eq!(
+        loaded.plan(&observation).unwrap().motion,
+        planner.plan(&observation).unwrap().motion,
+        "{method}"
+    );
+}
+
 #[test]
 fn standardising_stores_the_training_motions_statistics_and_survives_the_model_directory() {
-    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
     let (set, _) = sets();
     let dir = tempfile::tempdir().unwrap();
     let expected = read_nets::MotionStatistics::of(set.motions_flat(), set.horizon()).unwrap();
@@ -559,21 +584,7 @@ fn standardising_stores_the_training_motions_statistics_and_survives_the_model_d
             assert_eq!(stored(&plain), [None, None], "{method}: off by default");
             assert_ne!(bits(&model), bits(&plain), "{method}: {field} changed nothing");
             // The saved model plans with the statistics it was trained with.
-            let database =
-                RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
-            let path = dir.path().join(format!("{field}-{method}"));
-            ModelDir::save(&path, &model, &database).unwrap();
-            let networks = model.networks.clone();
-            let planner = DiffusionPlanner::new(model, database).unwrap();
-            let loaded = ModelDir::load_planner(&path).unwrap();
-            assert_eq!(loaded.model().networks, networks, "{method}");
-            let observation =
-                read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
-            assert_eq!(
-                loaded.plan(&observation).unwrap().motion,
-                planner.plan(&observation).unwrap().motion,
-                "{method}"
-            );
+            saved_model_plans_as_trained(model, &set, &config, &dir.path().join(field));
         }
     }
 }
@@ -581,7 +592,6 @@ fn standardising_stores_the_training_motions_statistics_and_survives_the_model_d
 #[test]
 fn the_linear_vae_is_fitted_without_vae_steps_and_survives_the_model_directory() {
     use read_nets::VaeCodec;
-    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
     let (set, _) = sets();
     let dir = tempfile::tempdir().unwrap();
     let plain = TrainConfig {
@@ -624,20 +634,7 @@ fn the_linear_vae_is_fitted_without_vae_steps_and_survives_the_model_directory()
         assert_eq!(transformer.networks.vae.codec, VaeCodec::Transformer, "{method}");
         assert!(worst_reconstruction(&model) < 1e-4, "{method}");
         assert!(worst_reconstruction(&transformer) > 1e-2, "{method}");
-        let database = RetrievalDatabase::build(&model.weights, &set, &config.retrieval).unwrap();
-        let path = dir.path().join(format!("linear-{method}"));
-        ModelDir::save(&path, &model, &database).unwrap();
-        let networks = model.networks.clone();
-        let planner = DiffusionPlanner::new(model, database).unwrap();
-        let loaded = ModelDir::load_planner(&path).unwrap();
-        assert_eq!(loaded.model().networks, networks, "{method}");
-        let observation =
-            read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
-        assert_eq!(
-            loaded.plan(&observation).unwrap().motion,
-            planner.plan(&observation).unwrap().motion,
-            "{method}"
-        );
+        saved_model_plans_as_trained(model, &set, &config, &dir.path().join("linear"));
     }
     // Standardised poses are the transformer's; the linear fit whitens by itself.
     let both = TrainConfig { vae_standardise: true, ..linear };
