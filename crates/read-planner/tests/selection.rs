@@ -512,6 +512,17 @@ fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_withou
     check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
 }
 
+/// Three VAE steps and two reverse steps, without validation: enough to build a model.
+fn short_schedule() -> TrainConfig {
+    TrainConfig {
+        vae_steps: 3,
+        steps: 2,
+        validate_every: 0,
+        selection: Selection::Last,
+        ..schedule()
+    }
+}
+
 /// `model`, saved under `parent/METHOD` and loaded, has its networks and plans the first
 /// training image as the model in memory does.
 fn saved_model_plans_as_trained(
@@ -551,13 +562,7 @@ fn standardising_stores_the_training_motions_statistics_and_survives_the_model_d
     ] {
         for method in Method::ALL {
             let config = PlannerConfig::new(method, Preset::Tiny);
-            let plain = TrainConfig {
-                vae_steps: 3,
-                steps: 2,
-                validate_every: 0,
-                selection: Selection::Last,
-                ..schedule()
-            };
+            let plain = short_schedule();
             let mut schedule = plain;
             set_flag(&mut schedule);
             if !applies(method) {
@@ -594,13 +599,7 @@ fn the_linear_vae_is_fitted_without_vae_steps_and_survives_the_model_directory()
     use read_nets::VaeCodec;
     let (set, _) = sets();
     let dir = tempfile::tempdir().unwrap();
-    let plain = TrainConfig {
-        vae_steps: 3,
-        steps: 2,
-        validate_every: 0,
-        selection: Selection::Last,
-        ..schedule()
-    };
+    let plain = short_schedule();
     let linear = TrainConfig { vae_linear: true, ..plain };
     let motions = candle_core::Tensor::from_slice(
         set.motions_flat(),
