@@ -440,10 +440,7 @@ pub enum VaeCodec {
 }
 
 impl VaeCodec {
-    /// Every codec, in the order of their names.
-    pub const ALL: [VaeCodec; 2] = [VaeCodec::Transformer, VaeCodec::Linear];
-
-    /// The name on the command line and in configs.
+    /// The name in configs and messages.
     pub fn name(self) -> &'static str {
         match self {
             VaeCodec::Transformer => "transformer",
@@ -459,15 +456,6 @@ impl VaeCodec {
 impl fmt::Display for VaeCodec {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(self.name())
-    }
-}
-
-impl FromStr for VaeCodec {
-    type Err = NetsError;
-    fn from_str(s: &str) -> Result<Self> {
-        VaeCodec::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
-            invalid("codec", format!("unknown VAE codec {s:?}; expected transformer or linear"))
-        })
     }
 }
 

@@ -31,9 +31,6 @@ pub struct LinearVaeWeights {
     pub decoder_weight: Tensor,
     /// `decoder.linear.bias`, `[S * 10]`: the mean training motion.
     pub decoder_bias: Tensor,
-    /// The spread of each latent over the training motions before whitening (in the
-    /// loss's metric), largest first; zero for a component that carries no motion.
-    pub spreads: Vec<f64>,
 }
 
 impl LinearVaeWeights {
@@ -125,7 +122,6 @@ pub fn fit_linear_vae(
         encoder_bias: Tensor::from_vec(encoder_bias, k, device)?,
         decoder_weight: Tensor::from_vec(decoder, (flat, k), device)?,
         decoder_bias: Tensor::from_vec(mean, flat, device)?,
-        spreads,
     })
 }
 
