@@ -505,6 +505,16 @@ pub struct TrainConfig {
     /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
     #[serde(default)]
     pub clean_start_fraction: f64,
+    /// READ only: fraction of training samples whose forward process starts from the
+    /// network's own prediction instead of the clean motion, as Alg. 1's later calls do.
+    /// For such a sample at time `t` the network first predicts the clean motion, without
+    /// gradient, from Alg. 2's input at the previous grid time `min(1, t + 1/N)` (N the
+    /// planner's [`PlannerConfig::inference_steps`]); the sample's input is then the
+    /// forward process from that prediction's latent towards the retrieved one, and its
+    /// target is still the clean motion. So the network learns to correct its own
+    /// estimates, which Alg. 2 never shows it. 0 is the paper's algorithm.
+    #[serde(default)]
+    pub own_prediction_fraction: f64,
     /// Largest random shift of a training image's content, in pixels (uniform in
     /// `[-n, n]` on each axis, border replicated), with the sample's motions shifted alike
     /// in the image plane ([`crate::augment`]); 0 (the paper's setting) trains on the
@@ -618,6 +628,7 @@ impl TrainConfig {
             validate_every: 0,
             selection: Selection::Last,
             clean_start_fraction: 0.0,
+            own_prediction_fraction: 0.0,
             augment_shift: 0,
             depth_loss_weight: 1.0,
             contact_loss_weight: 0.0,
@@ -658,6 +669,14 @@ impl TrainConfig {
             return Err(invalid(
                 "train.clean_start_fraction",
                 format!("must be in [0, 1], got {}", self.clean_start_fraction),
+            ));
+        }
+        if !(self.own_prediction_fraction.is_finite()
+            && (0.0..=1.0).contains(&self.own_prediction_fraction))
+        {
+            return Err(invalid(
+                "train.own_prediction_fraction",
+                format!("must be in [0, 1], got {}", self.own_prediction_fraction),
             ));
         }
         if !(self.depth_loss_weight.is_finite() && self.depth_loss_weight > 0.0) {

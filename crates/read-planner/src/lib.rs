@@ -38,7 +38,9 @@
 //!   moving average of the denoiser's weights ([`TrainConfig::ema_decay`]), validation on a
 //!   held-out split with the choice of the best validation's weights ([`validation`],
 //!   [`Selection`]), clean starts ([`TrainConfig::clean_start_fraction`]: training samples
-//!   drawn as Alg. 1's first call sees them), random image shifts with the motions shifted
+//!   drawn as Alg. 1's first call sees them), own predictions
+//!   ([`TrainConfig::own_prediction_fraction`]: samples whose forward process starts from
+//!   the network's own earlier prediction, as Alg. 1's later calls do), random image shifts with the motions shifted
 //!   alike ([`augment`], [`TrainConfig::augment_shift`]), READ-L reusing READ's motion VAE
 //!   ([`Trainer::adopt_vae`]), and the named schedules the benchmark trains with ([`Recipe`]).
 //! - [`RetrievalDatabase`]: trajectory-aligned features and global embeddings of every

@@ -62,6 +62,9 @@ pub struct TrainOptions {
     pub select: Option<Selection>,
     /// Fraction of samples drawn as Alg. 1's first call sees them.
     pub clean_start_fraction: Option<f64>,
+    /// Fraction of READ's samples whose forward process starts from the network's own
+    /// prediction, as Alg. 1's later calls do ([`TrainConfig::own_prediction_fraction`]).
+    pub own_prediction_fraction: Option<f64>,
     /// Random image shifts of up to this many pixels.
     pub augment_shift: Option<u32>,
     /// Weight of the depth's MSE in the task-space loss.
@@ -174,6 +177,9 @@ impl TrainOptions {
         if let Some(fraction) = self.clean_start_fraction {
             train.clean_start_fraction = fraction;
         }
+        if let Some(fraction) = self.own_prediction_fraction {
+            train.own_prediction_fraction = fraction;
+        }
         if let Some(pixels) = self.augment_shift {
             train.augment_shift = pixels;
         }
@@ -263,6 +269,13 @@ impl TrainOptions {
             ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
             ("retrieval_temperature", self.retrieval_temperature.is_some()),
         ];
+        if method != Method::Read && self.own_prediction_fraction.is_some_and(|f| f != 0.0) {
+            return refuse(format!(
+                "{} trains the later calls of READ's Alg. 1 on its own predictions; {method} \
+                 has no such loop",
+                name("own_prediction_fraction")
+            ));
+        }
         if method != Method::Read && self.residual_decoding {
             return refuse(format!(
                 "{} corrects READ's decodings of its latent forward process; {method} has \
@@ -424,21 +437,30 @@ mod tests {
     }
 
     #[test]
-    fn residual_decoding_is_reads_and_reaches_its_planner_config() {
-        let options = TrainOptions { residual_decoding: true, ..Default::default() };
-        for method in Method::ALL {
-            let checked = options.check(method, false, false, false, Spelling::Cli);
-            if method == Method::Read {
-                checked.unwrap();
-                let (planner, _) = options.resolve(method, Preset::Tiny, 0, false);
-                assert!(planner.residual_decoding);
-            } else {
-                let e = checked.unwrap_err().to_string();
-                assert!(e.contains("--residual-decoding"), "{method}: {e}");
+    fn reads_loop_options_are_refused_for_other_methods_and_reach_reads_configs() {
+        let residual = TrainOptions { residual_decoding: true, ..Default::default() };
+        let own = TrainOptions { own_prediction_fraction: Some(0.5), ..Default::default() };
+        for (options, flag) in
+            [(&residual, "--residual-decoding"), (&own, "--own-prediction-fraction")]
+        {
+            for method in Method::ALL {
+                let checked = options.check(method, false, false, false, Spelling::Cli);
+                if method == Method::Read {
+                    checked.unwrap();
+                } else {
+                    let e = checked.unwrap_err().to_string();
+                    assert!(e.contains(flag), "{method}: {e}");
+                }
             }
         }
-        let (planner, _) = TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
+        let (planner, _) = residual.resolve(Method::Read, Preset::Tiny, 0, false);
+        assert!(planner.residual_decoding);
+        let (_, train) = own.resolve(Method::Read, Preset::Tiny, 0, false);
+        assert_eq!(train.own_prediction_fraction, 0.5);
+        let (planner, train) =
+            TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
         assert!(!planner.residual_decoding, "Alg. 1 by default");
+        assert_eq!(train.own_prediction_fraction, 0.0, "Alg. 2 by default");
     }
 
     #[test]

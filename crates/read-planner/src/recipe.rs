@@ -90,6 +90,7 @@ impl Recipe {
             validate_every: steps / 10,
             selection: Selection::Last,
             clean_start_fraction: 0.0,
+            own_prediction_fraction: 0.0,
             augment_shift: 0,
             depth_loss_weight: 1.0,
             contact_loss_weight: 0.0,

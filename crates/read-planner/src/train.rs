@@ -23,7 +23,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use read_motion::distance::FEATURES_PER_POSE;
 use read_nets::{
-    ByolNet, MotionStatistics, POSE_DIM, PoseKey, ReverseNet, VaeCodec, fit_linear_vae,
+    ByolNet, MotionStatistics, MotionVae, POSE_DIM, PoseKey, ReverseNet, VaeCodec, fit_linear_vae,
     standard_normal,
 };
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
@@ -197,6 +197,33 @@ impl<'a> Trainer<'a> {
                     config.method
                 ),
             });
+        }
+        if train.own_prediction_fraction > 0.0 {
+            let reason = if config.method != Method::Read {
+                Some(format!(
+                    "own predictions train the later calls of READ's Alg. 1; {} has none",
+                    config.method
+                ))
+            } else if config.inference_steps < 2 {
+                Some(format!(
+                    "own predictions train the calls after the first, and N = {} has none",
+                    config.inference_steps
+                ))
+            } else if config.residual_decoding {
+                Some(
+                    "own predictions are not combined with residual decoding, whose training \
+                      input adds the clean motion's residual"
+                        .into(),
+                )
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                return Err(PlannerError::InvalidConfig {
+                    field: "train.own_prediction_fraction".into(),
+                    reason,
+                });
+            }
         }
         if !matches!(config.method, Method::Read | Method::ReadO) && train.reverse_standardise {
             return Err(PlannerError::InvalidConfig {
@@ -732,8 +759,9 @@ impl<'a> Trainer<'a> {
                 retrieved: self.set,
                 retrieved_latents: self.latents.as_ref(),
             };
-            // Held-out data is measured as planning sees it: never shifted.
-            let draw = Draw { t: &t, starts: &starts, shifts: &[], retrieval: false };
+            // Held-out data is measured as planning sees it: never shifted; and by Alg. 2's
+            // objective, from the clean motion.
+            let draw = Draw { t: &t, starts: &starts, own: &[], shifts: &[], retrieval: false };
             let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, draw, &mut rng)?;
             total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
             count += chunk.len();
@@ -942,10 +970,10 @@ impl<'a> Trainer<'a> {
     }
 
     /// One denoiser batch drawn from `rng`: its episodes, their partners, times, clean
-    /// starts and image shifts. The retrieval objective joins the loss when the run has one
-    /// and `with_retrieval` (training steps; the evaluation loss measures the reverse
-    /// objective alone).
-    fn draw_batch(&self, rng: &mut ChaCha8Rng, with_retrieval: bool) -> DenoiserBatch {
+    /// starts, own-prediction rows and image shifts. The retrieval objective and own
+    /// predictions join the loss when the run has them and `training` (training steps; the
+    /// evaluation loss measures Alg. 2's reverse objective alone).
+    fn draw_batch(&self, rng: &mut ChaCha8Rng, training: bool) -> DenoiserBatch {
         let indices = self.batch_indices(rng);
         let partners: Vec<usize> = indices
             .iter()
@@ -955,8 +983,9 @@ impl<'a> Trainer<'a> {
             indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
         let starts = self.clean_starts(&mut t, rng);
         let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
-        let retrieval = with_retrieval && self.model.train.retrieval_loss_weight > 0.0;
-        DenoiserBatch { indices, partners, t, starts, shifts, retrieval }
+        let retrieval = training && self.model.train.retrieval_loss_weight > 0.0;
+        let own = if training { self.own_prediction_rows(indices.len(), rng) } else { Vec::new() };
+        DenoiserBatch { indices, partners, t, starts, own, shifts, retrieval }
     }
 
     /// The denoiser loss of the method (Alg. 2's objective) on rows `rows` of `batch`, with
@@ -977,9 +1006,11 @@ impl<'a> Trainer<'a> {
         };
         // No shifts are drawn when the run has none.
         let shifts = if batch.shifts.is_empty() { &[][..] } else { &batch.shifts[rows.clone()] };
+        let own = if batch.own.is_empty() { &[][..] } else { &batch.own[rows.clone()] };
         let draw = Draw {
             t: &batch.t[rows.clone()],
             starts: &batch.starts[rows.clone()],
+            own,
             shifts,
             retrieval: batch.retrieval,
         };
@@ -1006,6 +1037,46 @@ impl<'a> Trainer<'a> {
             .collect()
     }
 
+    /// Marks each of `b` rows an own-prediction row (1) with probability
+    /// `own_prediction_fraction`; empty, drawing nothing, when the fraction is 0, so the
+    /// paper's runs keep their random streams.
+    fn own_prediction_rows(&self, b: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
+        let fraction = self.model.train.own_prediction_fraction;
+        if fraction <= 0.0 {
+            return Vec::new();
+        }
+        (0..b).map(|_| f32::from(u8::from(rng.random_bool(fraction)))).collect()
+    }
+
+    /// The latents READ's forward process starts from: `z0`'s rows, with each row marked in
+    /// `own` replaced by the latent of the network's own prediction (without gradient) from
+    /// Alg. 2's input one grid step earlier, at `min(1, t + 1/N)`
+    /// ([`TrainConfig::own_prediction_fraction`]). Its noise comes from `rng` after the
+    /// sample's own.
+    #[allow(clippy::too_many_arguments)]
+    fn own_prediction_latents(
+        &self,
+        vae: &MotionVae,
+        reverse: &ReverseNet,
+        images: &Tensor,
+        (z0, zr): (&Tensor, &Tensor),
+        t: &[f32],
+        own: &[f32],
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Tensor> {
+        let dev = &self.device;
+        let gap = 1.0 / self.model.config.inference_steps.max(1) as f32;
+        let earlier: Vec<f32> = t.iter().map(|&ti| (ti + gap).min(1.0)).collect();
+        let noise = standard_normal(z0.dims(), rng, dev)?;
+        let input = latent_forward(vae, &self.sde, z0, zr, &earlier, &noise)?.detach();
+        let predicted =
+            reverse.forward(images, &input, &Tensor::new(earlier.as_slice(), dev)?)?.detach();
+        let z_own = vae.encode(&predicted)?.detach();
+        let m = Tensor::new(own, dev)?.reshape((own.len(), 1))?;
+        let kept = z0.broadcast_mul(&m.affine(-1.0, 1.0)?)?;
+        Ok(kept.add(&z_own.broadcast_mul(&m)?)?)
+    }
+
     /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
     /// motion `partners[i]` of `pairs.retrieved`, at the times of `draw`; the noise comes
     /// from `rng`. Rows whose `starts` entry is 1 get the retrieved motion itself as input
@@ -1020,7 +1091,7 @@ impl<'a> Trainer<'a> {
         draw: Draw<'_>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
-        let Draw { t, starts, shifts, retrieval } = draw;
+        let Draw { t, starts, own, shifts, retrieval } = draw;
         let depth_weight = self.model.train.depth_loss_weight;
         let contact_weight = self.model.train.contact_loss_weight;
         let any_start = starts.iter().any(|&s| s > 0.0);
@@ -1119,6 +1190,20 @@ impl<'a> Trainer<'a> {
             Weights::Read { vae, reverse } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
+                let z0 = if own.iter().any(|&o| o > 0.0) {
+                    let pair = (&z0, &zr);
+                    self.own_prediction_latents(
+                        &vae.network,
+                        &reverse.network,
+                        &images,
+                        pair,
+                        t,
+                        own,
+                        rng,
+                    )?
+                } else {
+                    z0
+                };
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
                 // The inputs the planning loop gives its later calls, with the clean motion
                 // as the previous prediction (crate::refine::CallInputs).
@@ -1329,16 +1414,20 @@ struct DenoiserBatch {
     partners: Vec<usize>,
     t: Vec<f32>,
     starts: Vec<f32>,
+    own: Vec<f32>,
     shifts: Vec<ImageShift>,
     retrieval: bool,
 }
 
 /// What one loss evaluation draws besides the episodes: each row's time, whether it is a
-/// clean start (1) or not (0), and its image shift (empty: no augmentation).
+/// clean start (1) or not (0), whether its forward process starts from the network's own
+/// prediction (1) or not (0; empty: no row does), and its image shift (empty: no
+/// augmentation).
 #[derive(Clone, Copy)]
 struct Draw<'a> {
     t: &'a [f32],
     starts: &'a [f32],
+    own: &'a [f32],
     shifts: &'a [ImageShift],
     /// Whether the task-space loss adds the retrieval objective (training steps of a run
     /// with a retrieval weight).
@@ -1672,5 +1761,57 @@ mod tests {
         // (A cross-attention query over the decoder's single latent token has none.)
         let nonzero = expected.iter().filter(|(_, e)| e.iter().any(|x| *x != 0.0)).count();
         assert!(nonzero * 10 >= expected.len() * 9, "{nonzero} of {} compared", expected.len());
+    }
+
+    /// Unmarked rows keep their clean latent bit for bit; a marked row at time t starts
+    /// from the latent of the network's prediction from Alg. 2's input at min(1, t + 1/N),
+    /// computed here from the forward process with the same noise.
+    #[test]
+    fn own_prediction_rows_start_from_the_networks_prediction_one_grid_step_earlier() {
+        let set = crate::synthetic::reaching_set(10, [16, 16], 8, 7).unwrap();
+        let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+        assert_eq!(config.inference_steps, 10, "a grid step of 0.1");
+        let train =
+            TrainConfig { own_prediction_fraction: 0.5, ..TrainConfig::preset(Preset::Tiny) };
+        let trainer = Trainer::new(&set, &config, &train).unwrap();
+        let Weights::Read { vae, reverse } = &trainer.model.weights else {
+            panic!("a READ model");
+        };
+        let (vae, reverse, dev) = (&vae.network, &reverse.network, &trainer.device);
+        let (indices, partners) = ([0, 1, 2], [3, 4, 5]);
+        let images = set.images_tensor(&indices, dev).unwrap();
+        let z0 = vae.encode(&set.motions_tensor(&indices, dev).unwrap()).unwrap();
+        let zr = vae.encode(&set.motions_tensor(&partners, dev).unwrap()).unwrap();
+        let (t, own) = ([0.3f32, 0.95, 0.5], [0.0f32, 1.0, 1.0]);
+        let rows = |x: &Tensor| x.to_vec2::<f32>().unwrap();
+        let mixed = trainer
+            .own_prediction_latents(
+                vae,
+                reverse,
+                &images,
+                (&z0, &zr),
+                &t,
+                &own,
+                &mut ChaCha8Rng::seed_from_u64(5),
+            )
+            .unwrap();
+        let noise = standard_normal(z0.dims(), &mut ChaCha8Rng::seed_from_u64(5), dev).unwrap();
+        let predicted_from = |earlier: [f32; 3]| {
+            let input = latent_forward(vae, &trainer.sde, &z0, &zr, &earlier, &noise).unwrap();
+            let times = Tensor::new(&earlier[..], dev).unwrap();
+            rows(&vae.encode(&reverse.forward(&images, &input, &times).unwrap()).unwrap())
+        };
+        let (got, clean) = (rows(&mixed), rows(&z0));
+        let bits = |r: &[f32]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&got[0]), bits(&clean[0]), "an unmarked row is untouched");
+        // Row 1 is clamped to the first call's time, row 2 is one grid step back: the same
+        // operations on the same rows, so the same bits.
+        let expected = predicted_from([0.4, 1.0, 0.6]);
+        for r in [1, 2] {
+            assert_eq!(bits(&got[r]), bits(&expected[r]), "row {r}");
+            assert_ne!(bits(&got[r]), bits(&clean[r]), "row {r} is the prediction's");
+        }
+        let same_time = predicted_from(t);
+        assert_ne!(bits(&got[2]), bits(&same_time[2]), "predicted a grid step before its time");
     }
 }

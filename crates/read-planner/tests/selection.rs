@@ -28,6 +28,7 @@ fn schedule() -> TrainConfig {
         validate_every: 2,
         selection: Selection::BestValidation,
         clean_start_fraction: 0.0,
+        own_prediction_fraction: 0.0,
         augment_shift: 0,
         depth_loss_weight: 1.0,
         contact_loss_weight: 0.0,

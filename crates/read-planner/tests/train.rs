@@ -222,6 +222,55 @@ fn residual_decoding_changes_reads_denoiser_inputs_and_is_kept_for_planning() {
 }
 
 #[test]
+fn own_predictions_change_reads_training_steps_but_not_its_vae_or_held_out_objective() {
+    let set = tiny_set();
+    let schedule = loss_schedule(6);
+    let run = |own_prediction_fraction: f64| {
+        let config = PlannerConfig::new(Method::Read, Preset::Tiny);
+        let train = TrainConfig { own_prediction_fraction, ..schedule };
+        let mut t = Trainer::new(&set, &config, &train).unwrap();
+        t.run(6, None, Progress::Hidden).unwrap();
+        let vae = weights_bits(t.model());
+        let objective = t.evaluation_loss(4).unwrap();
+        t.run(u64::MAX, None, Progress::Hidden).unwrap();
+        let losses = t.losses()[6..].to_vec();
+        (vae, objective, losses, t.finish().unwrap())
+    };
+    let (plain_vae, plain, plain_losses, plain_model) = run(0.0);
+    let (own_vae, own, own_losses, own_model) = run(1.0);
+    assert_eq!(plain_vae, own_vae, "the VAE phase is the same");
+    assert_eq!(plain, own, "the evaluation loss is Alg. 2's objective, from the clean motion");
+    assert!(own_losses.iter().all(|l| l.is_finite()), "{own_losses:?}");
+    assert_ne!(plain_losses, own_losses, "the denoiser's training inputs differ");
+    assert_ne!(weights_bits(&plain_model), weights_bits(&own_model));
+    assert_eq!(own_model.train.own_prediction_fraction, 1.0, "the model records its recipe");
+}
+
+#[test]
+fn own_predictions_are_refused_where_there_are_no_later_calls_to_train() {
+    let set = tiny_set();
+    let own = TrainConfig { own_prediction_fraction: 0.5, ..tiny_train() };
+    let refusal = |config: PlannerConfig, train: &TrainConfig| {
+        let e = Trainer::new(&set, &config, train).unwrap_err();
+        assert!(matches!(e, PlannerError::InvalidConfig { .. }), "{e}");
+        e.to_string()
+    };
+    for method in [Method::ReadO, Method::ReadL, Method::Ddpm] {
+        let e = refusal(PlannerConfig::new(method, Preset::Tiny), &own);
+        assert!(e.contains("own_prediction_fraction") && e.contains("later calls"), "{e}");
+    }
+    let read = PlannerConfig::new(Method::Read, Preset::Tiny);
+    let one_call = PlannerConfig { inference_steps: 1, ..read.clone() };
+    assert!(refusal(one_call, &own).contains("N = 1 has none"));
+    let residual = PlannerConfig { residual_decoding: true, ..read.clone() };
+    assert!(refusal(residual, &own).contains("residual decoding"));
+    for bad in [-0.1, 1.5, f64::NAN] {
+        let train = TrainConfig { own_prediction_fraction: bad, ..tiny_train() };
+        assert!(refusal(read.clone(), &train).contains("train.own_prediction_fraction"), "{bad}");
+    }
+}
+
+#[test]
 fn the_depth_loss_weight_scales_the_depth_term_alone() {
     use candle_core::{Device, Tensor};
     use read_planner::{pose_loss, weighted_pose_loss};

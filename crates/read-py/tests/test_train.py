@@ -112,13 +112,14 @@ def test_the_same_run_from_python_and_read_cli_writes_the_same_weights(sim_datas
     import subprocess
 
     options = dict(preset="tiny", steps=3, vae_steps=2, batch_size=2, ema=0.9, warmup_steps=1,
-                   clean_start_fraction=0.5, seed=4)
+                   clean_start_fraction=0.5, own_prediction_fraction=0.5, seed=4)
     read_rs.train("read", sim_dataset, tmp_path / "py", progress=False, **options)
     subprocess.run(
         [read_cli, "train", "--method", "read", "--data", str(sim_dataset), "--out",
          str(tmp_path / "cli"), "--preset", "tiny", "--train-steps", "3", "--vae-steps", "2",
          "--batch-size", "2", "--ema", "0.9", "--warmup-steps", "1",
-         "--clean-start-fraction", "0.5", "--seed", "4", "--quiet"],
+         "--clean-start-fraction", "0.5", "--own-prediction-fraction", "0.5", "--seed", "4",
+         "--quiet"],
         check=True, capture_output=True,
     )
     for name in ("config.json", "vae.safetensors", "reverse.safetensors", "database.safetensors"):

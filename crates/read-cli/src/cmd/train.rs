@@ -148,6 +148,12 @@ pub struct Args {
     /// paper's].
     #[arg(long)]
     clean_start_fraction: Option<f64>,
+    /// READ: fraction of training samples whose forward process starts from the network's
+    /// own prediction (made without gradient one grid step earlier) instead of the clean
+    /// motion, as Alg. 1's later calls do; the target stays the clean motion (a departure
+    /// from Alg. 2) [default: 0, the paper's].
+    #[arg(long, value_name = "FRACTION")]
+    own_prediction_fraction: Option<f64>,
     /// Shift each training image by up to this many pixels (uniform on each axis, border
     /// replicated), with its motions shifted alike in the image plane: augmentation against
     /// memorising a small dataset [default: 0, the paper's; planning never shifts].
@@ -269,6 +275,7 @@ impl Args {
                 SelectArg::BestSuccess => Selection::BestSuccess,
             }),
             clean_start_fraction: self.clean_start_fraction,
+            own_prediction_fraction: self.own_prediction_fraction,
             augment_shift: self.augment_shift,
             depth_loss_weight: self.depth_loss_weight,
             contact_loss_weight: self.contact_loss_weight,

@@ -236,6 +236,7 @@ def train(
     validate_every: Optional[int] = None,
     select: Optional[str] = None,
     clean_start_fraction: Optional[float] = None,
+    own_prediction_fraction: Optional[float] = None,
     augment_shift: Optional[int] = None,
     depth_loss_weight: Optional[float] = None,
     contact_loss_weight: Optional[float] = None,
