@@ -199,30 +199,30 @@ impl<'a> Trainer<'a> {
             });
         }
         if train.own_prediction_fraction > 0.0 {
-            let reason = if config.method != Method::Read {
-                Some(format!(
-                    "own predictions train the later calls of READ's Alg. 1; {} has none",
-                    config.method
-                ))
-            } else if config.inference_steps < 2 {
-                Some(format!(
-                    "own predictions train the calls after the first, and N = {} has none",
-                    config.inference_steps
-                ))
-            } else if config.residual_decoding {
-                Some(
-                    "own predictions are not combined with residual decoding, whose training \
-                      input adds the clean motion's residual"
-                        .into(),
-                )
-            } else {
-                None
-            };
-            if let Some(reason) = reason {
-                return Err(PlannerError::InvalidConfig {
+            let refuse = |reason: String| {
+                Err(PlannerError::InvalidConfig {
                     field: "train.own_prediction_fraction".into(),
                     reason,
-                });
+                })
+            };
+            if config.method != Method::Read {
+                return refuse(format!(
+                    "own predictions train the later calls of READ's Alg. 1; {} has none",
+                    config.method
+                ));
+            }
+            if config.inference_steps < 2 {
+                return refuse(format!(
+                    "own predictions train the calls after the first, and N = {} has none",
+                    config.inference_steps
+                ));
+            }
+            if config.residual_decoding {
+                return refuse(
+                    "own predictions are not combined with residual decoding, whose training \
+                     input adds the clean motion's residual"
+                        .into(),
+                );
             }
         }
         if !matches!(config.method, Method::Read | Method::ReadO) && train.reverse_standardise {
@@ -984,7 +984,13 @@ impl<'a> Trainer<'a> {
         let starts = self.clean_starts(&mut t, rng);
         let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
         let retrieval = training && self.model.train.retrieval_loss_weight > 0.0;
-        let own = if training { self.own_prediction_rows(indices.len(), rng) } else { Vec::new() };
+        // Own-prediction rows (empty: none); drawn nothing when the fraction is 0.
+        let own = if training {
+            row_mask(self.model.train.own_prediction_fraction, indices.len(), rng)
+                .unwrap_or_default()
+        } else {
+            Vec::new()
+        };
         DenoiserBatch { indices, partners, t, starts, own, shifts, retrieval }
     }
 
@@ -1022,30 +1028,15 @@ impl<'a> Trainer<'a> {
     /// time to 1). Draws nothing when the fraction is 0, so the paper's runs keep their
     /// random streams.
     fn clean_starts(&self, t: &mut [f32], rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let fraction = self.model.train.clean_start_fraction;
-        if fraction <= 0.0 {
+        let Some(starts) = row_mask(self.model.train.clean_start_fraction, t.len(), rng) else {
             return vec![0.0; t.len()];
+        };
+        for (ti, &start) in t.iter_mut().zip(&starts) {
+            if start > 0.0 {
+                *ti = 1.0;
+            }
         }
-        t.iter_mut()
-            .map(|ti| {
-                let clean = rng.random_bool(fraction);
-                if clean {
-                    *ti = 1.0;
-                }
-                f32::from(u8::from(clean))
-            })
-            .collect()
-    }
-
-    /// Marks each of `b` rows an own-prediction row (1) with probability
-    /// `own_prediction_fraction`; empty, drawing nothing, when the fraction is 0, so the
-    /// paper's runs keep their random streams.
-    fn own_prediction_rows(&self, b: usize, rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let fraction = self.model.train.own_prediction_fraction;
-        if fraction <= 0.0 {
-            return Vec::new();
-        }
-        (0..b).map(|_| f32::from(u8::from(rng.random_bool(fraction)))).collect()
+        starts
     }
 
     /// The latents READ's forward process starts from: `z0`'s rows, with each row marked in
@@ -1071,10 +1062,7 @@ impl<'a> Trainer<'a> {
         let input = latent_forward(vae, &self.sde, z0, zr, &earlier, &noise)?.detach();
         let predicted =
             reverse.forward(images, &input, &Tensor::new(earlier.as_slice(), dev)?)?.detach();
-        let z_own = vae.encode(&predicted)?.detach();
-        let m = Tensor::new(own, dev)?.reshape((own.len(), 1))?;
-        let kept = z0.broadcast_mul(&m.affine(-1.0, 1.0)?)?;
-        Ok(kept.add(&z_own.broadcast_mul(&m)?)?)
+        blend_rows(own, &vae.encode(&predicted)?.detach(), z0)
     }
 
     /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
@@ -1100,11 +1088,7 @@ impl<'a> Trainer<'a> {
             if !any_start {
                 return Ok(noisy);
             }
-            let mut shape = vec![starts.len()];
-            shape.extend(std::iter::repeat_n(1, noisy.rank() - 1));
-            let m = Tensor::new(starts, &self.device)?.reshape(shape)?;
-            let keep = m.affine(-1.0, 1.0)?;
-            Ok((noisy.broadcast_mul(&keep)? + retrieved.broadcast_mul(&m)?)?)
+            blend_rows(starts, retrieved, &noisy)
         };
         let b = indices.len();
         let dev = &self.device;
@@ -1683,6 +1667,24 @@ pub fn train(
     let mut trainer = Trainer::new(set, config, train)?;
     trainer.run(u64::MAX, checkpoint, progress)?;
     trainer.finish()
+}
+
+/// Marks each of `b` rows 1 with probability `fraction`, else 0; `None`, drawing nothing
+/// from `rng`, when the fraction is 0, so that runs without the option keep their random
+/// streams.
+fn row_mask(fraction: f64, b: usize, rng: &mut ChaCha8Rng) -> Option<Vec<f32>> {
+    (fraction > 0.0)
+        .then(|| (0..b).map(|_| f32::from(u8::from(rng.random_bool(fraction)))).collect())
+}
+
+/// Row `i` of `chosen` where `mask[i]` is 1 and of `otherwise` where it is 0:
+/// `otherwise * (1 - m) + chosen * m`, the mask broadcast over each row's other dimensions.
+fn blend_rows(mask: &[f32], chosen: &Tensor, otherwise: &Tensor) -> Result<Tensor> {
+    let mut shape = vec![mask.len()];
+    shape.extend(std::iter::repeat_n(1, otherwise.rank() - 1));
+    let m = Tensor::new(mask, otherwise.device())?.reshape(shape)?;
+    let keep = m.affine(-1.0, 1.0)?;
+    Ok((otherwise.broadcast_mul(&keep)? + chosen.broadcast_mul(&m)?)?)
 }
 
 /// Sets each named variable of `varmap` to its value (a fitted network's weights).
