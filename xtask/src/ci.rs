@@ -1,5 +1,7 @@
-//! `cargo xtask ci`: the CI checks, run in the same order as `.ci/run`.
+//! `cargo xtask ci`: runs `.ci/run`, the one definition of CI (formatting, lints, tests,
+//! docs, packaging, the Python package).
 
+use std::path::Path;
 use std::process::Command;
 
 use anyhow::{Context, bail};
@@ -7,32 +9,22 @@ use anyhow::{Context, bail};
 /// Options of `cargo xtask ci`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// Skip `cargo doc` (the slowest check that CI does not gate on).
+    /// Skip `cargo doc` (sets `CI_SKIP_DOC=1` for `.ci/run`).
     #[arg(long)]
     pub no_doc: bool,
 }
 
-/// The checks, each a cargo invocation; the first failure stops the run.
+/// Runs `.ci/run` from the workspace root; its failure is this command's.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut steps: Vec<&[&str]> = vec![
-        &["fmt", "--all", "--check"],
-        &["clippy", "--workspace", "--all-targets", "--", "-D", "warnings"],
-        &["test", "--workspace"],
-    ];
-    if !args.no_doc {
-        steps.push(&["doc", "--workspace", "--no-deps"]);
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().context("the workspace root")?;
+    let mut cmd = Command::new("bash");
+    cmd.arg(root.join(".ci/run")).current_dir(root);
+    if args.no_doc {
+        cmd.env("CI_SKIP_DOC", "1");
     }
-    for step in steps {
-        eprintln!("==> cargo {}", step.join(" "));
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(step);
-        if step[0] == "doc" {
-            cmd.env("RUSTDOCFLAGS", "-D warnings");
-        }
-        let status = cmd.status().with_context(|| format!("running cargo {}", step[0]))?;
-        if !status.success() {
-            bail!("cargo {} failed ({status})", step.join(" "));
-        }
+    let status = cmd.status().context("running .ci/run")?;
+    if !status.success() {
+        bail!(".ci/run failed ({status})");
     }
     eprintln!("all checks passed");
     Ok(())

@@ -26,7 +26,7 @@ enum Command {
     /// Benchmarks too heavy for criterion; results go into docs/performance.md.
     #[command(subcommand)]
     Bench(Bench),
-    /// Run the CI checks locally: fmt, clippy, tests and docs, as `.ci/run` does.
+    /// Run CI locally: `.ci/run` (fmt, clippy, tests, docs, packaging, the Python package).
     Ci(ci::Args),
     /// Build the benchmark datasets (train and test per task) from the simulator's experts.
     Datasets(datasets::Args),

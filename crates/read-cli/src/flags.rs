@@ -80,12 +80,6 @@ pub struct ReverseStart {
     /// the paper's Alg. 1, which starts from MR.
     #[arg(long = "decoded-start")]
     pub decoded_start: bool,
-    /// READ only: every call after the first reads the re-noised decoding plus what the
-    /// motion VAE cannot reconstruct of the previous prediction M, Dec(z_t) + M -
-    /// Dec(Enc(M)), so that re-noising keeps the detail the decoder loses. Not the paper's
-    /// Alg. 1, whose calls read plain decodings.
-    #[arg(long = "residual-decoding")]
-    pub residual_decoding: bool,
 }
 
 impl ReverseStart {
@@ -97,9 +91,6 @@ impl ReverseStart {
         }
         if self.decoded_start {
             planner.set_decoded_start(true).context("--decoded-start")?;
-        }
-        if self.residual_decoding {
-            planner.set_residual_decoding(true).context("--residual-decoding")?;
         }
         Ok(())
     }

@@ -72,6 +72,10 @@ fn main() -> ExitCode {
     // memory (docs/performance.md, "The allocator").
     read_nets::retain_freed_memory();
     init_logging();
+    if let Some(message) = retired_flag(std::env::args_os().skip(1)) {
+        let _ = output::note_line(format_args!("error: {message}"));
+        return ExitCode::from(2);
+    }
     match Cli::parse().command.run() {
         Ok(code) => code,
         Err(error) => {
@@ -114,11 +118,21 @@ fn init_logging() {
         tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
 }
 
+/// The message for the first retired flag among `args` (read-planner's table of retired
+/// options), before clap would call it unknown; arguments after `--` are values.
+fn retired_flag(args: impl Iterator<Item = std::ffi::OsString>) -> Option<String> {
+    args.map_while(|arg| arg.into_string().ok().filter(|a| a != "--")).find_map(|arg| {
+        let flag = arg.strip_prefix("--")?;
+        let name = flag.split_once('=').map_or(flag, |(name, _)| name);
+        read_planner::retired::by_flag(name).map(|option| option.message(&format!("--{name}")))
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use clap::{CommandFactory, Parser};
 
-    use super::Cli;
+    use super::{Cli, retired_flag};
 
     fn help(sub: &str) -> String {
         let mut cli = Cli::command();
@@ -160,5 +174,30 @@ mod tests {
         assert!(help("infer").contains("-n, --inference-steps"));
         assert!(help("eval").contains("-n, --inference-steps"));
         assert!(help("train").contains("--train-steps") && help("train").contains("--vae-steps"));
+    }
+
+    #[test]
+    fn retired_flags_are_refused_naming_the_option_and_the_commit() {
+        let args = |list: &[&str]| list.iter().map(std::ffi::OsString::from).collect::<Vec<_>>();
+        for flag in [
+            "--residual-decoding",
+            "--own-prediction-fraction=0.5",
+            "--vae-linear",
+            "--vae-standardise",
+            "--reverse-standardise",
+            "--depth-loss-weight",
+            "--contact-loss-weight",
+        ] {
+            let message = retired_flag(args(&["train", "--data", "d", flag]).into_iter())
+                .unwrap_or_else(|| panic!("{flag} passed"));
+            let name = flag.split('=').next().unwrap();
+            assert!(message.starts_with(&format!("{name} was retired")), "{message}");
+            assert!(message.contains(read_planner::retired::LAST_COMMIT), "{message}");
+        }
+        assert!(
+            retired_flag(args(&["train", "--clean-start-fraction", "0.5"]).into_iter()).is_none()
+        );
+        // After `--` an argument is a value, not a flag.
+        assert!(retired_flag(args(&["train", "--", "--vae-linear"]).into_iter()).is_none());
     }
 }

@@ -335,11 +335,6 @@ pub struct ReverseNetConfig {
     /// The diffusion time t in [0, 1] is multiplied by this before the sinusoidal
     /// embedding (the authors embed raw t, for which the sinusoid barely varies).
     pub time_scale: f64,
-    /// The training motions' statistics, when `Enc^p` reads poses standardised by them and
-    /// the heads' corrections are scaled by their spreads (not the authors' network, which
-    /// reads raw poses and adds raw corrections; `None` is theirs).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub standardisation: Option<MotionStatistics>,
 }
 
 impl ReverseNetConfig {
@@ -362,7 +357,6 @@ impl ReverseNetConfig {
             transformer,
             head_hidden,
             time_scale: 1000.0,
-            standardisation: None,
         }
     }
 }
@@ -382,11 +376,7 @@ impl Validate for ReverseNetConfig {
                 ),
             ));
         }
-        finite_positive("time_scale", self.time_scale)?;
-        match &self.standardisation {
-            Some(stats) => stats.validate_for(self.horizon),
-            None => Ok(()),
-        }
+        finite_positive("time_scale", self.time_scale)
     }
 }
 
@@ -414,181 +404,10 @@ pub struct MotionVaeConfig {
     /// times less than a centimetre across the image at read-sim's 1.25 m).
     #[serde(default = "unit_weight")]
     pub depth_weight: f64,
-    /// The training motions' statistics, when the VAE reads and writes poses standardised
-    /// by them (not the authors' VAE, which reads raw poses; `None` is theirs).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub standardisation: Option<MotionStatistics>,
-    /// The encoder and decoder's form: the authors' transformer, or a linear map fitted in
-    /// closed form ([`VaeCodec::Linear`]; not the paper's VAE).
-    #[serde(default, skip_serializing_if = "VaeCodec::is_transformer")]
-    pub codec: VaeCodec,
-}
-
-/// The form of the motion VAE's encoder and decoder.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum VaeCodec {
-    /// The ACTOR-style transformer of the authors' code, trained by gradient descent.
-    #[default]
-    Transformer,
-    /// Probabilistic PCA in its noise-free limit: `Enc^M` projects a motion, weighed as the
-    /// VAE's loss weighs it, on the training motions' first `latent_dim` principal
-    /// components and whitens them; `Dec^M` maps back. Fitted in closed form from the
-    /// training motions (`crate::fit_linear_vae`), so it needs no VAE steps, and its
-    /// latents have the prior's unit variance over the training motions.
-    Linear,
-}
-
-impl VaeCodec {
-    /// The name in configs and messages.
-    pub fn name(self) -> &'static str {
-        match self {
-            VaeCodec::Transformer => "transformer",
-            VaeCodec::Linear => "linear",
-        }
-    }
-
-    fn is_transformer(&self) -> bool {
-        *self == VaeCodec::Transformer
-    }
-}
-
-impl fmt::Display for VaeCodec {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
 }
 
 fn unit_weight() -> f64 {
     1.0
-}
-
-/// The smallest spread [`MotionStatistics::of`] gives a pose value, so that a value every
-/// training motion shares (a fixed grasp axis, say) is not divided by zero.
-pub const MIN_POSE_SPREAD: f32 = 1e-3;
-
-/// [`MotionStatistics`] as the networks apply them: the mean motion `[1, S, POSE_DIM]` and
-/// the spreads `[1, 1, POSE_DIM]`, broadcast over a batch of motions `[B, S, POSE_DIM]`.
-#[derive(Debug, Clone)]
-pub(crate) struct Standardiser {
-    mean: candle_core::Tensor,
-    std: candle_core::Tensor,
-}
-
-impl Standardiser {
-    /// `(poses - mean) / std`.
-    pub(crate) fn standardise(
-        &self,
-        poses: &candle_core::Tensor,
-    ) -> candle_core::Result<candle_core::Tensor> {
-        poses.broadcast_sub(&self.mean)?.broadcast_div(&self.std)
-    }
-
-    /// `mean + std * standardised`, the inverse of [`Standardiser::standardise`].
-    pub(crate) fn restore(
-        &self,
-        standardised: &candle_core::Tensor,
-    ) -> candle_core::Result<candle_core::Tensor> {
-        standardised.broadcast_mul(&self.std)?.broadcast_add(&self.mean)
-    }
-
-    /// `std * difference`: a difference of standardised poses in task units.
-    pub(crate) fn scale(
-        &self,
-        difference: &candle_core::Tensor,
-    ) -> candle_core::Result<candle_core::Tensor> {
-        difference.broadcast_mul(&self.std)
-    }
-}
-
-/// The mean motion of a training set and each pose value's spread about it.
-///
-/// A motion standardised by them is `(M - mean) / std`, pose by pose: read-sim's motions
-/// differ by centimetres around one path, so raw depths are all about 1.25 m and a network
-/// that reads them raw must resolve a few per cent of its input's range.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MotionStatistics {
-    /// The mean motion, `S x POSE_DIM` row-major.
-    pub mean: Vec<f32>,
-    /// Each pose value's standard deviation about the mean motion, pooled over the S poses
-    /// (at least [`MIN_POSE_SPREAD`]).
-    pub std: Vec<f32>,
-}
-
-impl MotionStatistics {
-    /// The statistics of `motions`: flat `n x horizon x POSE_DIM`, `n >= 1`, finite.
-    pub fn of(motions: &[f32], horizon: usize) -> Result<Self> {
-        let row = horizon * POSE_DIM;
-        if horizon == 0 || motions.is_empty() || !motions.len().is_multiple_of(row) {
-            return Err(invalid(
-                "standardisation",
-                format!(
-                    "{} values are not a whole number of {horizon}-pose motions",
-                    motions.len()
-                ),
-            ));
-        }
-        if let Some(i) = motions.iter().position(|x| !x.is_finite()) {
-            return Err(invalid(
-                "standardisation",
-                format!("motion value {i} is not finite ({})", motions[i]),
-            ));
-        }
-        let n = motions.len() / row;
-        let mut mean = vec![0f64; row];
-        for motion in motions.chunks_exact(row) {
-            for (m, &x) in mean.iter_mut().zip(motion) {
-                *m += f64::from(x);
-            }
-        }
-        mean.iter_mut().for_each(|m| *m /= n as f64);
-        let mut var = [0f64; POSE_DIM];
-        for motion in motions.chunks_exact(row) {
-            for (j, (&x, &m)) in motion.iter().zip(&mean).enumerate() {
-                var[j % POSE_DIM] += (f64::from(x) - m).powi(2);
-            }
-        }
-        let count = (n * horizon) as f64;
-        Ok(MotionStatistics {
-            mean: mean.iter().map(|&m| m as f32).collect(),
-            std: var.iter().map(|&v| ((v / count).sqrt() as f32).max(MIN_POSE_SPREAD)).collect(),
-        })
-    }
-
-    /// The statistics as tensors, for a network of `horizon` poses on `device`.
-    pub(crate) fn standardiser(
-        &self,
-        horizon: usize,
-        device: &candle_core::Device,
-        dtype: candle_core::DType,
-    ) -> candle_core::Result<Standardiser> {
-        let mean = candle_core::Tensor::from_slice(&self.mean, (1, horizon, POSE_DIM), device)?;
-        let std = candle_core::Tensor::from_slice(&self.std, (1, 1, POSE_DIM), device)?;
-        Ok(Standardiser { mean: mean.to_dtype(dtype)?, std: std.to_dtype(dtype)? })
-    }
-
-    fn validate_for(&self, horizon: usize) -> Result<()> {
-        if self.mean.len() != horizon * POSE_DIM || self.std.len() != POSE_DIM {
-            return Err(invalid(
-                "standardisation",
-                format!(
-                    "{} mean values and {} spreads, where {horizon} poses need {} and {POSE_DIM}",
-                    self.mean.len(),
-                    self.std.len(),
-                    horizon * POSE_DIM
-                ),
-            ));
-        }
-        if self.mean.iter().any(|x| !x.is_finite())
-            || self.std.iter().any(|&s| !(s.is_finite() && s > 0.0))
-        {
-            return Err(invalid(
-                "standardisation",
-                "the mean must be finite and every spread finite and positive",
-            ));
-        }
-        Ok(())
-    }
 }
 
 impl MotionVaeConfig {
@@ -609,8 +428,6 @@ impl MotionVaeConfig {
             kl_weight: 0.01,
             uv_weight: 10.0,
             depth_weight: 1.0,
-            standardisation: None,
-            codec: VaeCodec::Transformer,
         }
     }
 
@@ -637,17 +454,7 @@ impl Validate for MotionVaeConfig {
             ));
         }
         finite_positive("uv_weight", self.uv_weight)?;
-        finite_positive("depth_weight", self.depth_weight)?;
-        if self.codec == VaeCodec::Linear && self.standardisation.is_some() {
-            return Err(invalid(
-                "standardisation",
-                "the linear codec whitens the motions itself; it takes no standardisation",
-            ));
-        }
-        match &self.standardisation {
-            Some(stats) => stats.validate_for(self.horizon),
-            None => Ok(()),
-        }
+        finite_positive("depth_weight", self.depth_weight)
     }
 }
 

@@ -19,8 +19,7 @@
 //!   for the DMO-EBM baseline.
 //! - [`ByolNet`] and [`byol_loss`]: the image encoder with BYOL's projector and predictor,
 //!   the self-supervised embedding of the VINN baseline.
-//! - [`MotionVae`]: the ACTOR-style transformer VAE (Enc^M, Dec^M) and its weighted loss, or
-//!   the linear VAE that [`fit_linear_vae`] fits in closed form (not the paper's).
+//! - [`MotionVae`]: the ACTOR-style transformer VAE (Enc^M, Dec^M) and its weighted loss.
 //! - [`LatentReverseNet`]: READ-L's reverse network over VAE latents with pooled image
 //!   tokens.
 //! - Building blocks in candle-nn style ([`Dense`], [`LayerNorm`], [`Mlp`],
@@ -90,7 +89,6 @@ mod guided;
 mod init;
 mod latent;
 mod layers;
-mod linear_vae;
 pub mod ops;
 mod reverse;
 mod rng;
@@ -106,8 +104,8 @@ pub use checkpoint::{
     load_weights_into, parameter_count, read_checkpoint_config, save_checkpoint,
 };
 pub use config::{
-    ImageEncoderConfig, LatentReverseConfig, MIN_POSE_SPREAD, MotionStatistics, MotionVaeConfig,
-    POSE_DIM, PoseKey, Preset, ReverseNetConfig, TransformerConfig, VaeCodec, Validate,
+    ImageEncoderConfig, LatentReverseConfig, MotionVaeConfig, POSE_DIM, PoseKey, Preset,
+    ReverseNetConfig, TransformerConfig, Validate,
 };
 pub use encoding::{TimeEmbedding, positional_encoding, positional_table, time_features};
 pub use energy::EnergyNet;
@@ -118,7 +116,6 @@ pub use latent::{LatentReverseNet, pool_image_tokens};
 pub use layers::{
     Activation, Conv3x3, Dense, GroupNorm1, LayerNorm, Mlp, PRelu, Patchify, Unpatchify,
 };
-pub use linear_vae::{LinearVaeWeights, fit_linear_vae};
 pub use reverse::{PoseHeads, ReverseNet};
 pub use rng::{standard_normal, uniform};
 pub use ste::{BilinearTaps, bilinear_taps, sample_bilinear, sample_bilinear_slice};
@@ -127,4 +124,4 @@ pub use transformer::{
     TransformerEncoder, attention,
 };
 pub use unet::{BottleneckBlock, ImageEncoder};
-pub use vae::{DecoderQueries, LINEAR_LOG_VARIANCE, MotionVae, VaeLoss};
+pub use vae::{DecoderQueries, MotionVae, VaeLoss};

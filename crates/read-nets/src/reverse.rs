@@ -3,7 +3,7 @@
 use candle_core::{DType, Module, Tensor};
 use candle_nn::VarBuilder;
 
-use crate::config::{POSE_DIM, PoseKey, ReverseNetConfig, Standardiser, Validate};
+use crate::config::{POSE_DIM, PoseKey, ReverseNetConfig, Validate};
 use crate::encoding::{TimeEmbedding, positional_encoding};
 use crate::error::{NetsError, Result};
 use crate::layers::{Activation, Mlp};
@@ -66,9 +66,6 @@ pub(crate) fn check_finite(name: &'static str, t: &Tensor) -> Result<()> {
 /// 4. one time token: `Enc^t(time_scale * t)` plus PE(S);
 /// 5. `[S pose, 1 time, S image]` through the post-norm transformer encoder;
 /// 6. per-key heads on the first S outputs, added to the input poses (skip connection).
-///
-/// With [`ReverseNetConfig::standardisation`], step 3 reads `(p - mean) / std` and step 6
-/// adds `std * heads` to the poses.
 #[derive(Debug, Clone)]
 pub struct ReverseNet {
     cfg: ReverseNetConfig,
@@ -78,7 +75,6 @@ pub struct ReverseNet {
     encoder: TransformerEncoder,
     heads: PoseHeads,
     positions: Tensor,
-    standardisation: Option<Standardiser>,
 }
 
 impl ReverseNet {
@@ -96,11 +92,6 @@ impl ReverseNet {
             heads: PoseHeads::new(d, cfg.head_hidden, vb.pp("heads"))?,
             positions: positional_encoding(cfg.horizon + 1, d, vb.device())?
                 .to_dtype(vb.dtype())?,
-            standardisation: cfg
-                .standardisation
-                .as_ref()
-                .map(|stats| stats.standardiser(cfg.horizon, vb.device(), vb.dtype()))
-                .transpose()?,
         })
     }
 
@@ -189,10 +180,7 @@ impl ReverseNet {
         let (b, s, d) = (poses.dim(0)?, self.cfg.horizon, self.cfg.transformer.d_model);
         let pose_pe = self.positions.narrow(0, 0, s)?;
         let time_pe = self.positions.narrow(0, s, 1)?;
-        let embedded = match &self.standardisation {
-            Some(standardiser) => self.pose_embed.forward(&standardiser.standardise(poses)?)?,
-            None => self.pose_embed.forward(poses)?,
-        };
+        let embedded = self.pose_embed.forward(poses)?;
         let pose_tokens = embedded.broadcast_add(&pose_pe)?;
         let time_token = self.time_embed.forward(t)?.reshape((b, 1, d))?.broadcast_add(&time_pe)?;
         let mut tokens = vec![pose_tokens, time_token];
@@ -201,10 +189,7 @@ impl ReverseNet {
         }
         let out = self.encoder.forward_first(&Tensor::cat(&tokens, 1)?, s)?;
         let correction = self.heads.forward(&out)?;
-        Ok(match &self.standardisation {
-            Some(standardiser) => (poses + standardiser.scale(&correction)?)?,
-            None => (poses + correction)?,
-        })
+        Ok((poses + correction)?)
     }
 
     /// STE samples `[B, S, d]` of `images` under the poses' `(u, v)`, checking the inputs.

@@ -1,12 +1,11 @@
-//! The motion VAE (Enc^M, Dec^M), single class: the authors' ACTOR-style transformer, or
-//! a linear codec fitted in closed form.
+//! The motion VAE (Enc^M, Dec^M), single class: the authors' ACTOR-style transformer.
 
 use candle_core::{D, Module, Tensor};
 use candle_nn::{Init, VarBuilder};
 
-use crate::config::{MotionVaeConfig, POSE_DIM, PoseKey, Standardiser, VaeCodec, Validate};
+use crate::config::{MotionVaeConfig, POSE_DIM, PoseKey, Validate};
 use crate::encoding::positional_encoding;
-use crate::error::{NetsError, Result};
+use crate::error::Result;
 use crate::layers::{Activation, Dense, Mlp, PRelu};
 use crate::reverse::{check_finite, check_shape};
 use crate::transformer::{TransformerDecoder, TransformerEncoder};
@@ -36,41 +35,21 @@ pub struct VaeLoss {
     pub kl: f32,
 }
 
-/// The motion VAE.
+/// The motion VAE, the authors' ACTOR-style transformer.
 ///
-/// With the authors' codec ([`VaeCodec::Transformer`]):
 /// Encoder: per-pose MLP `10 -> d -> 2d -> d` (GELU, the authors' `Query_emb_model`);
 /// prepend the learned mu-token and sigma-token; add PE(0..S+2); transformer encoder;
 /// `mu = out[0]`, `logvar = out[1]`.
 /// Decoder: `z + bias` is the one memory token; the S queries are PE(0..S); transformer
 /// decoder; per-key heads `Linear(d -> h), PReLU, Linear(h -> dim)`.
 ///
-/// With [`MotionVaeConfig::standardisation`] the encoder reads `(M - mean) / std` and the
-/// heads write it, so that the decoder returns `mean + std * heads`; the loss is the same,
-/// in task units.
-///
 /// With a single memory token the decoder's cross-attention weights are always 1, so its
 /// query projections (`cross_attn.q`) never receive a gradient, exactly as in the
 /// authors' PyTorch model; they are kept so that the layer matches
 /// `nn.TransformerDecoderLayer` parameter for parameter.
-///
-/// With [`VaeCodec::Linear`] the encoder is one affine map of the flattened motion
-/// (`encoder.linear`, `[d, S * 10]`) and the decoder another (`decoder.linear`,
-/// `[S * 10, d]`); [`crate::fit_linear_vae`] gives their values.
 #[derive(Debug, Clone)]
 pub struct MotionVae {
     cfg: MotionVaeConfig,
-    codec: Codec,
-}
-
-#[derive(Debug, Clone)]
-enum Codec {
-    Transformer(Box<TransformerCodec>),
-    Linear(LinearCodec),
-}
-
-#[derive(Debug, Clone)]
-struct TransformerCodec {
     pose_embed: Mlp,
     mu_token: Tensor,
     sigma_token: Tensor,
@@ -79,35 +58,24 @@ struct TransformerCodec {
     decoder: TransformerDecoder,
     heads: Vec<VaeHead>,
     positions: Tensor,
-    standardisation: Option<Standardiser>,
-}
-
-#[derive(Debug, Clone)]
-struct LinearCodec {
-    encoder: Dense,
-    decoder: Dense,
 }
 
 /// What [`MotionVae::decode_from`] reuses: the transformer decoder's first self-attention
-/// block over its positional queries, `[1, S, d]` (the linear codec has none).
+/// block over its positional queries, `[1, S, d]`.
 #[derive(Debug, Clone)]
-pub struct DecoderQueries(Option<Tensor>);
+pub struct DecoderQueries(Tensor);
 
 impl DecoderQueries {
     /// The queries without their graph (they depend on the weights alone).
     pub fn detach(&self) -> Self {
-        DecoderQueries(self.0.as_ref().map(Tensor::detach))
+        DecoderQueries(self.0.detach())
     }
 
-    /// The query block's tensor, `[1, S, d]`; `None` for the linear codec.
-    pub fn tensor(&self) -> Option<&Tensor> {
-        self.0.as_ref()
+    /// The query block's tensor, `[1, S, d]`.
+    pub fn tensor(&self) -> &Tensor {
+        &self.0
     }
 }
-
-/// The linear codec's posterior log-variance: the noise-free limit of probabilistic PCA
-/// has none, and a small fixed one keeps [`MotionVae::loss`] finite.
-pub const LINEAR_LOG_VARIANCE: f64 = -9.210_340_371_976_184; // ln(1e-4)
 
 impl MotionVae {
     /// Builds the VAE (validating `cfg`); weights under `encoder.*` and `decoder.*`.
@@ -115,19 +83,33 @@ impl MotionVae {
         cfg.validate()?;
         let enc = vb.pp("encoder");
         let dec = vb.pp("decoder");
-        let codec = match cfg.codec {
-            VaeCodec::Transformer => {
-                Codec::Transformer(Box::new(TransformerCodec::new(cfg, enc, dec)?))
-            }
-            VaeCodec::Linear => {
-                let flat = cfg.horizon * POSE_DIM;
-                Codec::Linear(LinearCodec {
-                    encoder: Dense::new(flat, cfg.latent_dim, enc.pp("linear"))?,
-                    decoder: Dense::new(cfg.latent_dim, flat, dec.pp("linear"))?,
+        let d = cfg.latent_dim;
+        let tcfg = cfg.transformer();
+        let normal = Init::Randn { mean: 0.0, stdev: 1.0 };
+        // The heads are created first: creation order fixes the initial weights' draws.
+        let heads = PoseKey::ALL
+            .iter()
+            .map(|k| {
+                let vb = dec.pp(format!("heads.{}", k.name()));
+                Ok(VaeHead {
+                    hidden: Dense::new(d, cfg.head_hidden, vb.pp("hidden"))?,
+                    act: PRelu::new(vb.pp("prelu"))?,
+                    out: Dense::new(cfg.head_hidden, k.dim(), vb.pp("out"))?,
                 })
-            }
-        };
-        Ok(MotionVae { cfg: cfg.clone(), codec })
+            })
+            .collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(MotionVae {
+            cfg: cfg.clone(),
+            pose_embed: Mlp::new(&[POSE_DIM, d, 2 * d, d], Activation::Gelu, enc.pp("pose_embed"))?,
+            mu_token: enc.get_with_hints(d, "mu_token", normal)?,
+            sigma_token: enc.get_with_hints(d, "sigma_token", normal)?,
+            encoder: TransformerEncoder::new(&tcfg, enc.pp("transformer"))?,
+            latent_bias: dec.get_with_hints(d, "latent_bias", normal)?,
+            decoder: TransformerDecoder::new(&tcfg, dec.pp("transformer"))?,
+            heads,
+            positions: positional_encoding(cfg.horizon + 2, d, enc.device())?
+                .to_dtype(enc.dtype())?,
+        })
     }
 
     /// The configuration.
@@ -146,14 +128,18 @@ impl MotionVae {
     /// The posterior: `motions [B, S, 10]` -> `(mu [B, d], logvar [B, d])`.
     pub fn encode_distribution(&self, motions: &Tensor) -> Result<(Tensor, Tensor)> {
         let b = self.check_motions(motions)?;
-        match &self.codec {
-            Codec::Transformer(codec) => codec.encode_distribution(&self.cfg, motions, b),
-            Codec::Linear(codec) => {
-                let mu = codec.encoder.forward(&motions.flatten_from(1)?)?;
-                let logvar = mu.zeros_like()?.affine(0.0, LINEAR_LOG_VARIANCE)?;
-                Ok((mu, logvar))
-            }
-        }
+        let (s, d) = (self.cfg.horizon, self.cfg.latent_dim);
+        let poses = self.pose_embed.forward(motions)?;
+        let tokens = Tensor::stack(&[&self.mu_token, &self.sigma_token], 0)?
+            .unsqueeze(0)?
+            .broadcast_as((b, 2, d))?;
+        let seq = Tensor::cat(&[&tokens, &poses], 1)?.broadcast_add(&self.positions.narrow(
+            0,
+            0,
+            s + 2,
+        )?)?;
+        let out = self.encoder.forward_first(&seq, 2)?;
+        Ok((out.narrow(1, 0, 1)?.squeeze(1)?, out.narrow(1, 1, 1)?.squeeze(1)?))
     }
 
     /// Enc^M: the posterior mean (deterministic), `[B, d]`.
@@ -170,10 +156,8 @@ impl MotionVae {
     /// transformer decoder's first self-attention block over its positional queries. One
     /// computation serves every [`MotionVae::decode_from`] made with the same weights.
     pub fn decoder_queries(&self) -> Result<DecoderQueries> {
-        Ok(DecoderQueries(match &self.codec {
-            Codec::Transformer(codec) => Some(codec.decoder_queries(&self.cfg)?),
-            Codec::Linear(_) => None,
-        }))
+        let queries = self.positions.narrow(0, 0, self.cfg.horizon)?.unsqueeze(0)?;
+        Ok(DecoderQueries(self.decoder.first_self_attention(&queries)?))
     }
 
     /// Dec^M from [`MotionVae::decoder_queries`] computed with these weights:
@@ -182,23 +166,12 @@ impl MotionVae {
         let (s, d) = (self.cfg.horizon, self.cfg.latent_dim);
         let b = z.dims().first().copied().unwrap_or(0);
         check_shape("z", z, &[b, d], format!("[B, {d}]"))?;
-        match (&self.codec, queries.tensor()) {
-            (Codec::Transformer(codec), Some(queries)) => {
-                check_shape("queries", queries, &[1, s, d], format!("[1, {s}, {d}]"))?;
-                codec.decode_from(queries, z)
-            }
-            (Codec::Linear(codec), None) => {
-                Ok(codec.decoder.forward(z)?.reshape((b, s, POSE_DIM))?)
-            }
-            (_, queries) => Err(NetsError::InputShape {
-                name: "queries",
-                expected: match self.cfg.codec {
-                    VaeCodec::Transformer => format!("[1, {s}, {d}]"),
-                    VaeCodec::Linear => "none (the linear codec has no query block)".into(),
-                },
-                actual: queries.map(|q| q.dims().to_vec()).unwrap_or_default(),
-            }),
-        }
+        check_shape("queries", queries.tensor(), &[1, s, d], format!("[1, {s}, {d}]"))?;
+        let memory = z.broadcast_add(&self.latent_bias)?.unsqueeze(1)?;
+        let out = self.decoder.forward_after_first_self_attention(queries.tensor(), &memory)?;
+        let parts =
+            self.heads.iter().map(|h| h.forward(&out)).collect::<candle_core::Result<Vec<_>>>()?;
+        Ok(Tensor::cat(&parts, 2)?)
     }
 
     /// `Dec^M(Enc^M(motions))`.
@@ -238,81 +211,5 @@ impl MotionVae {
         let kl_value = kl.to_scalar::<f32>()?;
         let total = (total.expect("four keys") + (kl * self.cfg.kl_weight)?)?;
         Ok(VaeLoss { total, mse, kl: kl_value })
-    }
-}
-
-impl TransformerCodec {
-    fn new(cfg: &MotionVaeConfig, enc: VarBuilder<'_>, dec: VarBuilder<'_>) -> Result<Self> {
-        let d = cfg.latent_dim;
-        let tcfg = cfg.transformer();
-        let normal = Init::Randn { mean: 0.0, stdev: 1.0 };
-        let heads = PoseKey::ALL
-            .iter()
-            .map(|k| {
-                let vb = dec.pp(format!("heads.{}", k.name()));
-                Ok(VaeHead {
-                    hidden: Dense::new(d, cfg.head_hidden, vb.pp("hidden"))?,
-                    act: PRelu::new(vb.pp("prelu"))?,
-                    out: Dense::new(cfg.head_hidden, k.dim(), vb.pp("out"))?,
-                })
-            })
-            .collect::<candle_core::Result<Vec<_>>>()?;
-        let standardisation = cfg
-            .standardisation
-            .as_ref()
-            .map(|stats| stats.standardiser(cfg.horizon, enc.device(), enc.dtype()))
-            .transpose()?;
-        Ok(TransformerCodec {
-            pose_embed: Mlp::new(&[POSE_DIM, d, 2 * d, d], Activation::Gelu, enc.pp("pose_embed"))?,
-            mu_token: enc.get_with_hints(d, "mu_token", normal)?,
-            sigma_token: enc.get_with_hints(d, "sigma_token", normal)?,
-            encoder: TransformerEncoder::new(&tcfg, enc.pp("transformer"))?,
-            latent_bias: dec.get_with_hints(d, "latent_bias", normal)?,
-            decoder: TransformerDecoder::new(&tcfg, dec.pp("transformer"))?,
-            heads,
-            positions: positional_encoding(cfg.horizon + 2, d, enc.device())?
-                .to_dtype(enc.dtype())?,
-            standardisation,
-        })
-    }
-
-    fn encode_distribution(
-        &self,
-        cfg: &MotionVaeConfig,
-        motions: &Tensor,
-        b: usize,
-    ) -> Result<(Tensor, Tensor)> {
-        let (s, d) = (cfg.horizon, cfg.latent_dim);
-        let poses = match &self.standardisation {
-            Some(standardiser) => self.pose_embed.forward(&standardiser.standardise(motions)?)?,
-            None => self.pose_embed.forward(motions)?,
-        };
-        let tokens = Tensor::stack(&[&self.mu_token, &self.sigma_token], 0)?
-            .unsqueeze(0)?
-            .broadcast_as((b, 2, d))?;
-        let seq = Tensor::cat(&[&tokens, &poses], 1)?.broadcast_add(&self.positions.narrow(
-            0,
-            0,
-            s + 2,
-        )?)?;
-        let out = self.encoder.forward_first(&seq, 2)?;
-        Ok((out.narrow(1, 0, 1)?.squeeze(1)?, out.narrow(1, 1, 1)?.squeeze(1)?))
-    }
-
-    fn decoder_queries(&self, cfg: &MotionVaeConfig) -> Result<Tensor> {
-        let queries = self.positions.narrow(0, 0, cfg.horizon)?.unsqueeze(0)?;
-        Ok(self.decoder.first_self_attention(&queries)?)
-    }
-
-    fn decode_from(&self, queries: &Tensor, z: &Tensor) -> Result<Tensor> {
-        let memory = z.broadcast_add(&self.latent_bias)?.unsqueeze(1)?;
-        let out = self.decoder.forward_after_first_self_attention(queries, &memory)?;
-        let parts =
-            self.heads.iter().map(|h| h.forward(&out)).collect::<candle_core::Result<Vec<_>>>()?;
-        let poses = Tensor::cat(&parts, 2)?;
-        Ok(match &self.standardisation {
-            Some(standardiser) => standardiser.restore(&poses)?,
-            None => poses,
-        })
     }
 }

@@ -6,8 +6,8 @@ use candle_core::{Device, Tensor};
 use candle_nn::{AdamW, Optimizer, ParamsAdamW};
 use common::*;
 use read_nets::{
-    LatentReverseConfig, LatentReverseNet, MIN_POSE_SPREAD, MotionStatistics, MotionVae,
-    MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable, VaeCodec,
+    LatentReverseConfig, LatentReverseNet, MotionVae, MotionVaeConfig, POSE_DIM, Preset,
+    ReverseNet, ReverseNetConfig, Trainable,
 };
 
 #[test]
@@ -119,22 +119,14 @@ fn decoding_from_precomputed_queries_is_decoding() {
     let vae = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 39).unwrap().network;
     let z = normal((3, cfg.latent_dim), 40);
     let queries = vae.decoder_queries().unwrap();
-    assert_eq!(queries.tensor().unwrap().dims(), &[1, cfg.horizon, cfg.latent_dim]);
+    assert_eq!(queries.tensor().dims(), &[1, cfg.horizon, cfg.latent_dim]);
     let values = |x: Tensor| x.flatten_all().unwrap().to_vec1::<f32>().unwrap();
     assert_eq!(values(vae.decode_from(&queries, &z).unwrap()), values(vae.decode(&z).unwrap()));
-    // Queries of another codec or horizon are refused, naming them.
-    let linear_cfg = MotionVaeConfig { codec: VaeCodec::Linear, ..cfg.clone() };
-    let linear = Trainable::<MotionVae>::new(&linear_cfg, &Device::Cpu, 39).unwrap().network;
-    let none = linear.decoder_queries().unwrap();
-    assert!(none.tensor().is_none());
+    // Queries of another horizon are refused, naming them.
     let longer_cfg = MotionVaeConfig { horizon: cfg.horizon + 1, ..cfg.clone() };
     let longer = Trainable::<MotionVae>::new(&longer_cfg, &Device::Cpu, 39).unwrap().network;
-    for wrong in [none, longer.decoder_queries().unwrap()] {
-        let e = vae.decode_from(&wrong, &z).unwrap_err().to_string();
-        assert!(e.contains("queries"), "{e}");
-    }
-    let e = linear.decode_from(&queries, &z).unwrap_err().to_string();
-    assert!(e.contains("queries") && e.contains("linear"), "{e}");
+    let e = vae.decode_from(&longer.decoder_queries().unwrap(), &z).unwrap_err().to_string();
+    assert!(e.contains("queries"), "{e}");
 }
 
 #[test]
@@ -349,141 +341,6 @@ fn the_depth_weight_scales_the_depth_term_alone() {
     assert_eq!(old, cfg);
     let bad = MotionVaeConfig { depth_weight: f64::NAN, ..cfg };
     assert!(read_nets::Validate::validate(&bad).is_err());
-}
-
-#[test]
-fn motion_statistics_are_the_mean_motion_and_the_pooled_spread_about_it() {
-    // Two motions of two poses: value j of pose l is l + j in the first and l + 3 j in the
-    // second, except grip (the last value), which both share.
-    let pose = |l: usize, scale: usize| -> Vec<f32> {
-        (0..POSE_DIM)
-            .map(|j| if j + 1 == POSE_DIM { 0.5 } else { (l + scale * j) as f32 })
-            .collect()
-    };
-    let motions = [pose(0, 1), pose(1, 1), pose(0, 3), pose(1, 3)].concat();
-    let stats = MotionStatistics::of(&motions, 2).unwrap();
-    for l in 0..2 {
-        for j in 0..POSE_DIM - 1 {
-            assert_eq!(stats.mean[l * POSE_DIM + j], (l + 2 * j) as f32, "pose {l} value {j}");
-        }
-    }
-    for j in 0..POSE_DIM - 1 {
-        // Every deviation is +-j, so the spread is j (floored for value 0).
-        assert_eq!(stats.std[j], (j as f32).max(MIN_POSE_SPREAD), "value {j}");
-    }
-    assert_eq!(stats.std[POSE_DIM - 1], MIN_POSE_SPREAD, "a shared value is floored");
-    let cfg = MotionVaeConfig {
-        horizon: 2,
-        standardisation: Some(stats.clone()),
-        ..MotionVaeConfig::preset(Preset::Tiny)
-    };
-    read_nets::Validate::validate(&cfg).unwrap();
-    // Bad input names the problem.
-    let e = MotionStatistics::of(&motions[..15], 2).unwrap_err().to_string();
-    assert!(e.contains("not a whole number"), "{e}");
-    let mut nan = motions.clone();
-    nan[7] = f32::NAN;
-    let e = MotionStatistics::of(&nan, 2).unwrap_err().to_string();
-    assert!(e.contains("value 7 is not finite"), "{e}");
-    let wrong_horizon = MotionVaeConfig { horizon: 3, ..cfg.clone() };
-    let e = read_nets::Validate::validate(&wrong_horizon).unwrap_err().to_string();
-    assert!(e.contains("3 poses need 30"), "{e}");
-    let mut zero = stats;
-    zero.std[2] = 0.0;
-    let bad = MotionVaeConfig { standardisation: Some(zero), ..cfg };
-    assert!(read_nets::Validate::validate(&bad).is_err());
-}
-
-#[test]
-fn a_standardised_vae_is_the_raw_vae_on_standardised_poses() {
-    let raw_cfg = MotionVaeConfig::preset(Preset::Tiny);
-    let (s, d) = (raw_cfg.horizon, raw_cfg.latent_dim);
-    let motions = poses(5, s, 41);
-    let stats =
-        MotionStatistics::of(&motions.flatten_all().unwrap().to_vec1::<f32>().unwrap(), s).unwrap();
-    let cfg = MotionVaeConfig { standardisation: Some(stats.clone()), ..raw_cfg.clone() };
-    // The statistics are not weights: the same seed gives the same parameters.
-    let raw = Trainable::<MotionVae>::new(&raw_cfg, &Device::Cpu, 42).unwrap().network;
-    let standardised = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 42).unwrap().network;
-    let mean = Tensor::from_slice(&stats.mean, (1, s, POSE_DIM), &Device::Cpu).unwrap();
-    let std = Tensor::from_slice(&stats.std, (1, 1, POSE_DIM), &Device::Cpu).unwrap();
-    let scaled = motions.broadcast_sub(&mean).unwrap().broadcast_div(&std).unwrap();
-    let close = |a: &Tensor, b: &Tensor, what: &str| {
-        let gap = (a - b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-        assert!(gap < 1e-5, "{what}: {gap}");
-    };
-    close(&standardised.encode(&motions).unwrap(), &raw.encode(&scaled).unwrap(), "Enc^M");
-    let z = normal((5, d), 43);
-    let unscaled =
-        raw.decode(&z).unwrap().broadcast_mul(&std).unwrap().broadcast_add(&mean).unwrap();
-    close(&standardised.decode(&z).unwrap(), &unscaled, "Dec^M");
-    // The standardised VAE's mean motion is its training motions': decoding with zeroed
-    // heads returns it.
-    let standardised = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 44).unwrap();
-    for (name, var) in standardised.varmap.data().lock().unwrap().iter() {
-        if name.starts_with("decoder.heads.") && name.contains(".out.") {
-            var.set(&var.as_tensor().zeros_like().unwrap()).unwrap();
-        }
-    }
-    close(
-        &standardised.network.decode(&z).unwrap(),
-        &mean.broadcast_as((5, s, POSE_DIM)).unwrap(),
-        "zero heads",
-    );
-    // Every parameter still learns.
-    let t = Trainable::<MotionVae>::new(&cfg, &Device::Cpu, 45).unwrap();
-    let loss = t.network.loss(&motions, &normal((5, d), 46)).unwrap();
-    assert_every_parameter_learns_except(&t.varmap, &loss.total, &["cross_attn.q."]);
-    // A model written before the option reads as the raw VAE.
-    let mut json = serde_json::to_value(&raw_cfg).unwrap();
-    assert!(json.get("standardisation").is_none(), "None is not written");
-    json.as_object_mut().unwrap().remove("standardisation");
-    assert_eq!(serde_json::from_value::<MotionVaeConfig>(json).unwrap(), raw_cfg);
-}
-
-#[test]
-fn a_standardised_reverse_net_reads_standardised_poses_and_scales_its_corrections() {
-    let raw_cfg = ReverseNetConfig::preset(Preset::Tiny);
-    let s = raw_cfg.horizon;
-    let motions = poses(4, s, 51);
-    let stats =
-        MotionStatistics::of(&motions.flatten_all().unwrap().to_vec1::<f32>().unwrap(), s).unwrap();
-    let cfg = ReverseNetConfig { standardisation: Some(stats.clone()), ..raw_cfg.clone() };
-    let raw = Trainable::<ReverseNet>::new(&raw_cfg, &Device::Cpu, 52).unwrap().network;
-    let standardised = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 52).unwrap().network;
-    let mean = Tensor::from_slice(&stats.mean, (1, s, POSE_DIM), &Device::Cpu).unwrap();
-    let std = Tensor::from_slice(&stats.std, (1, 1, POSE_DIM), &Device::Cpu).unwrap();
-    let scaled = motions.broadcast_sub(&mean).unwrap().broadcast_div(&std).unwrap();
-    // A feature map constant over the image reads the same wherever STE samples it, so
-    // the two networks see the same image tokens.
-    let [h, w] = cfg.image.image_size;
-    let features =
-        Tensor::ones((4, h, w, cfg.transformer.d_model), candle_core::DType::F32, &Device::Cpu)
-            .unwrap();
-    let t = times(4, 53);
-    let raw_correction =
-        (raw.forward_with_features(&features, &scaled, &t).unwrap() - &scaled).unwrap();
-    let expected = (&motions + raw_correction.broadcast_mul(&std).unwrap()).unwrap();
-    let got = standardised.forward_with_features(&features, &motions, &t).unwrap();
-    let gap =
-        (got - expected).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
-    assert!(gap < 1e-5, "{gap}");
-    // Every parameter still learns.
-    let t = Trainable::<ReverseNet>::new(&cfg, &Device::Cpu, 54).unwrap();
-    let out =
-        t.network.forward(&images(4, cfg.image.image_size, 55), &motions, &times(4, 56)).unwrap();
-    let loss = (out - poses(4, s, 57)).unwrap().sqr().unwrap().mean_all().unwrap();
-    assert_every_parameter_learns(&t.varmap, &loss);
-    // A model written before the option reads as the authors' network.
-    let json = serde_json::to_value(&raw_cfg).unwrap();
-    assert!(json.get("standardisation").is_none(), "None is not written");
-    assert_eq!(serde_json::from_value::<ReverseNetConfig>(json).unwrap(), raw_cfg);
-    let mut bad = stats;
-    bad.mean.pop();
-    let bad = ReverseNetConfig { standardisation: Some(bad), ..raw_cfg };
-    assert!(
-        read_nets::Validate::validate(&bad).unwrap_err().to_string().contains("standardisation")
-    );
 }
 
 #[test]

@@ -11,135 +11,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::baselines::BaselineSettings;
 use crate::error::{PlannerError, Result, invalid};
-
-/// A planning method: the paper's three diffusion variants and the baselines of its
-/// Table 1 that are built (ALGORITHMS.md section 8; [`crate::baselines`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
-pub enum Method {
-    /// Forward process in the motion VAE's latent space, reverse in task space (the paper's method).
-    #[serde(rename = "read")]
-    Read,
-    /// Forward and reverse both in task space.
-    #[serde(rename = "read-o")]
-    ReadO,
-    /// Forward and reverse both in latent space (no spatially aligned image features).
-    #[serde(rename = "read-l")]
-    ReadL,
-    /// SDEdit from the retrieved motion with a DDPM whose noise level is fitted to the
-    /// retrieval gap (baseline).
-    #[serde(rename = "r2-diff")]
-    R2Diff,
-    /// The image-conditioned network regressing the motion directly (baseline).
-    #[serde(rename = "deterministic")]
-    Deterministic,
-    /// Noise prediction, 1000 discrete steps, ancestral sampling from noise (baseline).
-    #[serde(rename = "ddpm")]
-    Ddpm,
-    /// Noise prediction on the continuous VP-SDE, probability-flow ODE by adaptive RKF45
-    /// (baseline).
-    #[serde(rename = "vpsde")]
-    Vpsde,
-    /// VPSDE conditioned on the retrieved motion, with classifier-free guidance (baseline).
-    #[serde(rename = "vpsde-cg")]
-    VpsdeCg,
-    /// A BYOL image embedding and locally weighted regression over the k nearest
-    /// demonstrations (baseline).
-    #[serde(rename = "vinn")]
-    Vinn,
-    /// An energy model E(I, M) trained contrastively; the retrieved motion descends it
-    /// (baseline).
-    #[serde(rename = "dmo-ebm")]
-    DmoEbm,
-}
-
-impl Method {
-    /// All methods, in the paper's table order.
-    pub const ALL: [Method; 10] = [
-        Method::Read,
-        Method::ReadO,
-        Method::ReadL,
-        Method::R2Diff,
-        Method::Deterministic,
-        Method::Ddpm,
-        Method::Vpsde,
-        Method::VpsdeCg,
-        Method::Vinn,
-        Method::DmoEbm,
-    ];
-
-    /// READ and its two variants.
-    pub const DIFFUSION: [Method; 3] = [Method::Read, Method::ReadO, Method::ReadL];
-
-    /// The name used in files and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::Read => "read",
-            Method::ReadO => "read-o",
-            Method::ReadL => "read-l",
-            Method::R2Diff => "r2-diff",
-            Method::Deterministic => "deterministic",
-            Method::Ddpm => "ddpm",
-            Method::Vpsde => "vpsde",
-            Method::VpsdeCg => "vpsde-cg",
-            Method::Vinn => "vinn",
-            Method::DmoEbm => "dmo-ebm",
-        }
-    }
-
-    /// What the method does, in a few words (command-line help).
-    pub fn summary(self) -> &'static str {
-        match self {
-            Method::Read => {
-                "Forward process in the VAE latent, reverse in task space (the paper's method)"
-            }
-            Method::ReadO => "Forward and reverse in task space",
-            Method::ReadL => "Forward and reverse in the VAE latent",
-            Method::R2Diff => {
-                "Baseline: SDEdit from the retrieved motion (DDPM, fitted noise level)"
-            }
-            Method::Deterministic => {
-                "Baseline: the image-conditioned network regressing the motion"
-            }
-            Method::Ddpm => "Baseline: 1000-step DDPM from Gaussian noise",
-            Method::Vpsde => "Baseline: VP-SDE, probability-flow ODE by adaptive RKF45",
-            Method::VpsdeCg => {
-                "Baseline: VP-SDE conditioned on the retrieved motion, classifier-free guidance"
-            }
-            Method::Vinn => {
-                "Baseline: BYOL image embedding, weighted mean of the k nearest demonstrations"
-            }
-            Method::DmoEbm => {
-                "Baseline: contrastive energy model; the retrieved motion descends the energy"
-            }
-        }
-    }
-
-    /// Whether the method needs the motion VAE (READ and READ-L do; the others do not).
-    pub fn uses_vae(self) -> bool {
-        matches!(self, Method::Read | Method::ReadL)
-    }
-
-    /// Whether the method is one of the paper's baselines ([`crate::baselines`]).
-    pub fn is_baseline(self) -> bool {
-        !Method::DIFFUSION.contains(&self)
-    }
-}
-
-impl fmt::Display for Method {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Method {
-    type Err = PlannerError;
-    fn from_str(s: &str) -> Result<Self> {
-        Method::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            let names: Vec<&str> = Method::ALL.iter().map(|m| m.name()).collect();
-            invalid("method", format!("unknown method `{s}` ({})", names.join(", ")))
-        })
-    }
-}
+pub use crate::method::Method;
 
 /// How READ-O walks back from t = 1 (the paper's Table 2c compares the two).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -239,14 +111,6 @@ pub struct PlannerConfig {
     /// in training (Alg. 2). Not the paper's Alg. 1, which starts from MR (`false`).
     #[serde(default)]
     pub decoded_start: bool,
-    /// READ only: every call after the first reads `Dec(z_t) + (M - Dec(Enc(M)))`, the
-    /// re-noised decoding plus the residual the VAE cannot reconstruct of the previous
-    /// prediction `M`, so that the re-noising keeps the detail of `M` that the decoder
-    /// loses (at `t -> 0` the input tends to `M` itself, not to its decoding). Not the
-    /// paper's Alg. 1, whose inputs are plain decodings (`false`); the reverse network is
-    /// trained on plain decodings either way (Alg. 2).
-    #[serde(default)]
-    pub residual_decoding: bool,
     /// K: training pairs each motion with one of its K nearest other motions.
     pub neighbours: usize,
     /// READ-O's reverse loop (READ always uses the cold-diffusion loop of Alg. 1, READ-L
@@ -276,7 +140,6 @@ impl PlannerConfig {
             baselines: BaselineSettings::default(),
             time_grid: TimeGrid::authors(),
             decoded_start: false,
-            residual_decoding: false,
             neighbours: 3,
             solver: ReverseSolver::EulerMaruyama,
             retrieval: RetrievalSettings::default(),
@@ -328,12 +191,6 @@ impl PlannerConfig {
             return Err(invalid(
                 "decoded_start",
                 format!("{} has no VAE decoding to start from (only read does)", self.method),
-            ));
-        }
-        if self.residual_decoding && self.method != Method::Read {
-            return Err(invalid(
-                "residual_decoding",
-                format!("{} has no VAE decoding to correct (only read does)", self.method),
             ));
         }
         self.retrieval.retriever.validate()?;
@@ -505,37 +362,12 @@ pub struct TrainConfig {
     /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
     #[serde(default)]
     pub clean_start_fraction: f64,
-    /// READ only: fraction of training samples whose forward process starts from the
-    /// network's own prediction instead of the clean motion, as Alg. 1's later calls do.
-    /// For such a sample at time `t` the network first predicts the clean motion, without
-    /// gradient, from Alg. 2's input at the previous grid time `min(1, t + 1/N)` (N the
-    /// planner's [`PlannerConfig::inference_steps`]); the sample's input is then the
-    /// forward process from that prediction's latent towards the retrieved one, and its
-    /// target is still the clean motion. So the network learns to correct its own
-    /// estimates, which Alg. 2 never shows it. 0 is the paper's algorithm.
-    #[serde(default)]
-    pub own_prediction_fraction: f64,
     /// Largest random shift of a training image's content, in pixels (uniform in
     /// `[-n, n]` on each axis, border replicated), with the sample's motions shifted alike
     /// in the image plane ([`crate::augment`]); 0 (the paper's setting) trains on the
     /// images as they are. Planning never shifts.
     #[serde(default)]
     pub augment_shift: u32,
-    /// Weight of the depth's MSE in the task-space reverse network's loss (READ, READ-O;
-    /// the other keys weigh 1; READ-L's latent loss has no depth key).
-    /// The paper's code sums the keys' MSEs with weight 1, which in metres makes a
-    /// millimetre of depth count about 4 times less than a millimetre across the image at
-    /// read-sim's 1.25 m: contact tasks (PB's press) fail on the depth. 1 is the paper's.
-    #[serde(default = "unit_weight")]
-    pub depth_loss_weight: f64,
-    /// Extra weight of the poses around the target motion's grip switches in the
-    /// task-space reverse network's loss (READ, READ-O): pose `i` weighs
-    /// `1 + w * exp(-(i - s)^2 / (2 * CONTACT_WINDOW_POSES^2))` for its nearest switch `s`
-    /// (where the grip crosses 0.5: the grasps and releases, where read-sim's plans fail),
-    /// normalised to a mean of 1 over the batch ([`crate::contact_pose_weights`]). Motions
-    /// without a switch weigh 1 everywhere. 0 is the paper's loss, every pose alike.
-    #[serde(default)]
-    pub contact_loss_weight: f64,
     /// Weight of a retrieval objective on the reverse network's image encoder (READ,
     /// READ-O), added to the pose loss: InfoNCE on the trajectory-aligned retrieval score,
     /// each training image scoring lowest on the candidate demonstration whose motion is
@@ -559,23 +391,6 @@ pub struct TrainConfig {
     /// VAE config. `None` keeps 1.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_depth_weight: Option<f64>,
-    /// The motion VAE (READ, READ-L) reads and writes poses standardised by the training
-    /// motions' mean motion and spreads ([`read_nets::MotionStatistics`], stored in the
-    /// model's VAE config); its loss stays in task units. `false` is the authors' VAE,
-    /// which reads raw poses.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub vae_standardise: bool,
-    /// The motion VAE (READ, READ-L) is linear and fitted in closed form to the training
-    /// motions ([`read_nets::VaeCodec::Linear`], recorded in the model's VAE config), so the
-    /// run has no VAE steps. `false` is the authors' transformer VAE.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub vae_linear: bool,
-    /// The task-space reverse network (READ, READ-O) reads poses standardised by the
-    /// training motions' statistics and scales its corrections by their spreads
-    /// ([`read_nets::ReverseNetConfig::standardisation`]); its loss stays in task units.
-    /// `false` is the authors' network, which reads raw poses.
-    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
-    pub reverse_standardise: bool,
     /// Data-parallel shards of each step's batch: the batch is drawn as one, cut into this
     /// many contiguous parts of (nearly) equal size, each part's loss weighted by its share
     /// of the batch and differentiated on its own (on as many threads as rayon has), and
@@ -586,10 +401,6 @@ pub struct TrainConfig {
     /// not with the retrieval objective, whose negatives are the whole batch.
     #[serde(default = "one_shard", skip_serializing_if = "is_one_shard")]
     pub shards: usize,
-}
-
-fn unit_weight() -> f64 {
-    1.0
 }
 
 fn one_shard() -> usize {
@@ -628,17 +439,11 @@ impl TrainConfig {
             validate_every: 0,
             selection: Selection::Last,
             clean_start_fraction: 0.0,
-            own_prediction_fraction: 0.0,
             augment_shift: 0,
-            depth_loss_weight: 1.0,
-            contact_loss_weight: 0.0,
             retrieval_loss_weight: 0.0,
             retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: None,
             vae_depth_weight: None,
-            vae_standardise: false,
-            vae_linear: false,
-            reverse_standardise: false,
             shards: 1,
         }
     }
@@ -669,26 +474,6 @@ impl TrainConfig {
             return Err(invalid(
                 "train.clean_start_fraction",
                 format!("must be in [0, 1], got {}", self.clean_start_fraction),
-            ));
-        }
-        if !(self.own_prediction_fraction.is_finite()
-            && (0.0..=1.0).contains(&self.own_prediction_fraction))
-        {
-            return Err(invalid(
-                "train.own_prediction_fraction",
-                format!("must be in [0, 1], got {}", self.own_prediction_fraction),
-            ));
-        }
-        if !(self.depth_loss_weight.is_finite() && self.depth_loss_weight > 0.0) {
-            return Err(invalid(
-                "train.depth_loss_weight",
-                format!("must be finite and positive, got {}", self.depth_loss_weight),
-            ));
-        }
-        if !(self.contact_loss_weight.is_finite() && self.contact_loss_weight >= 0.0) {
-            return Err(invalid(
-                "train.contact_loss_weight",
-                format!("must be finite and non-negative, got {}", self.contact_loss_weight),
             ));
         }
         if !(self.retrieval_loss_weight.is_finite() && self.retrieval_loss_weight >= 0.0) {

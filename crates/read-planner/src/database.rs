@@ -19,7 +19,7 @@ use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
 use crate::features::ImageFeatures;
 use crate::model::Weights;
-use crate::train::{read_safetensors, write_safetensors};
+use crate::safetensors_io::{read_safetensors, write_safetensors};
 
 /// Version of the database file layout.
 pub const DATABASE_VERSION: u32 = 1;

@@ -165,11 +165,8 @@ pub struct VaeDiagnosis {
     pub reconstruction: MotionErrors,
     /// The latent's use.
     pub latent: LatentUsage,
-    /// The KL weight the VAE was trained with (a linear VAE is fitted without it).
+    /// The KL weight the VAE was trained with.
     pub kl_weight: f64,
-    /// The VAE's encoder and decoder form.
-    #[serde(default)]
-    pub codec: read_nets::VaeCodec,
 }
 
 /// The reverse network at one time.
@@ -344,7 +341,6 @@ pub fn diagnose(
         reconstruction: recon_sums.mean(),
         latent: latent_usage(&mus, &sigmas),
         kl_weight: vae.config().kl_weight,
-        codec: vae.config().codec,
     });
     Ok(Diagnosis {
         method,

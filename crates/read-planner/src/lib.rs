@@ -38,9 +38,7 @@
 //!   moving average of the denoiser's weights ([`TrainConfig::ema_decay`]), validation on a
 //!   held-out split with the choice of the best validation's weights ([`validation`],
 //!   [`Selection`]), clean starts ([`TrainConfig::clean_start_fraction`]: training samples
-//!   drawn as Alg. 1's first call sees them), own predictions
-//!   ([`TrainConfig::own_prediction_fraction`]: samples whose forward process starts from
-//!   the network's own earlier prediction, as Alg. 1's later calls do), random image shifts with the motions shifted
+//!   drawn as Alg. 1's first call sees them), random image shifts with the motions shifted
 //!   alike ([`augment`], [`TrainConfig::augment_shift`]), READ-L reusing READ's motion VAE
 //!   ([`Trainer::adopt_vae`]), and the named schedules the benchmark trains with ([`Recipe`]).
 //! - [`RetrievalDatabase`]: trajectory-aligned features and global embeddings of every
@@ -112,14 +110,18 @@ pub mod embedded;
 mod error;
 mod features;
 mod forward;
+mod method;
 mod model;
 mod model_dir;
+mod objective;
 mod options;
 mod planner;
 mod recipe;
 mod reference;
 mod refine;
+pub mod retired;
 pub mod retrieval_loss;
+mod safetensors_io;
 pub mod synthetic;
 mod train;
 pub mod training_files;
@@ -136,17 +138,15 @@ pub use database::{DATABASE_VERSION, RetrievalDatabase, Retrieved, SearchIndex};
 pub use error::{PlannerError, Result};
 pub use features::ImageFeatures;
 pub use forward::{latent_forward, marginal, marginal_coefficients, read_forward};
-pub use model::{Model, Weights};
+pub use model::{Model, Phase, Weights};
 pub use model_dir::{
     CONFIG_FILE, DATABASE_FILE, INDEX_DIR, MODEL_FORMAT_VERSION, ModelDir, ModelInput,
     ModelManifest,
 };
+pub use objective::pose_loss;
 pub use options::{ScheduleKind, TrainOptions, check_something_to_train};
 pub use planner::{DiffusionPlanner, Observation, Plan, PlanTiming, Planner, RetrievalMode};
 pub use recipe::{RECIPE_VAE_KL_WEIGHT, RECIPE_VAE_STEPS, Recipe};
 pub use reference::{ReferenceKind, ReferencePlanner, mean_motion};
-pub use train::{
-    CHECKPOINT_VERSION, CONTACT_WINDOW_POSES, MIN_TRAIN_TIME, Phase, Progress, Trainer,
-    contact_pose_weights, pose_loss, pose_loss_weighted_by, train, weighted_pose_loss,
-};
+pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Progress, Trainer, train};
 pub use validation::{ValidationHistory, ValidationJudge, ValidationRecord};

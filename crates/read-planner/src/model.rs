@@ -9,10 +9,30 @@ use read_nets::{
     ByolNet, EnergyNet, GuidedReverseNet, LatentReverseNet, MotionVae, Network, ReverseNet,
     Trainable,
 };
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
 use crate::error::{PlannerError, Result};
-use crate::train::Phase;
+
+/// The two variable groups of a model, trained one after the other: the motion VAE and
+/// the denoiser (a training run's two phases).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Phase {
+    /// Motion-VAE pretraining.
+    Vae,
+    /// The reverse network (task-space or latent).
+    Denoiser,
+}
+
+impl Phase {
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Phase::Vae => "vae",
+            Phase::Denoiser => "denoiser",
+        }
+    }
+}
 
 /// The networks of one method, each with the variables that own its weights.
 pub enum Weights {

@@ -409,7 +409,8 @@ impl ModelDir {
             read_fs::FsError::Io { source, .. } => io_error(&path)(source),
             other => other.into(),
         })?;
-        let value: serde_json::Value = serde_json::from_slice(&text).map_err(json_error(&path))?;
+        let mut value: serde_json::Value =
+            serde_json::from_slice(&text).map_err(json_error(&path))?;
         let version = value.get("format_version").and_then(serde_json::Value::as_u64).unwrap_or(0);
         if version != u64::from(MODEL_FORMAT_VERSION) {
             return Err(PlannerError::WrongVersion {
@@ -418,6 +419,8 @@ impl ModelDir {
                 supported: MODEL_FORMAT_VERSION,
             });
         }
+        crate::retired::strip(&mut value, "planner")
+            .map_err(|reason| PlannerError::Inconsistent { path: path.clone(), reason })?;
         let manifest: ModelManifest = serde_json::from_value(value).map_err(json_error(&path))?;
         manifest.planner.validate()?;
         manifest.train.validate()?;

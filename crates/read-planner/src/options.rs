@@ -62,15 +62,8 @@ pub struct TrainOptions {
     pub select: Option<Selection>,
     /// Fraction of samples drawn as Alg. 1's first call sees them.
     pub clean_start_fraction: Option<f64>,
-    /// Fraction of READ's samples whose forward process starts from the network's own
-    /// prediction, as Alg. 1's later calls do ([`TrainConfig::own_prediction_fraction`]).
-    pub own_prediction_fraction: Option<f64>,
     /// Random image shifts of up to this many pixels.
     pub augment_shift: Option<u32>,
-    /// Weight of the depth's MSE in the task-space loss.
-    pub depth_loss_weight: Option<f64>,
-    /// Extra weight of the poses around the grip's switches in the task-space loss.
-    pub contact_loss_weight: Option<f64>,
     /// Weight of the retrieval objective on the image encoder (READ, READ-O).
     pub retrieval_loss_weight: Option<f64>,
     /// The retrieval objective's temperature.
@@ -79,16 +72,6 @@ pub struct TrainOptions {
     pub vae_kl_weight: Option<f64>,
     /// Weight of the depth term in the motion VAE's loss (READ, READ-L).
     pub vae_depth_weight: Option<f64>,
-    /// The motion VAE reads and writes standardised poses (READ, READ-L).
-    pub vae_standardise: bool,
-    /// The motion VAE is the linear one fitted in closed form (READ, READ-L;
-    /// [`TrainConfig::vae_linear`]).
-    pub vae_linear: bool,
-    /// The task-space reverse network reads standardised poses (READ, READ-O).
-    pub reverse_standardise: bool,
-    /// READ's later calls read their decodings plus the VAE's residual of the previous
-    /// prediction, in training as in planning ([`PlannerConfig::residual_decoding`]).
-    pub residual_decoding: bool,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -123,7 +106,6 @@ impl TrainOptions {
         if let Some(w) = self.guidance_weight {
             planner.baselines.guidance_weight = f64::from(w);
         }
-        planner.residual_decoding = self.residual_decoding;
         if let Some(lambda) = self.lambda {
             planner.sde.lambda = lambda;
         }
@@ -177,17 +159,8 @@ impl TrainOptions {
         if let Some(fraction) = self.clean_start_fraction {
             train.clean_start_fraction = fraction;
         }
-        if let Some(fraction) = self.own_prediction_fraction {
-            train.own_prediction_fraction = fraction;
-        }
         if let Some(pixels) = self.augment_shift {
             train.augment_shift = pixels;
-        }
-        if let Some(weight) = self.depth_loss_weight {
-            train.depth_loss_weight = weight;
-        }
-        if let Some(weight) = self.contact_loss_weight {
-            train.contact_loss_weight = weight;
         }
         if let Some(weight) = self.retrieval_loss_weight {
             train.retrieval_loss_weight = weight;
@@ -200,15 +173,6 @@ impl TrainOptions {
         }
         if let Some(weight) = self.vae_depth_weight {
             train.vae_depth_weight = Some(weight);
-        }
-        if self.vae_standardise {
-            train.vae_standardise = true;
-        }
-        if self.vae_linear {
-            train.vae_linear = true;
-        }
-        if self.reverse_standardise {
-            train.reverse_standardise = true;
         }
         if let Some(shards) = self.shards {
             train.shards = shards;
@@ -269,27 +233,6 @@ impl TrainOptions {
             ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
             ("retrieval_temperature", self.retrieval_temperature.is_some()),
         ];
-        if method != Method::Read && self.own_prediction_fraction.is_some_and(|f| f != 0.0) {
-            return refuse(format!(
-                "{} trains the later calls of READ's Alg. 1 on its own predictions; {method} \
-                 has no such loop",
-                name("own_prediction_fraction")
-            ));
-        }
-        if method != Method::Read && self.residual_decoding {
-            return refuse(format!(
-                "{} corrects READ's decodings of its latent forward process; {method} has \
-                 none",
-                name("residual_decoding")
-            ));
-        }
-        if !matches!(method, Method::Read | Method::ReadO) && self.reverse_standardise {
-            return refuse(format!(
-                "{} standardises the task-space reverse network's poses (read, read-o); \
-                 {method} has none",
-                name("reverse_standardise")
-            ));
-        }
         if !matches!(method, Method::Read | Method::ReadO)
             && let Some((option, _)) = retrieval_options.iter().find(|(_, given)| *given)
         {
@@ -306,8 +249,6 @@ impl TrainOptions {
                 self.vae_depth_weight.is_some(),
                 "weighs the motion VAE's depth term",
             ),
-            ("vae_standardise", self.vae_standardise, "standardises the motion VAE's poses"),
-            ("vae_linear", self.vae_linear, "fits a linear motion VAE"),
         ] {
             if given && !method.uses_vae() {
                 return refuse(format!(
@@ -315,13 +256,6 @@ impl TrainOptions {
                     name(option)
                 ));
             }
-        }
-        if self.vae_linear && self.vae_standardise {
-            return refuse(format!(
-                "{} whitens the motions itself; it takes no {}",
-                name("vae_linear"),
-                name("vae_standardise")
-            ));
         }
         if self.shards.is_some_and(|s| s > 1)
             && !matches!(method, Method::Read | Method::ReadO | Method::ReadL)
@@ -428,79 +362,6 @@ mod tests {
                     let (_, train) = options.resolve(method, Preset::Tiny, 0, false);
                     let given = (options.vae_kl_weight, options.vae_depth_weight);
                     assert_eq!((train.vae_kl_weight, train.vae_depth_weight), given, "{method}");
-                } else {
-                    let e = checked.unwrap_err().to_string();
-                    assert!(e.contains(flag), "{method}: {e}");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn reads_loop_options_are_refused_for_other_methods_and_reach_reads_configs() {
-        let residual = TrainOptions { residual_decoding: true, ..Default::default() };
-        let own = TrainOptions { own_prediction_fraction: Some(0.5), ..Default::default() };
-        for (options, flag) in
-            [(&residual, "--residual-decoding"), (&own, "--own-prediction-fraction")]
-        {
-            for method in Method::ALL {
-                let checked = options.check(method, false, false, false, Spelling::Cli);
-                if method == Method::Read {
-                    checked.unwrap();
-                } else {
-                    let e = checked.unwrap_err().to_string();
-                    assert!(e.contains(flag), "{method}: {e}");
-                }
-            }
-        }
-        let (planner, _) = residual.resolve(Method::Read, Preset::Tiny, 0, false);
-        assert!(planner.residual_decoding);
-        let (_, train) = own.resolve(Method::Read, Preset::Tiny, 0, false);
-        assert_eq!(train.own_prediction_fraction, 0.5);
-        let (planner, train) =
-            TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
-        assert!(!planner.residual_decoding, "Alg. 1 by default");
-        assert_eq!(train.own_prediction_fraction, 0.0, "Alg. 2 by default");
-    }
-
-    #[test]
-    fn the_linear_vae_flag_reaches_the_training_config_of_vae_methods_alone() {
-        let linear = TrainOptions { vae_linear: true, ..Default::default() };
-        for method in Method::ALL {
-            let checked = linear.check(method, false, false, false, Spelling::Cli);
-            if method.uses_vae() {
-                checked.unwrap();
-                let (_, train) = linear.resolve(method, Preset::Tiny, 0, false);
-                assert!(train.vae_linear, "{method}");
-            } else {
-                let e = checked.unwrap_err().to_string();
-                assert!(e.contains("--vae-linear"), "{method}: {e}");
-            }
-        }
-        let both = TrainOptions { vae_standardise: true, ..linear };
-        let e = both.check(Method::Read, false, false, false, Spelling::Python).unwrap_err();
-        let e = e.to_string();
-        assert!(e.contains("vae_linear") && e.contains("vae_standardise"), "{e}");
-        let (_, train) = TrainOptions::default().resolve(Method::Read, Preset::Tiny, 0, false);
-        assert!(!train.vae_linear, "the authors' transformer VAE by default");
-    }
-
-    #[test]
-    fn the_standardising_flags_reach_the_config_of_the_networks_that_have_them() {
-        let vae = TrainOptions { vae_standardise: true, ..Default::default() };
-        let reverse = TrainOptions { reverse_standardise: true, ..Default::default() };
-        for method in Method::ALL {
-            let has_reverse = matches!(method, Method::Read | Method::ReadO);
-            for (options, flag, applies) in [
-                (&vae, "--vae-standardise", method.uses_vae()),
-                (&reverse, "--reverse-standardise", has_reverse),
-            ] {
-                let checked = options.check(method, false, false, false, Spelling::Cli);
-                if applies {
-                    checked.unwrap();
-                    let (_, train) = options.resolve(method, Preset::Tiny, 0, false);
-                    let given = (options.vae_standardise, options.reverse_standardise);
-                    assert_eq!((train.vae_standardise, train.reverse_standardise), given);
                 } else {
                     let e = checked.unwrap_err().to_string();
                     assert!(e.contains(flag), "{method}: {e}");

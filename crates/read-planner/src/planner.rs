@@ -16,7 +16,7 @@ use crate::database::{RetrievalDatabase, Retrieved};
 use crate::error::{PlannerError, Result, invalid};
 use crate::features::ImageFeatures;
 use crate::model::{Model, Weights};
-use crate::refine::{self, CallInputs, Codec, LatentReverse, PlanningVae, TaskSpaceReverse};
+use crate::refine::{self, Codec, FirstInput, LatentReverse, PlanningVae, TaskSpaceReverse};
 
 /// What a planner sees: one channels-last RGB-D network image `[H, W, 4]` (RGB and depth
 /// in [0, 1], as `read_dataset::EpisodeView::network_input` makes them).
@@ -245,15 +245,6 @@ impl DiffusionPlanner {
     pub fn set_decoded_start(&mut self, decoded: bool) -> Result<()> {
         self.reconfigure(|c| {
             c.decoded_start = decoded;
-            Ok(())
-        })
-    }
-
-    /// READ only: whether each re-noised decoding is given back what the VAE cannot
-    /// reconstruct of the prediction ([`crate::PlannerConfig::residual_decoding`]).
-    pub fn set_residual_decoding(&mut self, residual: bool) -> Result<()> {
-        self.reconfigure(|c| {
-            c.residual_decoding = residual;
             Ok(())
         })
     }
@@ -488,11 +479,12 @@ impl DiffusionPlanner {
                 };
                 let codec = planning_vae.as_ref().map(|vae| vae as &dyn Codec);
                 let denoiser = self.task_space_reverse(features)?;
-                let inputs = CallInputs {
-                    decoded_start: self.model.config.decoded_start,
-                    residual_decoding: self.model.config.residual_decoding,
+                let first = if self.model.config.decoded_start {
+                    FirstInput::Decoded
+                } else {
+                    FirstInput::Retrieved
                 };
-                refine::cold_diffusion(&denoiser, codec, &self.sde, &mr, &times, inputs, &mut rngs)?
+                refine::cold_diffusion(&denoiser, codec, &self.sde, &mr, &times, first, &mut rngs)?
             }
             (Weights::ReadO { .. }, ReverseSolver::EulerMaruyama) => {
                 let denoiser = self.task_space_reverse(features)?;

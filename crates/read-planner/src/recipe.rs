@@ -12,8 +12,9 @@ use std::str::FromStr;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::{LrSchedule, Method, Selection, TrainConfig};
+use crate::config::{Method, TrainConfig};
 use crate::error::{PlannerError, invalid};
+use read_nets::Preset;
 
 /// Motion-VAE pretraining steps of every recipe (READ, READ-L).
 pub const RECIPE_VAE_STEPS: u64 = 4_800;
@@ -83,25 +84,10 @@ impl Recipe {
             steps,
             batch_size,
             learning_rate: 1e-3,
-            schedule: LrSchedule::paper(),
-            seed: 0,
             checkpoint_every: 500,
-            ema_decay: None,
             validate_every: steps / 10,
-            selection: Selection::Last,
-            clean_start_fraction: 0.0,
-            own_prediction_fraction: 0.0,
-            augment_shift: 0,
-            depth_loss_weight: 1.0,
-            contact_loss_weight: 0.0,
-            retrieval_loss_weight: 0.0,
-            retrieval_temperature: crate::config::DEFAULT_RETRIEVAL_TEMPERATURE,
             vae_kl_weight: method.uses_vae().then_some(RECIPE_VAE_KL_WEIGHT),
-            vae_depth_weight: None,
-            vae_standardise: false,
-            vae_linear: false,
-            reverse_standardise: false,
-            shards: 1,
+            ..TrainConfig::preset(Preset::Small)
         }
     }
 

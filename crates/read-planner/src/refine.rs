@@ -86,24 +86,22 @@ impl Denoiser for LatentReverse<'_> {
     }
 }
 
-/// What READ's reverse calls read, where it departs from Alg. 1 (both off in the paper).
-/// Used only with a codec.
-#[derive(Debug, Clone, Copy, Default)]
-pub(crate) struct CallInputs {
-    /// The first call reads `Dec(Enc(MR))` instead of `MR`
-    /// ([`crate::PlannerConfig::decoded_start`]).
-    pub decoded_start: bool,
-    /// Each later call reads `Dec(z_t) + (M - Dec(Enc(M)))`, the re-noised decoding plus
-    /// what the codec cannot reconstruct of the prediction `M`
-    /// ([`crate::PlannerConfig::residual_decoding`]).
-    pub residual_decoding: bool,
+/// What READ's first reverse call reads. Used only with a codec.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(crate) enum FirstInput {
+    /// The retrieved motion `MR` itself (Alg. 1).
+    #[default]
+    Retrieved,
+    /// Its decoding `Dec(Enc(MR))`, so that every call's input is a decoding as in
+    /// training (a departure: [`crate::PlannerConfig::decoded_start`]).
+    Decoded,
 }
 
 /// Alg. 1 (READ, and READ-O with the cold-diffusion solver): predict the clean motion,
 /// re-noise it to the next grid time, predict again. With a `codec` (READ) the re-noising
 /// runs in the VAE latent towards `Enc(MR)` and is decoded; without one (READ-O) it runs in
 /// task space towards `MR`. The first call reads `MR` (Alg. 1), or with
-/// `inputs.decoded_start` and a codec its decoding `Dec(Enc(MR))`. Returns the last
+/// [`FirstInput::Decoded`] and a codec its decoding `Dec(Enc(MR))`. Returns the last
 /// prediction; the denoiser is called once per grid step, at `times[0..N]`.
 pub(crate) fn cold_diffusion(
     denoiser: &dyn Denoiser,
@@ -111,14 +109,14 @@ pub(crate) fn cold_diffusion(
     sde: &IrSde,
     mr: &Tensor,
     times: &[f64],
-    inputs: CallInputs,
+    first: FirstInput,
     rngs: &mut [ChaCha8Rng],
 ) -> Result<Tensor> {
     let b = mr.dim(0)?;
     let n = times.len() - 1;
     let zr = codec.map(|codec| codec.encode(mr)).transpose()?;
     let mut x = match (codec, &zr) {
-        (Some(codec), Some(zr)) if inputs.decoded_start => codec.decode(zr)?,
+        (Some(codec), Some(zr)) if first == FirstInput::Decoded => codec.decode(zr)?,
         _ => mr.clone(),
     };
     let mut predicted = mr.clone();
@@ -133,12 +131,7 @@ pub(crate) fn cold_diffusion(
             (Some(codec), Some(zr)) => {
                 let z0 = codec.encode(&predicted)?;
                 let noise = row_noise(rngs, &z0.dims()[1..], mr)?;
-                let decoded = codec.decode(&marginal(sde, &z0, zr, &t_next, &noise)?)?;
-                if inputs.residual_decoding {
-                    (decoded + (&predicted - codec.decode(&z0)?)?)?
-                } else {
-                    decoded
-                }
+                codec.decode(&marginal(sde, &z0, zr, &t_next, &noise)?)?
             }
             _ => {
                 let noise = row_noise(rngs, &predicted.dims()[1..], mr)?;
@@ -325,11 +318,10 @@ mod tests {
     fn a_perfect_clean_predictor_returns_the_truth_in_cold_diffusion() {
         let (truth, mr) = (motions(3, 1), motions(3, 2));
         let times = TimeGrid::authors().times(5).unwrap();
-        let residual = CallInputs { residual_decoding: true, ..CallInputs::default() };
         for codec in [None, Some(&Means as &dyn Codec)] {
-            for inputs in [CallInputs::default(), residual] {
+            for first in [FirstInput::Retrieved, FirstInput::Decoded] {
                 let oracle = Oracle::new(truth.clone());
-                let out = cold_diffusion(&oracle, codec, &sde(), &mr, &times, inputs, &mut rngs(3));
+                let out = cold_diffusion(&oracle, codec, &sde(), &mr, &times, first, &mut rngs(3));
                 assert_eq!(max_abs_diff(&out.unwrap(), &truth), 0.0);
             }
         }
@@ -372,44 +364,19 @@ mod tests {
         let times = TimeGrid::authors().times(3).unwrap();
         let decoded = Means.decode(&Means.encode(&mr).unwrap()).unwrap();
         assert!(max_abs_diff(&mr, &decoded) > 0.1, "the codec must change MR");
-        for (decoded_start, expected) in [(false, &mr), (true, &decoded)] {
+        for (first, expected) in [(FirstInput::Retrieved, &mr), (FirstInput::Decoded, &decoded)] {
             let echo = Echo::default();
             let sde = sde();
-            let inputs = CallInputs { decoded_start, ..CallInputs::default() };
-            cold_diffusion(&echo, Some(&Means), &sde, &mr, &times, inputs, &mut rngs(2)).unwrap();
+            cold_diffusion(&echo, Some(&Means), &sde, &mr, &times, first, &mut rngs(2)).unwrap();
             let inputs = echo.inputs.borrow();
             assert_eq!(inputs.len(), 3, "one call per step");
-            assert_eq!(max_abs_diff(&inputs[0], expected), 0.0, "decoded start {decoded_start}");
+            assert_eq!(max_abs_diff(&inputs[0], expected), 0.0, "{first:?}");
         }
         // Without a codec (READ-O) there is no decoding to start from: MR either way.
         let echo = Echo::default();
-        let inputs = CallInputs { decoded_start: true, ..CallInputs::default() };
-        cold_diffusion(&echo, None, &sde(), &mr, &times, inputs, &mut rngs(2)).unwrap();
+        let first = FirstInput::Decoded;
+        cold_diffusion(&echo, None, &sde(), &mr, &times, first, &mut rngs(2)).unwrap();
         assert_eq!(max_abs_diff(&echo.inputs.borrow()[0], &mr), 0.0);
-    }
-
-    #[test]
-    fn residual_decoding_gives_every_later_call_what_the_codec_cannot_reconstruct() {
-        // The Echo predicts its input back, so the first prediction is MR; `Means` is a
-        // projection, so a motion's residual `x - Dec(Enc(x))` is the part it loses.
-        let mr = motions(2, 8);
-        let times = TimeGrid::authors().times(4).unwrap();
-        let residual = |x: &Tensor| (x - Means.decode(&Means.encode(x).unwrap()).unwrap()).unwrap();
-        let lost = residual(&mr);
-        assert!(max_abs_diff(&lost, &lost.zeros_like().unwrap()) > 0.1, "the codec must lose");
-        for residual_decoding in [false, true] {
-            let echo = Echo::default();
-            let inputs = CallInputs { residual_decoding, ..CallInputs::default() };
-            cold_diffusion(&echo, Some(&Means), &sde(), &mr, &times, inputs, &mut rngs(2)).unwrap();
-            let calls = echo.inputs.borrow();
-            assert_eq!(calls.len(), 4, "one call per step");
-            let expected =
-                if residual_decoding { lost.clone() } else { lost.zeros_like().unwrap() };
-            for (i, x) in calls.iter().enumerate().skip(1) {
-                let off = max_abs_diff(&residual(x), &expected);
-                assert!(off < 1e-5, "call {i}, residual decoding {residual_decoding}: {off}");
-            }
-        }
     }
 
     /// One refinement loop run with an oracle denoiser.
@@ -430,13 +397,13 @@ mod tests {
                         &sde(),
                         &mr,
                         &times,
-                        CallInputs::default(),
+                        FirstInput::Retrieved,
                         &mut rngs(2),
                     )
                 },
                 &|o| {
-                    let inputs = CallInputs::default();
-                    cold_diffusion(o, Some(&Means), &sde(), &mr, &times, inputs, &mut rngs(2))
+                    let first = FirstInput::Retrieved;
+                    cold_diffusion(o, Some(&Means), &sde(), &mr, &times, first, &mut rngs(2))
                 },
                 &|o| euler_maruyama(o, &sde(), &mr, &mr, &times, &mut rngs(2)),
                 &|o| {

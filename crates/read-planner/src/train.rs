@@ -22,10 +22,7 @@ use rand::{Rng, RngCore, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use read_motion::distance::FEATURES_PER_POSE;
-use read_nets::{
-    ByolNet, MotionStatistics, MotionVae, POSE_DIM, PoseKey, ReverseNet, VaeCodec, fit_linear_vae,
-    standard_normal,
-};
+use read_nets::{ByolNet, POSE_DIM, ReverseNet, standard_normal};
 use read_retrieval::{ExactIndex, Metric, MotionIndex};
 use read_sde::IrSde;
 use serde::{Deserialize, Serialize};
@@ -37,8 +34,10 @@ use crate::config::{Method, NetworkConfigs, PlannerConfig, Selection, TrainConfi
 use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
 use crate::forward::{latent_forward, marginal};
-use crate::model::{Model, Weights};
+use crate::model::{Model, Phase, Weights};
+use crate::objective::pose_loss;
 use crate::retrieval_loss::{candidate_targets, retrieval_info_nce};
+use crate::safetensors_io::{data_crc32, read_safetensors, serialize_safetensors};
 use crate::validation::{
     ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationJudge,
     ValidationRecord, check_compatible, mean_and_median, planned_distances, validation_planner,
@@ -64,25 +63,6 @@ pub enum Progress {
     Bar,
     /// Nothing (tests, batch jobs).
     Hidden,
-}
-
-/// The two phases of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Phase {
-    /// Motion-VAE pretraining.
-    Vae,
-    /// The reverse network (task-space or latent).
-    Denoiser,
-}
-
-impl Phase {
-    fn name(self) -> &'static str {
-        match self {
-            Phase::Vae => "vae",
-            Phase::Denoiser => "denoiser",
-        }
-    }
 }
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -176,65 +156,6 @@ impl<'a> Trainer<'a> {
                 ),
             });
         }
-        if !matches!(config.method, Method::Read | Method::ReadO) && train.depth_loss_weight != 1.0
-        {
-            return Err(PlannerError::InvalidConfig {
-                field: "train.depth_loss_weight".into(),
-                reason: format!(
-                    "the depth weight is of READ's and READ-O's task-space pose loss; {} has none",
-                    config.method
-                ),
-            });
-        }
-        if !matches!(config.method, Method::Read | Method::ReadO)
-            && train.contact_loss_weight != 0.0
-        {
-            return Err(PlannerError::InvalidConfig {
-                field: "train.contact_loss_weight".into(),
-                reason: format!(
-                    "the contact weight is of READ's and READ-O's task-space pose loss; {} has \
-                     none",
-                    config.method
-                ),
-            });
-        }
-        if train.own_prediction_fraction > 0.0 {
-            let refuse = |reason: String| {
-                Err(PlannerError::InvalidConfig {
-                    field: "train.own_prediction_fraction".into(),
-                    reason,
-                })
-            };
-            if config.method != Method::Read {
-                return refuse(format!(
-                    "own predictions train the later calls of READ's Alg. 1; {} has none",
-                    config.method
-                ));
-            }
-            if config.inference_steps < 2 {
-                return refuse(format!(
-                    "own predictions train the calls after the first, and N = {} has none",
-                    config.inference_steps
-                ));
-            }
-            if config.residual_decoding {
-                return refuse(
-                    "own predictions are not combined with residual decoding, whose training \
-                     input adds the clean motion's residual"
-                        .into(),
-                );
-            }
-        }
-        if !matches!(config.method, Method::Read | Method::ReadO) && train.reverse_standardise {
-            return Err(PlannerError::InvalidConfig {
-                field: "train.reverse_standardise".into(),
-                reason: format!(
-                    "standardised poses are an option of READ's and READ-O's task-space reverse \
-                     network; {} is trained as its authors built it",
-                    config.method
-                ),
-            });
-        }
         if !matches!(config.method, Method::Read | Method::ReadO | Method::ReadL)
             && train.shards > 1
         {
@@ -262,8 +183,6 @@ impl<'a> Trainer<'a> {
         for (field, given) in [
             ("vae_kl_weight", train.vae_kl_weight.is_some()),
             ("vae_depth_weight", train.vae_depth_weight.is_some()),
-            ("vae_standardise", train.vae_standardise),
-            ("vae_linear", train.vae_linear),
         ] {
             if given && !config.method.uses_vae() {
                 return Err(PlannerError::InvalidConfig {
@@ -294,10 +213,6 @@ impl<'a> Trainer<'a> {
         if config.method == Method::Vinn && train.ema_decay.is_none() {
             train.ema_decay = Some(config.baselines.vinn.target_decay);
         }
-        // A linear VAE is fitted, not trained: the run has no VAE steps.
-        if train.vae_linear {
-            train.vae_steps = 0;
-        }
         let train = &train;
         let mut config = config.clone();
         if config.method == Method::R2Diff {
@@ -312,18 +227,6 @@ impl<'a> Trainer<'a> {
         if let Some(weight) = train.vae_depth_weight {
             networks.vae.depth_weight = weight;
         }
-        if train.vae_linear {
-            networks.vae.codec = VaeCodec::Linear;
-        }
-        if train.vae_standardise || train.reverse_standardise {
-            let stats = MotionStatistics::of(set.motions_flat(), set.horizon())?;
-            if train.vae_standardise {
-                networks.vae.standardisation = Some(stats.clone());
-            }
-            if train.reverse_standardise {
-                networks.reverse.standardisation = Some(stats);
-            }
-        }
         let features = set.motion_features()?;
         let index = MotionIndex::build(&features, features.len() / set.len(), k)?;
         let neighbours = (0..set.len())
@@ -332,10 +235,6 @@ impl<'a> Trainer<'a> {
             .concat();
         let device = Device::Cpu;
         let weights = Weights::initial(config.method, &networks, &device, train.seed)?;
-        if train.vae_linear {
-            let fit = fit_linear_vae(&networks.vae, set.motions_flat(), &device)?;
-            set_variables(weights.varmap(Phase::Vae)?, &fit.named())?;
-        }
         let model = Model {
             config: config.clone(),
             train: *train,
@@ -761,7 +660,7 @@ impl<'a> Trainer<'a> {
             };
             // Held-out data is measured as planning sees it: never shifted; and by Alg. 2's
             // objective, from the clean motion.
-            let draw = Draw { t: &t, starts: &starts, own: &[], shifts: &[], retrieval: false };
+            let draw = Draw { t: &t, starts: &starts, shifts: &[], retrieval: false };
             let loss = self.loss_on(&model.weights, &pairs, chunk, &partners, draw, &mut rng)?;
             total += f64::from(loss.to_scalar::<f32>()?) * chunk.len() as f64;
             count += chunk.len();
@@ -970,9 +869,9 @@ impl<'a> Trainer<'a> {
     }
 
     /// One denoiser batch drawn from `rng`: its episodes, their partners, times, clean
-    /// starts, own-prediction rows and image shifts. The retrieval objective and own
-    /// predictions join the loss when the run has them and `training` (training steps; the
-    /// evaluation loss measures Alg. 2's reverse objective alone).
+    /// starts and image shifts. The retrieval objective joins the loss when the run has it
+    /// and `training` (training steps; the evaluation loss measures Alg. 2's reverse
+    /// objective alone).
     fn draw_batch(&self, rng: &mut ChaCha8Rng, training: bool) -> DenoiserBatch {
         let indices = self.batch_indices(rng);
         let partners: Vec<usize> = indices
@@ -984,14 +883,7 @@ impl<'a> Trainer<'a> {
         let starts = self.clean_starts(&mut t, rng);
         let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
         let retrieval = training && self.model.train.retrieval_loss_weight > 0.0;
-        // Own-prediction rows (empty: none); drawn nothing when the fraction is 0.
-        let own = if training {
-            row_mask(self.model.train.own_prediction_fraction, indices.len(), rng)
-                .unwrap_or_default()
-        } else {
-            Vec::new()
-        };
-        DenoiserBatch { indices, partners, t, starts, own, shifts, retrieval }
+        DenoiserBatch { indices, partners, t, starts, shifts, retrieval }
     }
 
     /// The denoiser loss of the method (Alg. 2's objective) on rows `rows` of `batch`, with
@@ -1012,11 +904,9 @@ impl<'a> Trainer<'a> {
         };
         // No shifts are drawn when the run has none.
         let shifts = if batch.shifts.is_empty() { &[][..] } else { &batch.shifts[rows.clone()] };
-        let own = if batch.own.is_empty() { &[][..] } else { &batch.own[rows.clone()] };
         let draw = Draw {
             t: &batch.t[rows.clone()],
             starts: &batch.starts[rows.clone()],
-            own,
             shifts,
             retrieval: batch.retrieval,
         };
@@ -1039,32 +929,6 @@ impl<'a> Trainer<'a> {
         starts
     }
 
-    /// The latents READ's forward process starts from: `z0`'s rows, with each row marked in
-    /// `own` replaced by the latent of the network's own prediction (without gradient) from
-    /// Alg. 2's input one grid step earlier, at `min(1, t + 1/N)`
-    /// ([`TrainConfig::own_prediction_fraction`]). Its noise comes from `rng` after the
-    /// sample's own.
-    #[allow(clippy::too_many_arguments)]
-    fn own_prediction_latents(
-        &self,
-        vae: &MotionVae,
-        reverse: &ReverseNet,
-        images: &Tensor,
-        (z0, zr): (&Tensor, &Tensor),
-        t: &[f32],
-        own: &[f32],
-        rng: &mut ChaCha8Rng,
-    ) -> Result<Tensor> {
-        let dev = &self.device;
-        let gap = 1.0 / self.model.config.inference_steps.max(1) as f32;
-        let earlier: Vec<f32> = t.iter().map(|&ti| (ti + gap).min(1.0)).collect();
-        let noise = standard_normal(z0.dims(), rng, dev)?;
-        let input = latent_forward(vae, &self.sde, z0, zr, &earlier, &noise)?.detach();
-        let predicted =
-            reverse.forward(images, &input, &Tensor::new(earlier.as_slice(), dev)?)?.detach();
-        blend_rows(own, &vae.encode(&predicted)?.detach(), z0)
-    }
-
     /// Alg. 2's loss of `weights` for episodes `indices` of `pairs.clean`, each paired with
     /// motion `partners[i]` of `pairs.retrieved`, at the times of `draw`; the noise comes
     /// from `rng`. Rows whose `starts` entry is 1 get the retrieved motion itself as input
@@ -1079,9 +943,7 @@ impl<'a> Trainer<'a> {
         draw: Draw<'_>,
         rng: &mut ChaCha8Rng,
     ) -> Result<Tensor> {
-        let Draw { t, starts, own, shifts, retrieval } = draw;
-        let depth_weight = self.model.train.depth_loss_weight;
-        let contact_weight = self.model.train.contact_loss_weight;
+        let Draw { t, starts, shifts, retrieval } = draw;
         let any_start = starts.iter().any(|&s| s > 0.0);
         // noisy * (1 - m) + retrieved * m, row by row.
         let with_starts = |noisy: Tensor, retrieved: &Tensor| -> Result<Tensor> {
@@ -1134,8 +996,7 @@ impl<'a> Trainer<'a> {
             let clean = clean_motions()?;
             if !retrieval {
                 let prediction = network.forward(&images, noisy, &t_tensor)?;
-                let poses = contact_pose_weights(&clean, contact_weight)?;
-                return pose_loss_weighted_by(&prediction, &clean, depth_weight, poses.as_ref());
+                return pose_loss(&prediction, &clean);
             }
             if !std::ptr::eq(pairs.clean, pairs.retrieved) {
                 return Err(PlannerError::InvalidData(
@@ -1166,37 +1027,14 @@ impl<'a> Trainer<'a> {
             let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
             let train = &self.model.train;
             let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
-            let poses = contact_pose_weights(&clean, contact_weight)?;
-            let pose = pose_loss_weighted_by(&prediction, &clean, depth_weight, poses.as_ref())?;
+            let pose = pose_loss(&prediction, &clean)?;
             Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
         };
         let loss = match weights {
             Weights::Read { vae, reverse } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let z0 = if own.iter().any(|&o| o > 0.0) {
-                    let pair = (&z0, &zr);
-                    self.own_prediction_latents(
-                        &vae.network,
-                        &reverse.network,
-                        &images,
-                        pair,
-                        t,
-                        own,
-                        rng,
-                    )?
-                } else {
-                    z0
-                };
                 let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
-                // The inputs the planning loop gives its later calls, with the clean motion
-                // as the previous prediction (crate::refine::CallInputs).
-                let noisy = if self.model.config.residual_decoding {
-                    let lost = (clean_motions()? - vae.network.decode(&z0)?)?.detach();
-                    (noisy + lost)?
-                } else {
-                    noisy
-                };
                 let noisy =
                     if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
                 task_space_loss(&reverse.network, &noisy)?
@@ -1398,20 +1236,16 @@ struct DenoiserBatch {
     partners: Vec<usize>,
     t: Vec<f32>,
     starts: Vec<f32>,
-    own: Vec<f32>,
     shifts: Vec<ImageShift>,
     retrieval: bool,
 }
 
 /// What one loss evaluation draws besides the episodes: each row's time, whether it is a
-/// clean start (1) or not (0), whether its forward process starts from the network's own
-/// prediction (1) or not (0; empty: no row does), and its image shift (empty: no
-/// augmentation).
+/// clean start (1) or not (0), and its image shift (empty: no augmentation).
 #[derive(Clone, Copy)]
 struct Draw<'a> {
     t: &'a [f32],
     starts: &'a [f32],
-    own: &'a [f32],
     shifts: &'a [ImageShift],
     /// Whether the task-space loss adds the retrieval objective (training steps of a run
     /// with a retrieval weight).
@@ -1477,163 +1311,13 @@ fn restore_named(
     Ok(())
 }
 
-/// READ's training loss: the sum over the pose keys (uv, z, rot, grip) of each key's MSE.
-pub fn pose_loss(predicted: &Tensor, target: &Tensor) -> Result<Tensor> {
-    weighted_pose_loss(predicted, target, 1.0)
-}
-
-/// [`pose_loss`] with the depth key's MSE multiplied by `depth_weight`
-/// ([`TrainConfig::depth_loss_weight`]); 1 is the paper's sum.
-pub fn weighted_pose_loss(
-    predicted: &Tensor,
-    target: &Tensor,
-    depth_weight: f64,
-) -> Result<Tensor> {
-    pose_loss_weighted_by(predicted, target, depth_weight, None)
-}
-
-/// Width, in poses, of the window around a grip switch that
-/// [`TrainConfig::contact_loss_weight`] weighs (about an eighth of the 101-pose horizon:
-/// read-sim's grippers close over about 8 poses, and OD's failed plans touch the cabinet up
-/// to 17 poses before the switch). Set once, not tuned.
-pub const CONTACT_WINDOW_POSES: f64 = 8.0;
-
-/// Per-pose weights `[B, S, 1]` of the task-space loss from the target motions `[B, S, 10]`
-/// ([`TrainConfig::contact_loss_weight`]): `1 + weight * exp(-(i - s)^2 / (2 w^2))` for the
-/// nearest pose `s` where the target's grip crosses 0.5 (`w` = [`CONTACT_WINDOW_POSES`]; no
-/// switch: 1), divided by their mean over the batch. `None` when `weight` is 0, the
-/// paper's loss.
-pub fn contact_pose_weights(target: &Tensor, weight: f64) -> Result<Option<Tensor>> {
-    if weight == 0.0 {
-        return Ok(None);
-    }
-    let (b, s, dim) = target.dims3()?;
-    if dim != POSE_DIM {
-        return Err(PlannerError::InvalidInput {
-            name: "target",
-            reason: format!("poses of {dim} values, expected {POSE_DIM}"),
-        });
-    }
-    let grip = PoseKey::Grip.range().start;
-    let grips: Vec<Vec<f32>> = target.narrow(2, grip, 1)?.squeeze(2)?.to_vec2()?;
-    let mut weights = Vec::with_capacity(b * s);
-    for row in &grips {
-        // A switch sits half-way between the two poses whose grips straddle 0.5.
-        let switches: Vec<f64> = row
-            .windows(2)
-            .enumerate()
-            .filter(|(_, w)| (w[0] - 0.5) * (w[1] - 0.5) < 0.0)
-            .map(|(i, _)| i as f64 + 0.5)
-            .collect();
-        weights.extend((0..s).map(|i| {
-            let nearest =
-                switches.iter().map(|&x| (i as f64 - x).abs()).fold(f64::INFINITY, f64::min);
-            1.0 + weight * (-(nearest * nearest) / (2.0 * CONTACT_WINDOW_POSES.powi(2))).exp()
-        }));
-    }
-    let mean = weights.iter().sum::<f64>() / weights.len() as f64;
-    let normalised: Vec<f32> = weights.iter().map(|w| (w / mean) as f32).collect();
-    Ok(Some(Tensor::from_vec(normalised, (b, s, 1), target.device())?))
-}
-
-/// [`weighted_pose_loss`] with each pose's squared errors multiplied by `pose_weights
-/// [B, S, 1]` (mean 1: [`contact_pose_weights`]) before the keys' means; `None` weighs every
-/// pose alike.
-pub fn pose_loss_weighted_by(
-    predicted: &Tensor,
-    target: &Tensor,
-    depth_weight: f64,
-    pose_weights: Option<&Tensor>,
-) -> Result<Tensor> {
-    let mut total: Option<Tensor> = None;
-    for key in PoseKey::ALL {
-        let r = key.range();
-        let squared = (predicted.narrow(2, r.start, r.len())?
-            - target.narrow(2, r.start, r.len())?)?
-        .sqr()?;
-        let term = match pose_weights {
-            Some(w) => squared.broadcast_mul(w)?.mean_all()?,
-            None => squared.mean_all()?,
-        };
-        let term = if key == PoseKey::Z && depth_weight != 1.0 {
-            term.affine(depth_weight, 0.0)?
-        } else {
-            term
-        };
-        total = Some(match total {
-            Some(t) => (t + term)?,
-            None => term,
-        });
-    }
-    total.ok_or_else(|| PlannerError::InvalidData("no pose keys".into()))
-}
-
-/// The safetensors bytes of named tensors with optional header metadata (`path` is for
-/// messages).
-pub(crate) fn serialize_safetensors(
-    path: &Path,
-    tensors: &[(String, Tensor)],
-    metadata: Option<HashMap<String, String>>,
-) -> Result<Vec<u8>> {
-    let err = |reason: String| PlannerError::Safetensors { path: path.to_path_buf(), reason };
-    let contiguous = tensors
-        .iter()
-        .map(|(k, t)| Ok((k.clone(), t.contiguous()?)))
-        .collect::<Result<Vec<(String, Tensor)>>>()?;
-    safetensors::serialize(contiguous.iter().map(|(k, t)| (k.as_str(), t)), metadata)
-        .map_err(|e| err(e.to_string()))
-}
-
-/// Writes named tensors (and optional header metadata) to `path` atomically.
-pub(crate) fn write_safetensors(
-    path: &Path,
-    tensors: &[(String, Tensor)],
-    metadata: Option<HashMap<String, String>>,
-) -> Result<()> {
-    let bytes = serialize_safetensors(path, tensors, metadata)?;
-    read_fs::write_atomic(path, &bytes)?;
-    Ok(())
-}
-
-/// CRC-32 of a safetensors file's data section (the bytes after the header).
-fn data_crc32(path: &Path, bytes: &[u8]) -> Result<u32> {
-    let (header_len, _) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| {
-        PlannerError::Safetensors { path: path.to_path_buf(), reason: e.to_string() }
-    })?;
-    let start = 8usize.saturating_add(header_len).min(bytes.len());
-    Ok(crc32fast::hash(&bytes[start..]))
-}
-
-/// The largest safetensors file read whole (checkpoints, databases): far above any
-/// preset's, and small enough that a corrupt length cannot exhaust memory.
-pub const MAX_SAFETENSORS_BYTES: u64 = 16 << 30;
-
-/// A safetensors file read whole: its tensors, its header metadata and its bytes.
-pub(crate) type SafetensorsContents = (HashMap<String, Tensor>, HashMap<String, String>, Vec<u8>);
-
-/// Reads every tensor of a safetensors file and its header metadata.
-pub(crate) fn read_safetensors(path: &Path) -> Result<SafetensorsContents> {
-    let bytes = read_fs::read_bounded(path, MAX_SAFETENSORS_BYTES).map_err(|e| match e {
-        read_fs::FsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
-            PlannerError::MissingFile { path: path.to_path_buf() }
-        }
-        other => other.into(),
-    })?;
-    let err = |reason: String| PlannerError::Safetensors { path: path.to_path_buf(), reason };
-    let (_, header) =
-        safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| err(e.to_string()))?;
-    let metadata = header.metadata().clone().unwrap_or_default();
-    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
-    Ok((tensors, metadata, bytes))
-}
-
 fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tensor>)> {
     let (tensors, metadata, bytes) = read_safetensors(path)?;
     let json = metadata.get(META_KEY).ok_or_else(|| PlannerError::Inconsistent {
         path: path.to_path_buf(),
         reason: "not a read-planner training checkpoint (no metadata)".into(),
     })?;
-    let value: serde_json::Value = serde_json::from_str(json)
+    let mut value: serde_json::Value = serde_json::from_str(json)
         .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
     let version = value.get("format_version").and_then(serde_json::Value::as_u64).unwrap_or(0);
     if version != u64::from(CHECKPOINT_VERSION) {
@@ -1643,6 +1327,8 @@ fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tenso
             supported: CHECKPOINT_VERSION,
         });
     }
+    crate::retired::strip(&mut value, "config")
+        .map_err(|reason| PlannerError::Inconsistent { path: path.to_path_buf(), reason })?;
     let meta: CheckpointMeta = serde_json::from_value(value)
         .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
     let found = data_crc32(path, &bytes)?;
@@ -1688,20 +1374,6 @@ fn blend_rows(mask: &[f32], chosen: &Tensor, otherwise: &Tensor) -> Result<Tenso
 }
 
 /// Sets each named variable of `varmap` to its value (a fitted network's weights).
-fn set_variables(varmap: &candle_nn::VarMap, values: &[(&str, &Tensor)]) -> Result<()> {
-    let data = varmap
-        .data()
-        .lock()
-        .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
-    for (name, value) in values {
-        let var = data.get(*name).ok_or_else(|| {
-            PlannerError::InvalidData(format!("the network has no variable `{name}` to set"))
-        })?;
-        var.set(value)?;
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1763,57 +1435,5 @@ mod tests {
         // (A cross-attention query over the decoder's single latent token has none.)
         let nonzero = expected.iter().filter(|(_, e)| e.iter().any(|x| *x != 0.0)).count();
         assert!(nonzero * 10 >= expected.len() * 9, "{nonzero} of {} compared", expected.len());
-    }
-
-    /// Unmarked rows keep their clean latent bit for bit; a marked row at time t starts
-    /// from the latent of the network's prediction from Alg. 2's input at min(1, t + 1/N),
-    /// computed here from the forward process with the same noise.
-    #[test]
-    fn own_prediction_rows_start_from_the_networks_prediction_one_grid_step_earlier() {
-        let set = crate::synthetic::reaching_set(10, [16, 16], 8, 7).unwrap();
-        let config = PlannerConfig::new(Method::Read, Preset::Tiny);
-        assert_eq!(config.inference_steps, 10, "a grid step of 0.1");
-        let train =
-            TrainConfig { own_prediction_fraction: 0.5, ..TrainConfig::preset(Preset::Tiny) };
-        let trainer = Trainer::new(&set, &config, &train).unwrap();
-        let Weights::Read { vae, reverse } = &trainer.model.weights else {
-            panic!("a READ model");
-        };
-        let (vae, reverse, dev) = (&vae.network, &reverse.network, &trainer.device);
-        let (indices, partners) = ([0, 1, 2], [3, 4, 5]);
-        let images = set.images_tensor(&indices, dev).unwrap();
-        let z0 = vae.encode(&set.motions_tensor(&indices, dev).unwrap()).unwrap();
-        let zr = vae.encode(&set.motions_tensor(&partners, dev).unwrap()).unwrap();
-        let (t, own) = ([0.3f32, 0.95, 0.5], [0.0f32, 1.0, 1.0]);
-        let rows = |x: &Tensor| x.to_vec2::<f32>().unwrap();
-        let mixed = trainer
-            .own_prediction_latents(
-                vae,
-                reverse,
-                &images,
-                (&z0, &zr),
-                &t,
-                &own,
-                &mut ChaCha8Rng::seed_from_u64(5),
-            )
-            .unwrap();
-        let noise = standard_normal(z0.dims(), &mut ChaCha8Rng::seed_from_u64(5), dev).unwrap();
-        let predicted_from = |earlier: [f32; 3]| {
-            let input = latent_forward(vae, &trainer.sde, &z0, &zr, &earlier, &noise).unwrap();
-            let times = Tensor::new(&earlier[..], dev).unwrap();
-            rows(&vae.encode(&reverse.forward(&images, &input, &times).unwrap()).unwrap())
-        };
-        let (got, clean) = (rows(&mixed), rows(&z0));
-        let bits = |r: &[f32]| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        assert_eq!(bits(&got[0]), bits(&clean[0]), "an unmarked row is untouched");
-        // Row 1 is clamped to the first call's time, row 2 is one grid step back: the same
-        // operations on the same rows, so the same bits.
-        let expected = predicted_from([0.4, 1.0, 0.6]);
-        for r in [1, 2] {
-            assert_eq!(bits(&got[r]), bits(&expected[r]), "row {r}");
-            assert_ne!(bits(&got[r]), bits(&clean[r]), "row {r} is the prediction's");
-        }
-        let same_time = predicted_from(t);
-        assert_ne!(bits(&got[2]), bits(&same_time[2]), "predicted a grid step before its time");
     }
 }

@@ -148,17 +148,12 @@ fn a_later_start_time_changes_the_plan_and_a_start_of_one_restores_it() {
     }
 }
 
-/// One of READ's options for what its reverse calls read.
-type CallInputSetter = fn(&mut DiffusionPlanner, bool) -> read_planner::Result<()>;
-
 #[test]
-fn the_call_input_options_are_reads_alone_and_change_its_plan() {
+fn the_decoded_start_is_reads_alone_and_changes_its_plan() {
     let set = set();
-    let options: [(&str, CallInputSetter); 2] = [
-        ("decoded start", DiffusionPlanner::set_decoded_start),
-        ("residual decoding", DiffusionPlanner::set_residual_decoding),
-    ];
-    for (option, set_option) in options {
+    let option = "decoded start";
+    let set_option = DiffusionPlanner::set_decoded_start;
+    {
         let mut p = planner(Method::Read, &set);
         let o = observation(&set, 7);
         let paper = p.plan(&o).unwrap();

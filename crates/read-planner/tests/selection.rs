@@ -28,17 +28,11 @@ fn schedule() -> TrainConfig {
         validate_every: 2,
         selection: Selection::BestValidation,
         clean_start_fraction: 0.0,
-        own_prediction_fraction: 0.0,
         augment_shift: 0,
-        depth_loss_weight: 1.0,
-        contact_loss_weight: 0.0,
         retrieval_loss_weight: 0.0,
         retrieval_temperature: 0.1,
         vae_kl_weight: None,
         vae_depth_weight: None,
-        vae_standardise: false,
-        vae_linear: false,
-        reverse_standardise: false,
         shards: 1,
     }
 }
@@ -363,58 +357,6 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
 }
 
 #[test]
-fn the_depth_loss_weight_reaches_the_task_space_losses_and_is_refused_elsewhere() {
-    let (set, _) = sets();
-    for method in Method::ALL {
-        let config = PlannerConfig::new(method, Preset::Tiny);
-        let trainer = |weight: f64| {
-            let schedule = TrainConfig {
-                validate_every: 0,
-                selection: Selection::Last,
-                depth_loss_weight: weight,
-                ..schedule()
-            };
-            Trainer::new(&set, &config, &schedule)
-        };
-        if matches!(method, Method::Read | Method::ReadO) {
-            let loss = |weight| trainer(weight).unwrap().evaluation_loss(2).unwrap();
-            let (plain, heavy) = (loss(1.0), loss(10.0));
-            assert!(heavy > plain, "{method}: {heavy} is not above {plain}");
-        } else {
-            // READ-L's loss is in the latent space and the baselines' on noise or motions
-            // of their own: none has the pose loss's depth key.
-            let e = trainer(10.0).unwrap_err().to_string();
-            assert!(e.contains("depth_loss_weight"), "{method}: {e}");
-        }
-    }
-}
-
-#[test]
-fn the_contact_loss_weight_is_refused_without_a_task_space_pose_loss() {
-    let (set, _) = sets();
-    for method in Method::ALL {
-        let config = PlannerConfig::new(method, Preset::Tiny);
-        let schedule = TrainConfig {
-            validate_every: 0,
-            selection: Selection::Last,
-            contact_loss_weight: 3.0,
-            ..schedule()
-        };
-        let trainer = Trainer::new(&set, &config, &schedule);
-        if matches!(method, Method::Read | Method::ReadO) {
-            trainer.unwrap().evaluation_loss(2).unwrap();
-        } else {
-            let e = trainer.unwrap_err().to_string();
-            assert!(e.contains("contact_loss_weight"), "{method}: {e}");
-        }
-    }
-    let negative = TrainConfig { contact_loss_weight: -1.0, ..schedule() };
-    let config = PlannerConfig::new(Method::Read, Preset::Tiny);
-    let e = Trainer::new(&set, &config, &negative).unwrap_err().to_string();
-    assert!(e.contains("contact_loss_weight") && e.contains("non-negative"), "{e}");
-}
-
-#[test]
 fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_elsewhere() {
     let (set, _) = sets();
     for method in Method::ALL {
@@ -511,134 +453,4 @@ fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a
 #[test]
 fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
     check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
-}
-
-/// Three VAE steps and two reverse steps, without validation: enough to build a model.
-fn short_schedule() -> TrainConfig {
-    TrainConfig {
-        vae_steps: 3,
-        steps: 2,
-        validate_every: 0,
-        selection: Selection::Last,
-        ..schedule()
-    }
-}
-
-/// `model`, saved under `parent/METHOD` and loaded, has its networks and plans the first
-/// training image as the model in memory does.
-fn saved_model_plans_as_trained(
-    model: read_planner::Model,
-    set: &TrainingSet,
-    config: &PlannerConfig,
-    parent: &std::path::Path,
-) {
-    use read_planner::{DiffusionPlanner, ModelDir, Planner, RetrievalDatabase};
-    let method = config.method;
-    let database = RetrievalDatabase::build(&model.weights, set, &config.retrieval).unwrap();
-    let path = parent.join(method.to_string());
-    ModelDir::save(&path, &model, &database).unwrap();
-    let networks = model.networks.clone();
-    let planner = DiffusionPlanner::new(model, database).unwrap();
-    let loaded = ModelDir::load_planner(&path).unwrap();
-    assert_eq!(loaded.model().networks, networks, "{method}");
-    let observation =
-        read_planner::Observation::new(set.image(0).to_vec(), set.image_size()).unwrap();
-    assert_eq!(
-        loaded.plan(&observation).unwrap().motion,
-        planner.plan(&observation).unwrap().motion,
-        "{method}"
-    );
-}
-
-#[test]
-fn standardising_stores_the_training_motions_statistics_and_survives_the_model_directory() {
-    let (set, _) = sets();
-    let dir = tempfile::tempdir().unwrap();
-    let expected = read_nets::MotionStatistics::of(set.motions_flat(), set.horizon()).unwrap();
-    let vae_flag: fn(&mut TrainConfig) = |t| t.vae_standardise = true;
-    let reverse_flag: fn(&mut TrainConfig) = |t| t.reverse_standardise = true;
-    for (field, set_flag, applies) in [
-        ("vae_standardise", vae_flag, Method::uses_vae as fn(Method) -> bool),
-        ("reverse_standardise", reverse_flag, |m| matches!(m, Method::Read | Method::ReadO)),
-    ] {
-        for method in Method::ALL {
-            let config = PlannerConfig::new(method, Preset::Tiny);
-            let plain = short_schedule();
-            let mut schedule = plain;
-            set_flag(&mut schedule);
-            if !applies(method) {
-                let e = Trainer::new(&set, &config, &schedule).unwrap_err().to_string();
-                assert!(e.contains(field), "{method}: {e}");
-                continue;
-            }
-            let train = |schedule: &TrainConfig| {
-                let mut t = Trainer::new(&set, &config, schedule).unwrap();
-                t.run(u64::MAX, None, Progress::Hidden).unwrap();
-                t.finish().unwrap()
-            };
-            let (model, plain) = (train(&schedule), train(&plain));
-            let stored = |m: &read_planner::Model| {
-                let n = &m.networks;
-                [n.vae.standardisation.clone(), n.reverse.standardisation.clone()]
-            };
-            let wanted = if field == "vae_standardise" {
-                [Some(expected.clone()), None]
-            } else {
-                [None, Some(expected.clone())]
-            };
-            assert_eq!(stored(&model), wanted, "{method} {field}");
-            assert_eq!(stored(&plain), [None, None], "{method}: off by default");
-            assert_ne!(bits(&model), bits(&plain), "{method}: {field} changed nothing");
-            // The saved model plans with the statistics it was trained with.
-            saved_model_plans_as_trained(model, &set, &config, &dir.path().join(field));
-        }
-    }
-}
-
-#[test]
-fn the_linear_vae_is_fitted_without_vae_steps_and_survives_the_model_directory() {
-    use read_nets::VaeCodec;
-    let (set, _) = sets();
-    let dir = tempfile::tempdir().unwrap();
-    let plain = short_schedule();
-    let linear = TrainConfig { vae_linear: true, ..plain };
-    let motions = candle_core::Tensor::from_slice(
-        set.motions_flat(),
-        (set.len(), set.horizon(), read_nets::POSE_DIM),
-        &candle_core::Device::Cpu,
-    )
-    .unwrap();
-    let worst_reconstruction = |model: &read_planner::Model| {
-        let vae = model.weights.vae().unwrap();
-        let rec = vae.reconstruct(&motions).unwrap();
-        (rec - &motions).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap()
-    };
-    for method in Method::ALL {
-        let config = PlannerConfig::new(method, Preset::Tiny);
-        if !method.uses_vae() {
-            let e = Trainer::new(&set, &config, &linear).unwrap_err().to_string();
-            assert!(e.contains("vae_linear"), "{method}: {e}");
-            continue;
-        }
-        let train = |schedule: &TrainConfig| {
-            let mut t = Trainer::new(&set, &config, schedule).unwrap();
-            t.run(u64::MAX, None, Progress::Hidden).unwrap();
-            (t.losses().len(), t.finish().unwrap())
-        };
-        let (steps, model) = train(&linear);
-        assert_eq!(model.networks.vae.codec, VaeCodec::Linear, "{method}");
-        assert_eq!((model.train.vae_steps, steps), (0, 2), "{method}: fitted, not trained");
-        // Twelve motions span at most eleven directions; the latent has sixteen, so the
-        // fit returns every training motion, where three steps of the transformer do not.
-        let (_, transformer) = train(&plain);
-        assert_eq!(transformer.networks.vae.codec, VaeCodec::Transformer, "{method}");
-        assert!(worst_reconstruction(&model) < 1e-4, "{method}");
-        assert!(worst_reconstruction(&transformer) > 1e-2, "{method}");
-        saved_model_plans_as_trained(model, &set, &config, &dir.path().join("linear"));
-    }
-    // Standardised poses are the transformer's; the linear fit whitens by itself.
-    let both = TrainConfig { vae_standardise: true, ..linear };
-    let config = PlannerConfig::new(Method::Read, Preset::Tiny);
-    let e = Trainer::new(&set, &config, &both).unwrap_err().to_string();
-    assert!(e.contains("standardisation") && e.contains("linear"), "{e}");
 }

@@ -199,167 +199,27 @@ fn the_losses_decrease_on_the_tiny_fixture() {
 }
 
 #[test]
-fn residual_decoding_changes_reads_denoiser_inputs_and_is_kept_for_planning() {
-    let set = tiny_set();
-    let schedule = loss_schedule(6);
-    let run = |residual_decoding: bool| {
-        let config =
-            PlannerConfig { residual_decoding, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
-        let mut t = Trainer::new(&set, &config, &schedule).unwrap();
-        t.run(6, None, Progress::Hidden).unwrap();
-        let vae = weights_bits(t.model());
-        let objective = t.evaluation_loss(4).unwrap();
-        t.run(u64::MAX, None, Progress::Hidden).unwrap();
-        (vae, objective, t.finish().unwrap())
-    };
-    let (plain_vae, plain, plain_model) = run(false);
-    let (residual_vae, residual, residual_model) = run(true);
-    assert_eq!(plain_vae, residual_vae, "the VAE phase is the same");
-    assert_ne!(plain, residual, "the denoiser reads other inputs");
-    assert!(residual.is_finite());
-    assert!(!plain_model.config.residual_decoding);
-    assert!(residual_model.config.residual_decoding, "the model plans as it was trained");
-}
-
-#[test]
-fn own_predictions_change_reads_training_steps_but_not_its_vae_or_held_out_objective() {
-    let set = tiny_set();
-    let schedule = loss_schedule(6);
-    let run = |own_prediction_fraction: f64| {
-        let config = PlannerConfig::new(Method::Read, Preset::Tiny);
-        let train = TrainConfig { own_prediction_fraction, ..schedule };
-        let mut t = Trainer::new(&set, &config, &train).unwrap();
-        t.run(6, None, Progress::Hidden).unwrap();
-        let vae = weights_bits(t.model());
-        let objective = t.evaluation_loss(4).unwrap();
-        t.run(u64::MAX, None, Progress::Hidden).unwrap();
-        let losses = t.losses()[6..].to_vec();
-        (vae, objective, losses, t.finish().unwrap())
-    };
-    let (plain_vae, plain, plain_losses, plain_model) = run(0.0);
-    let (own_vae, own, own_losses, own_model) = run(1.0);
-    assert_eq!(plain_vae, own_vae, "the VAE phase is the same");
-    assert_eq!(plain, own, "the evaluation loss is Alg. 2's objective, from the clean motion");
-    assert!(own_losses.iter().all(|l| l.is_finite()), "{own_losses:?}");
-    assert_ne!(plain_losses, own_losses, "the denoiser's training inputs differ");
-    assert_ne!(weights_bits(&plain_model), weights_bits(&own_model));
-    assert_eq!(own_model.train.own_prediction_fraction, 1.0, "the model records its recipe");
-}
-
-#[test]
-fn own_predictions_are_refused_where_there_are_no_later_calls_to_train() {
-    let set = tiny_set();
-    let own = TrainConfig { own_prediction_fraction: 0.5, ..tiny_train() };
-    let refusal = |config: PlannerConfig, train: &TrainConfig| {
-        let e = Trainer::new(&set, &config, train).unwrap_err();
-        assert!(matches!(e, PlannerError::InvalidConfig { .. }), "{e}");
-        e.to_string()
-    };
-    for method in [Method::ReadO, Method::ReadL, Method::Ddpm] {
-        let e = refusal(PlannerConfig::new(method, Preset::Tiny), &own);
-        assert!(e.contains("own_prediction_fraction") && e.contains("later calls"), "{e}");
-    }
-    let read = PlannerConfig::new(Method::Read, Preset::Tiny);
-    let one_call = PlannerConfig { inference_steps: 1, ..read.clone() };
-    assert!(refusal(one_call, &own).contains("N = 1 has none"));
-    let residual = PlannerConfig { residual_decoding: true, ..read.clone() };
-    assert!(refusal(residual, &own).contains("residual decoding"));
-    for bad in [-0.1, 1.5, f64::NAN] {
-        let train = TrainConfig { own_prediction_fraction: bad, ..tiny_train() };
-        assert!(refusal(read.clone(), &train).contains("train.own_prediction_fraction"), "{bad}");
-    }
-}
-
-#[test]
-fn the_depth_loss_weight_scales_the_depth_term_alone() {
+fn the_pose_loss_is_the_sum_of_the_four_keys_mean_squared_errors() {
     use candle_core::{Device, Tensor};
-    use read_planner::{pose_loss, weighted_pose_loss};
-    let dev = Device::Cpu;
+    use read_planner::pose_loss;
     let values = |seed: f32| -> Vec<f32> {
         (0..2 * 3 * 10).map(|i| (i as f32 * 0.37 + seed).sin() * 0.5).collect()
     };
-    let predicted = Tensor::from_vec(values(0.0), (2, 3, 10), &dev).unwrap();
-    let target = Tensor::from_vec(values(1.3), (2, 3, 10), &dev).unwrap();
-    let scalar = |t: Tensor| t.to_scalar::<f32>().unwrap();
-    // The depth term by hand: column 2 of every pose.
-    let (p, q) = (predicted.flatten_all().unwrap(), target.flatten_all().unwrap());
-    let (p, q) = (p.to_vec1::<f32>().unwrap(), q.to_vec1::<f32>().unwrap());
-    let depth_mse = (0..6).map(|i| (p[i * 10 + 2] - q[i * 10 + 2]).powi(2)).sum::<f32>() / 6.0;
-    let plain = scalar(pose_loss(&predicted, &target).unwrap());
-    assert_eq!(plain, scalar(weighted_pose_loss(&predicted, &target, 1.0).unwrap()));
-    let weighted = scalar(weighted_pose_loss(&predicted, &target, 5.0).unwrap());
-    assert!(
-        (weighted - (plain + 4.0 * depth_mse)).abs() < 1e-6,
-        "{weighted} vs {plain} + 4 x {depth_mse}"
-    );
-}
-
-/// Two motions of 40 poses: the first's grip closes between poses 19 and 20, the second's
-/// never changes.
-fn grasp_and_reach(dev: &candle_core::Device) -> candle_core::Tensor {
-    let mut values = vec![0.1f32; 2 * 40 * 10];
-    for i in 0..40 {
-        values[i * 10 + 9] = if i < 20 { 1.0 } else { 0.0 };
-        values[(40 + i) * 10 + 9] = 1.0;
-    }
-    candle_core::Tensor::from_vec(values, (2, 40, 10), dev).unwrap()
-}
-
-#[test]
-fn contact_pose_weights_peak_at_the_grip_switch_and_average_one() {
-    use read_planner::{CONTACT_WINDOW_POSES, contact_pose_weights};
-    let dev = candle_core::Device::Cpu;
-    let target = grasp_and_reach(&dev);
-    assert!(contact_pose_weights(&target, 0.0).unwrap().is_none(), "0 is the paper's loss");
-    let weights = contact_pose_weights(&target, 4.0).unwrap().unwrap();
-    assert_eq!(weights.dims(), &[2, 40, 1]);
-    let w: Vec<Vec<f32>> = weights.squeeze(2).unwrap().to_vec2().unwrap();
-    let mean = w.iter().flatten().map(|&x| f64::from(x)).sum::<f64>() / 80.0;
-    assert!((mean - 1.0).abs() < 1e-6, "mean {mean}");
-    // Golden values from the formula: before normalisation pose i of the grasp weighs
-    // 1 + 4 exp(-(i - 19.5)^2 / 128), every pose of the reach 1.
-    let raw = |i: usize| {
-        1.0 + 4.0 * (-((i as f64 - 19.5).powi(2)) / (2.0 * CONTACT_WINDOW_POSES.powi(2))).exp()
+    let (p, q) = (values(0.0), values(1.3));
+    let predicted = Tensor::from_vec(p.clone(), (2, 3, 10), &Device::Cpu).unwrap();
+    let target = Tensor::from_vec(q.clone(), (2, 3, 10), &Device::Cpu).unwrap();
+    // By hand: uv is columns 0-1, z 2, the 6D rotation 3-8, the grip 9.
+    let mse = |columns: std::ops::Range<usize>| {
+        let n = 6 * columns.len();
+        (0..6)
+            .flat_map(|i| columns.clone().map(move |c| i * 10 + c))
+            .map(|k| f64::from(p[k] - q[k]).powi(2))
+            .sum::<f64>()
+            / n as f64
     };
-    let norm = ((0..40).map(raw).sum::<f64>() + 40.0) / 80.0;
-    for i in [0, 10, 19, 20, 39] {
-        assert!((f64::from(w[0][i]) - raw(i) / norm).abs() < 1e-6, "pose {i}: {}", w[0][i]);
-    }
-    assert_eq!(w[0][19], w[0][20], "symmetric about the switch");
-    assert!(w[0][19] > w[0][10] && w[0][10] > w[0][0]);
-    assert!(w[1].iter().all(|&x| (f64::from(x) - 1.0 / norm).abs() < 1e-6), "no switch: flat");
-    let wrong = candle_core::Tensor::zeros((2, 40, 9), candle_core::DType::F32, &dev).unwrap();
-    assert!(contact_pose_weights(&wrong, 1.0).unwrap_err().to_string().contains("10"));
-}
-
-#[test]
-fn pose_loss_weighted_by_weighs_each_poses_squared_errors() {
-    use candle_core::{Device, Tensor};
-    use read_planner::{contact_pose_weights, pose_loss_weighted_by, weighted_pose_loss};
-    let dev = Device::Cpu;
-    let target = grasp_and_reach(&dev);
-    let scalar = |t: Tensor| t.to_scalar::<f32>().unwrap();
-    // An error at the grasp alone counts more with the contact weight; one far from it, less.
-    let error_at = |pose: usize| {
-        let mut e = vec![0f32; 2 * 40 * 10];
-        e[pose * 10] = 0.3;
-        (&target + Tensor::from_vec(e, (2, 40, 10), &dev).unwrap()).unwrap()
-    };
-    let weights = contact_pose_weights(&target, 4.0).unwrap().unwrap();
-    let ones = Tensor::ones((2, 40, 1), candle_core::DType::F32, &dev).unwrap();
-    for pose in [0, 19] {
-        let predicted = error_at(pose);
-        let plain = scalar(weighted_pose_loss(&predicted, &target, 2.0).unwrap());
-        let uniform = scalar(pose_loss_weighted_by(&predicted, &target, 2.0, Some(&ones)).unwrap());
-        assert_eq!(plain, uniform, "weights of 1 are the plain loss");
-        let weighted =
-            scalar(pose_loss_weighted_by(&predicted, &target, 2.0, Some(&weights)).unwrap());
-        let w = weights.squeeze(2).unwrap().to_vec2::<f32>().unwrap()[0][pose];
-        assert!(
-            (weighted - w * plain).abs() < 1e-6 * plain,
-            "pose {pose}: {weighted} vs {w} x {plain}"
-        );
-    }
+    let expected = mse(0..2) + mse(2..3) + mse(3..9) + mse(9..10);
+    let got = f64::from(pose_loss(&predicted, &target).unwrap().to_scalar::<f32>().unwrap());
+    assert!((got - expected).abs() < 1e-6, "{got} vs {expected}");
 }
 
 #[test]

@@ -30,6 +30,19 @@ struct SameThread<T>(T);
 // anything else can reach the value; the value is never sent to another thread.
 unsafe impl<T> Send for SameThread<T> {}
 
+/// Refuses the keywords of retired options with what happened to them (read-planner's
+/// table), and any other unknown keyword as Python does.
+fn refuse_retired(py: Python<'_>, extra: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
+    let Some((key, _)) = extra.and_then(|extra| extra.iter().next()) else { return Ok(()) };
+    let key: String = key.extract()?;
+    match read_planner::retired::by_key(&key) {
+        Some(option) => Err(invalid(py, option.message(&key))),
+        None => Err(pyo3::exceptions::PyTypeError::new_err(format!(
+            "train() got an unexpected keyword argument '{key}'"
+        ))),
+    }
+}
+
 fn parse<T: std::str::FromStr>(py: Python<'_>, s: &str, what: &str) -> PyResult<T>
 where
     T::Err: std::fmt::Display,
@@ -60,15 +73,11 @@ where
     final_lr_fraction = None, ema = None, inference_steps = None, neighbours = None,
     lambda_ = None, theta_max = None, theta0 = None, solver = None, validation = None,
     validation_success = false, validate_every = None, select = None,
-    clean_start_fraction = None, own_prediction_fraction = None, augment_shift = None, depth_loss_weight = None,
-    contact_loss_weight = None,
-    retrieval_loss_weight = None, retrieval_temperature = None, vae_kl_weight = None,
-    vae_depth_weight = None, vae_standardise = false, vae_linear = false,
-    reverse_standardise = false, residual_decoding = false, guidance_weight = None,
-    shards = None, vae_from = None, seed = 0,
-    checkpoint_every = None,
+    clean_start_fraction = None, augment_shift = None, retrieval_loss_weight = None,
+    retrieval_temperature = None, vae_kl_weight = None, vae_depth_weight = None,
+    guidance_weight = None, shards = None, vae_from = None, seed = 0, checkpoint_every = None,
     checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
-    callback = None
+    callback = None, **retired
 ))]
 #[allow(clippy::too_many_arguments)]
 pub fn train<'py>(
@@ -97,18 +106,11 @@ pub fn train<'py>(
     validate_every: Option<u64>,
     select: Option<&str>,
     clean_start_fraction: Option<f64>,
-    own_prediction_fraction: Option<f64>,
     augment_shift: Option<u32>,
-    depth_loss_weight: Option<f64>,
-    contact_loss_weight: Option<f64>,
     retrieval_loss_weight: Option<f64>,
     retrieval_temperature: Option<f64>,
     vae_kl_weight: Option<f64>,
     vae_depth_weight: Option<f64>,
-    vae_standardise: bool,
-    vae_linear: bool,
-    reverse_standardise: bool,
-    residual_decoding: bool,
     guidance_weight: Option<f32>,
     shards: Option<usize>,
     vae_from: Option<PathBuf>,
@@ -119,7 +121,9 @@ pub fn train<'py>(
     discard_checkpoint: bool,
     progress: bool,
     callback: Option<Bound<'py, PyAny>>,
+    retired: Option<Bound<'py, PyDict>>,
 ) -> PyResult<Bound<'py, PyDict>> {
+    refuse_retired(py, retired.as_ref())?;
     let method: Method = parse(py, method, "method")?;
     let preset: Preset = parse(py, preset, "preset")?;
     let options = TrainOptions {
@@ -162,18 +166,11 @@ pub fn train<'py>(
             }
         },
         clean_start_fraction,
-        own_prediction_fraction,
         augment_shift,
-        depth_loss_weight,
-        contact_loss_weight,
         retrieval_loss_weight,
         retrieval_temperature,
         vae_kl_weight,
         vae_depth_weight,
-        vae_standardise,
-        vae_linear,
-        reverse_standardise,
-        residual_decoding,
         guidance_weight,
         checkpoint_every,
         shards,

@@ -112,13 +112,13 @@ def test_the_same_run_from_python_and_read_cli_writes_the_same_weights(sim_datas
     import subprocess
 
     options = dict(preset="tiny", steps=3, vae_steps=2, batch_size=2, ema=0.9, warmup_steps=1,
-                   clean_start_fraction=0.5, own_prediction_fraction=0.5, seed=4)
+                   clean_start_fraction=0.5, augment_shift=1, seed=4)
     read_rs.train("read", sim_dataset, tmp_path / "py", progress=False, **options)
     subprocess.run(
         [read_cli, "train", "--method", "read", "--data", str(sim_dataset), "--out",
          str(tmp_path / "cli"), "--preset", "tiny", "--train-steps", "3", "--vae-steps", "2",
          "--batch-size", "2", "--ema", "0.9", "--warmup-steps", "1",
-         "--clean-start-fraction", "0.5", "--own-prediction-fraction", "0.5", "--seed", "4",
+         "--clean-start-fraction", "0.5", "--augment-shift", "1", "--seed", "4",
          "--quiet"],
         check=True, capture_output=True,
     )
@@ -152,35 +152,12 @@ def test_shards_are_recorded_and_refused_for_the_baselines(sim_dataset, tmp_path
         read_rs.train("read", sim_dataset, tmp_path / "b", shards=3, **TINY)
 
 
-def test_standardised_poses_are_stored_in_the_network_configs(sim_dataset, tmp_path):
-    read_rs.train("read", sim_dataset, tmp_path / "m", vae_standardise=True,
-                  reverse_standardise=True, **TINY)
-    for name in ("vae.json", "reverse.json"):
-        stats = json.loads((tmp_path / "m" / name).read_text())["config"]["standardisation"]
-        assert len(stats["std"]) == 10 and all(s > 0 for s in stats["std"])
-        assert len(stats["mean"]) % 10 == 0
-    with pytest.raises(read_rs.InvalidInputError, match="reverse_standardise"):
-        read_rs.train("read-l", sim_dataset, tmp_path / "l", reverse_standardise=True, **TINY)
-    with pytest.raises(read_rs.InvalidInputError, match="vae_standardise"):
-        read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_standardise=True, **TINY)
-
-
-def test_the_linear_vae_is_fitted_and_recorded(sim_dataset, tmp_path):
-    read_rs.train("read", sim_dataset, tmp_path / "m", vae_linear=True, **TINY)
-    vae = json.loads((tmp_path / "m" / "vae.json").read_text())["config"]
-    assert vae["codec"] == "linear"
-    train = json.loads((tmp_path / "m" / "config.json").read_text())["train"]
-    assert train["vae_linear"] is True and train["vae_steps"] == 0
-    with pytest.raises(read_rs.InvalidInputError, match="vae_linear"):
-        read_rs.train("read-o", sim_dataset, tmp_path / "o", vae_linear=True, **TINY)
-    with pytest.raises(read_rs.InvalidInputError, match="vae_standardise"):
-        read_rs.train("read", sim_dataset, tmp_path / "s", vae_linear=True,
-                      vae_standardise=True, **TINY)
-
-
-def test_the_contact_loss_weight_is_recorded_and_refused_without_a_pose_loss(sim_dataset, tmp_path):
-    read_rs.train("read", sim_dataset, tmp_path / "m", contact_loss_weight=2.0, **TINY)
-    config = json.loads((tmp_path / "m" / "config.json").read_text())
-    assert config["train"]["contact_loss_weight"] == 2.0
-    with pytest.raises(read_rs.InvalidInputError, match="contact_loss_weight"):
-        read_rs.train("read-l", sim_dataset, tmp_path / "l", contact_loss_weight=2.0, **TINY)
+@pytest.mark.parametrize("keyword", ["own_prediction_fraction", "depth_loss_weight",
+                                     "contact_loss_weight", "vae_standardise", "vae_linear",
+                                     "reverse_standardise", "residual_decoding"])
+def test_retired_keywords_are_refused_naming_what_happened(sim_dataset, tmp_path, keyword):
+    with pytest.raises(read_rs.InvalidInputError, match=f"{keyword} was retired"):
+        read_rs.train("read", sim_dataset, tmp_path / "m", **{keyword: True}, **TINY)
+    assert not (tmp_path / "m").exists()
+    with pytest.raises(TypeError, match="unexpected keyword argument 'no_such_option'"):
+        read_rs.train("read", sim_dataset, tmp_path / "m", no_such_option=1, **TINY)

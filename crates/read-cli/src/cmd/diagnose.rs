@@ -8,7 +8,6 @@ use anyhow::{Context, bail};
 use read_planner::TrainingSet;
 use read_planner::diagnostics::{DEFAULT_TIMES, Diagnosis, MotionErrors, diagnose};
 use read_fs::write_atomic;
-use read_nets::VaeCodec;
 
 use super::infer::{load_model, open_dataset_for};
 use crate::output::outln;
@@ -97,13 +96,10 @@ fn report(d: &Diagnosis) -> anyhow::Result<()> {
         let mut ratios = vae.latent.signal_to_noise();
         ratios.sort_by(|a, b| b.total_cmp(a));
         let shown: Vec<String> = ratios.iter().take(8).map(|r| format!("{r:.1}")).collect();
-        let trained = match vae.codec {
-            VaeCodec::Transformer => format!("KL weight {}", vae.kl_weight),
-            VaeCodec::Linear => "linear, fitted".into(),
-        };
         outln!(
-            "VAE latent ({trained}): {} of {} dimensions informative (spread across motions \
+            "VAE latent (KL weight {}): {} of {} dimensions informative (spread across motions \
              >= posterior noise); largest ratios {}",
+            vae.kl_weight,
             vae.latent.informative(),
             ratios.len(),
             shown.join(", ")

@@ -56,7 +56,7 @@ pub struct Args {
     model: Option<PathBuf>,
     /// Evaluate a reference planner that learns nothing instead of a model, answering from
     /// the training demonstrations of `--database`.
-    #[arg(long, value_enum, requires = "database", conflicts_with_all = ["model", "steps", "retrieve_from", "truth_neighbour", "solver", "start_time", "decoded_start", "residual_decoding"])]
+    #[arg(long, value_enum, requires = "database", conflicts_with_all = ["model", "steps", "retrieve_from", "truth_neighbour", "solver", "start_time", "decoded_start"])]
     reference: Option<ReferenceArg>,
     /// The training dataset `--reference` answers from.
     #[arg(long, requires = "reference")]
@@ -119,9 +119,6 @@ struct Report {
     start_time: Option<f64>,
     /// Whether READ's first call read the VAE's decoding of the retrieved motion.
     decoded_start: bool,
-    /// Whether READ's later calls read their decodings plus the VAE's residual of the
-    /// previous prediction.
-    residual_decoding: bool,
     /// `image`, or `truth-neighbour-R` for the R-th motion-space neighbour of the truth;
     /// for a reference planner its kind (`mean`, `random`, `pixel`).
     retrieval: String,
@@ -201,7 +198,6 @@ pub fn run(args: Args) -> anyhow::Result<ExitCode> {
         solver: Some(planner.model().config.solver),
         start_time: Some(planner.model().config.time_grid.start()),
         decoded_start: planner.model().config.decoded_start,
-        residual_decoding: planner.model().config.residual_decoding,
         retrieval: match mode {
             RetrievalMode::Image => "image".into(),
             RetrievalMode::NearestToTruth { rank } => format!("truth-neighbour-{rank}"),
@@ -281,7 +277,6 @@ fn run_reference(
         solver: None,
         start_time: None,
         decoded_start: false,
-        residual_decoding: false,
         retrieval: kind.to_string(),
         database: Some(database.to_path_buf()),
         reference_seed: (kind == ReferenceKind::Random).then_some(args.reference_seed),
@@ -308,9 +303,6 @@ fn summary(r: &Report) -> String {
     };
     if r.decoded_start {
         start.push_str(", decoded start");
-    }
-    if r.residual_decoding {
-        start.push_str(", residual decoding");
     }
     let header = format!(
         "{} ({}, N = {}{start}, retrieval {}) on {} {} episodes of {}\n",

@@ -148,26 +148,11 @@ pub struct Args {
     /// paper's].
     #[arg(long)]
     clean_start_fraction: Option<f64>,
-    /// READ: fraction of training samples whose forward process starts from the network's
-    /// own prediction (made without gradient one grid step earlier) instead of the clean
-    /// motion, as Alg. 1's later calls do; the target stays the clean motion (a departure
-    /// from Alg. 2) [default: 0, the paper's].
-    #[arg(long, value_name = "FRACTION")]
-    own_prediction_fraction: Option<f64>,
     /// Shift each training image by up to this many pixels (uniform on each axis, border
     /// replicated), with its motions shifted alike in the image plane: augmentation against
     /// memorising a small dataset [default: 0, the paper's; planning never shifts].
     #[arg(long, value_name = "PIXELS")]
     augment_shift: Option<u32>,
-    /// Weight of the depth's MSE in the reverse network's loss, the other pose keys
-    /// weighing 1 [default: 1, the paper's].
-    #[arg(long, value_name = "W")]
-    depth_loss_weight: Option<f64>,
-    /// Extra weight of the poses around the target motion's grip switches (grasps,
-    /// releases) in the reverse network's loss (read, read-o): a Gaussian window of 8 poses
-    /// adding W at the switch, normalised to a mean of 1 [default: 0, the paper's].
-    #[arg(long, value_name = "W")]
-    contact_loss_weight: Option<f64>,
     /// Weight of a retrieval objective on the image encoder (read, read-o): InfoNCE on the
     /// trajectory-aligned retrieval score, each training image scoring lowest on the
     /// candidate whose motion is nearest its own [default: 0, the paper's].
@@ -186,29 +171,6 @@ pub struct Args {
     /// [default: 1, the authors'].
     #[arg(long, value_name = "W")]
     vae_depth_weight: Option<f64>,
-    /// The motion VAE (read, read-l) reads and writes poses standardised by the training
-    /// motions' mean motion and per-value spreads, stored in its config; its loss stays in
-    /// task units [default: off, the authors' VAE reads raw poses].
-    #[arg(long)]
-    vae_standardise: bool,
-    /// The motion VAE (read, read-l) is linear: probabilistic PCA in its noise-free limit,
-    /// fitted in closed form to the training motions (their leading principal components
-    /// in the VAE loss's metric, whitened), so the run has no VAE steps; not the paper's
-    /// VAE [default: off, the authors' transformer VAE].
-    #[arg(long)]
-    vae_linear: bool,
-    /// The task-space reverse network (read, read-o) reads poses standardised by the
-    /// training motions' mean motion and per-value spreads and scales its corrections by
-    /// the spreads, stored in its config; its loss stays in task units [default: off, the
-    /// authors' network reads raw poses].
-    #[arg(long)]
-    reverse_standardise: bool,
-    /// READ: each call after the first reads the re-noised decoding plus what the motion
-    /// VAE cannot reconstruct of the previous prediction M, Dec(z_t) + M - Dec(Enc(M)), and
-    /// Alg. 2 trains on the same inputs (with M the clean motion); stored in the model, so
-    /// its plans use it [default: off, the paper's plain decodings].
-    #[arg(long)]
-    residual_decoding: bool,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -275,18 +237,11 @@ impl Args {
                 SelectArg::BestSuccess => Selection::BestSuccess,
             }),
             clean_start_fraction: self.clean_start_fraction,
-            own_prediction_fraction: self.own_prediction_fraction,
             augment_shift: self.augment_shift,
-            depth_loss_weight: self.depth_loss_weight,
-            contact_loss_weight: self.contact_loss_weight,
             retrieval_loss_weight: self.retrieval_loss_weight,
             retrieval_temperature: self.retrieval_temperature,
             vae_kl_weight: self.vae_kl_weight,
             vae_depth_weight: self.vae_depth_weight,
-            vae_standardise: self.vae_standardise,
-            vae_linear: self.vae_linear,
-            reverse_standardise: self.reverse_standardise,
-            residual_decoding: self.residual_decoding,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
             shards: self.shards,

@@ -12,7 +12,7 @@ use super::BaselineSettings;
 use crate::config::Method;
 use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
-use crate::train::pose_loss;
+use crate::objective::pose_loss;
 
 /// The network's time input for DDPM step `k` (0-based) of `steps`: `(k + 1) / steps`.
 pub(super) fn step_time(k: usize, steps: usize) -> f32 {

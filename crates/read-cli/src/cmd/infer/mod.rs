@@ -185,7 +185,6 @@ pub fn run(mut args: Args) -> anyhow::Result<ExitCode> {
                 inference_steps: model.config.inference_steps,
                 start_time: model.config.time_grid.start(),
                 decoded_start: model.config.decoded_start,
-                residual_decoding: model.config.residual_decoding,
                 input: input.source,
                 fields: Fields { camera: CAMERA_FIELDS, world: WORLD_FIELDS },
                 motion: BothFrames::new(&motion, &camera),

@@ -73,9 +73,6 @@ pub struct Report {
     pub start_time: f64,
     /// Whether READ's first call read the VAE's decoding of the retrieved motion.
     pub decoded_start: bool,
-    /// Whether READ's later calls read their decodings plus the VAE's residual of the
-    /// previous prediction.
-    pub residual_decoding: bool,
     pub input: Source,
     pub fields: Fields,
     pub motion: BothFrames,
