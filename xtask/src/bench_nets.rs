@@ -29,7 +29,8 @@ use read_nets::{
     MotionVae, MotionVaeConfig, POSE_DIM, Preset, ReverseNet, ReverseNetConfig, Trainable,
     standard_normal, uniform,
 };
-use read_planner::{Method, PlannerConfig, Progress, TrainConfig, Trainer, synthetic};
+use read_planner::{Method, PlannerConfig, synthetic};
+use read_train::{Progress, TrainConfig, Trainer};
 
 /// Options of `cargo xtask bench nets`.
 #[derive(clap::Args, Debug)]

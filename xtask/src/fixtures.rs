@@ -28,7 +28,7 @@ pub struct Args {
 }
 
 /// The task, data size and schedule of the default model: the quick recipe, as `cargo xtask
-/// ablate --quick` trains READ (read_planner::Recipe), so the embedded model gets every
+/// ablate --quick` trains READ (read_train::Recipe), so the embedded model gets every
 /// recipe change with it.
 const TASK: Task = Task::RT;
 const TRAIN_EPISODES: usize = 100;

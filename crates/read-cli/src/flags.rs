@@ -5,7 +5,8 @@ use std::str::FromStr;
 
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use read_nets::Preset;
-use read_planner::{MAX_BATCH_SIZE, MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method, ReverseSolver};
+use read_planner::{MAX_INFERENCE_STEPS, MAX_NEIGHBOURS, Method, ReverseSolver};
+use read_train::MAX_BATCH_SIZE;
 
 /// A flag whose values are a library enum's names, each with its summary as help: the
 /// library is the one definition of the names.

@@ -17,7 +17,7 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use read_nets::Preset;
 use read_planner::{
     DiffusionPlanner, Method, Model, NetworkConfigs, Observation, Planner, PlannerConfig,
-    RetrievalDatabase, TrainConfig, Weights, synthetic,
+    RetrievalDatabase, TrainingRecord, Weights, synthetic,
 };
 
 /// READ with freshly initialised networks of `preset` over synthetic reaching episodes at
@@ -32,7 +32,7 @@ fn untrained_planner(preset: Preset) -> (DiffusionPlanner, Observation) {
     let database = RetrievalDatabase::build(&weights, &set, &config.retrieval).expect("database");
     let model = Model {
         config,
-        train: TrainConfig::preset(preset),
+        train: TrainingRecord::default(),
         networks,
         fingerprint: set.fingerprint(),
         weights,

@@ -177,11 +177,14 @@ pub enum PlannerError {
 /// The crate's result type.
 pub type Result<T, E = PlannerError> = std::result::Result<T, E>;
 
-pub(crate) fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlannerError {
+/// [`PlannerError::InvalidConfig`] for `field`.
+pub fn invalid(field: impl Into<String>, reason: impl Into<String>) -> PlannerError {
     PlannerError::InvalidConfig { field: field.into(), reason: reason.into() }
 }
 
-pub(crate) fn io_error(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> PlannerError + '_ {
+/// An I/O error on `path` as a [`PlannerError`]: [`PlannerError::MissingFile`] when the
+/// file is not there, [`PlannerError::Io`] otherwise.
+pub fn io_error(path: &std::path::Path) -> impl FnOnce(std::io::Error) -> PlannerError + '_ {
     move |source| {
         if source.kind() == std::io::ErrorKind::NotFound {
             PlannerError::MissingFile { path: path.to_path_buf() }

@@ -11,8 +11,15 @@ use read_nets::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
+use crate::config::{Method, NetworkConfigs, PlannerConfig};
 use crate::error::{PlannerError, Result};
+
+/// How a model was trained, as its training run recorded it (read-train's `TrainConfig` as
+/// JSON). Planning never reads it, so a planner built without training loads a model from
+/// any training version; read-train parses it when a run builds on the model.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(transparent)]
+pub struct TrainingRecord(pub serde_json::Value);
 
 /// The two variable groups of a model, trained one after the other: the motion VAE and
 /// the denoiser (a training run's two phases).
@@ -26,7 +33,8 @@ pub enum Phase {
 }
 
 impl Phase {
-    pub(crate) fn name(self) -> &'static str {
+    /// The name in progress bars and messages.
+    pub fn name(self) -> &'static str {
         match self {
             Phase::Vae => "vae",
             Phase::Denoiser => "denoiser",
@@ -101,7 +109,7 @@ fn tensors_of(varmap: &VarMap, prefix: &str) -> Result<Vec<(String, Tensor)>> {
 
 /// The tensor stored under `key`, checked to have the shape `dims`; a missing tensor is
 /// reported as `{missing} `key``.
-pub(crate) fn stored_tensor<'a>(
+pub fn stored_tensor<'a>(
     tensors: &'a HashMap<String, Tensor>,
     key: String,
     dims: &[usize],
@@ -269,7 +277,7 @@ impl Weights {
     }
 
     /// The variables trained in `phase`.
-    pub(crate) fn varmap(&self, phase: Phase) -> Result<&VarMap> {
+    pub fn varmap(&self, phase: Phase) -> Result<&VarMap> {
         match (self, phase) {
             (Weights::Read { vae, .. } | Weights::ReadL { vae, .. }, Phase::Vae) => Ok(&vae.varmap),
             (
@@ -306,11 +314,7 @@ impl Weights {
     }
 
     /// Copies weights saved by [`Weights::named_tensors`] into these networks.
-    pub(crate) fn load_from(
-        &mut self,
-        tensors: &HashMap<String, Tensor>,
-        path: &Path,
-    ) -> Result<()> {
+    pub fn load_from(&mut self, tensors: &HashMap<String, Tensor>, path: &Path) -> Result<()> {
         if let Ok(v) = self.varmap(Phase::Vae) {
             load_into(v, "vae", tensors, path)?;
         }
@@ -323,8 +327,8 @@ impl Weights {
 pub struct Model {
     /// Method and inference settings.
     pub config: PlannerConfig,
-    /// The training schedule it was trained with.
-    pub train: TrainConfig,
+    /// How it was trained, as its training run recorded it.
+    pub train: TrainingRecord,
     /// The network shapes.
     pub networks: NetworkConfigs,
     /// [`crate::TrainingSet::fingerprint`] of the training data.

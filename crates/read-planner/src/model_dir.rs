@@ -41,10 +41,10 @@ use read_nets::{
 };
 use serde::{Deserialize, Serialize};
 
-use crate::config::{Method, NetworkConfigs, PlannerConfig, TrainConfig};
+use crate::config::{Method, NetworkConfigs, PlannerConfig};
 use crate::database::RetrievalDatabase;
 use crate::error::{PlannerError, Result, io_error};
-use crate::model::{Model, Weights};
+use crate::model::{Model, TrainingRecord, Weights};
 use crate::planner::DiffusionPlanner;
 
 /// Version of the model-directory layout.
@@ -80,8 +80,8 @@ pub struct ModelManifest {
     pub method: Method,
     /// Method, preset and inference settings.
     pub planner: PlannerConfig,
-    /// The training schedule.
-    pub train: TrainConfig,
+    /// How the model was trained (data: see [`TrainingRecord`]).
+    pub train: TrainingRecord,
     /// Network shapes.
     pub networks: NetworkConfigs,
     /// Fingerprint of the training data.
@@ -387,7 +387,7 @@ impl ModelDir {
             format_version: MODEL_FORMAT_VERSION,
             method: model.config.method,
             planner: model.config.clone(),
-            train: model.train,
+            train: model.train.clone(),
             networks: model.networks.clone(),
             dataset_fingerprint: model.fingerprint.clone(),
             database_entries: database.len(),
@@ -423,7 +423,6 @@ impl ModelDir {
             .map_err(|reason| PlannerError::Inconsistent { path: path.clone(), reason })?;
         let manifest: ModelManifest = serde_json::from_value(value).map_err(json_error(&path))?;
         manifest.planner.validate()?;
-        manifest.train.validate()?;
         manifest.networks.validate()?;
         if manifest.method != manifest.planner.method {
             return Err(PlannerError::Inconsistent {

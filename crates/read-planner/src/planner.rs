@@ -587,3 +587,11 @@ pub(crate) fn to_motions(motions: &Tensor, horizon: usize) -> Result<Vec<Motion>
         })
         .collect()
 }
+
+/// Judges a candidate model by executing its plans on held-out episodes (for example in
+/// read-sim, by read-eval): the success rate in `[0, 1]`. Training uses it to choose a
+/// model by success.
+pub trait ValidationJudge {
+    /// The success rate of `planner`'s plans on the judge's episodes.
+    fn success_rate(&mut self, planner: &DiffusionPlanner) -> Result<f64>;
+}

@@ -10,7 +10,7 @@ use crate::error::{PlannerError, Result};
 
 /// The safetensors bytes of named tensors with optional header metadata (`path` is for
 /// messages).
-pub(crate) fn serialize_safetensors(
+pub fn serialize_safetensors(
     path: &Path,
     tensors: &[(String, Tensor)],
     metadata: Option<HashMap<String, String>>,
@@ -25,7 +25,7 @@ pub(crate) fn serialize_safetensors(
 }
 
 /// Writes named tensors (and optional header metadata) to `path` atomically.
-pub(crate) fn write_safetensors(
+pub fn write_safetensors(
     path: &Path,
     tensors: &[(String, Tensor)],
     metadata: Option<HashMap<String, String>>,
@@ -36,7 +36,7 @@ pub(crate) fn write_safetensors(
 }
 
 /// CRC-32 of a safetensors file's data section (the bytes after the header).
-pub(crate) fn data_crc32(path: &Path, bytes: &[u8]) -> Result<u32> {
+pub fn data_crc32(path: &Path, bytes: &[u8]) -> Result<u32> {
     let (header_len, _) = safetensors::SafeTensors::read_metadata(bytes).map_err(|e| {
         PlannerError::Safetensors { path: path.to_path_buf(), reason: e.to_string() }
     })?;
@@ -49,10 +49,10 @@ pub(crate) fn data_crc32(path: &Path, bytes: &[u8]) -> Result<u32> {
 pub const MAX_SAFETENSORS_BYTES: u64 = 16 << 30;
 
 /// A safetensors file read whole: its tensors, its header metadata and its bytes.
-pub(crate) type SafetensorsContents = (HashMap<String, Tensor>, HashMap<String, String>, Vec<u8>);
+pub type SafetensorsContents = (HashMap<String, Tensor>, HashMap<String, String>, Vec<u8>);
 
 /// Reads every tensor of a safetensors file and its header metadata.
-pub(crate) fn read_safetensors(path: &Path) -> Result<SafetensorsContents> {
+pub fn read_safetensors(path: &Path) -> Result<SafetensorsContents> {
     let bytes = read_fs::read_bounded(path, MAX_SAFETENSORS_BYTES).map_err(|e| match e {
         read_fs::FsError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
             PlannerError::MissingFile { path: path.to_path_buf() }

@@ -10,13 +10,13 @@ use pyo3::types::PyDict;
 use read_dataset::Dataset;
 use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
-use read_planner::training_files::{
+use read_planner::{Method, ModelDir, ModelInput, TrainingSet};
+use read_train::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output, save_trained,
     start_trainer,
 };
-use read_planner::{
-    Method, ModelDir, ModelInput, Progress, Recipe, ScheduleKind, Selection, TrainOptions,
-    TrainingSet, check_something_to_train,
+use read_train::{
+    Progress, Recipe, ScheduleKind, Selection, TrainOptions, check_something_to_train,
 };
 
 use crate::error::{IntoPyResult, invalid};

@@ -25,8 +25,9 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use indicatif::MultiProgress;
 use read_dataset::{Dataset, Split};
-use read_planner::{Method, Recipe, ReferenceKind, ValidationHistory};
+use read_planner::{Method, ReferenceKind};
 use read_sim::Task;
+use read_train::{Recipe, ValidationHistory};
 
 use crate::datasets::{TEST_SEED, VALIDATION_SEED};
 use experiments::{EvalSpec, Sweep, Table, Training, reference_slug, requirements};

@@ -1,7 +1,7 @@
 //! The three profiles of `cargo xtask ablate`, sized to the 2-core development machine by
 //! the time estimate (estimate.rs): every flag given explicitly overrides its profile.
 
-use read_planner::Recipe;
+use read_train::Recipe;
 
 /// A run's defaults: which tasks, how much data, which recipe, how many seeds, which tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

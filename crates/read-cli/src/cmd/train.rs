@@ -6,7 +6,7 @@
 //! manifest. Everything is written into a staging directory beside `--out` and swapped into
 //! place, so `--out` is either absent, the old model or the complete new one. What `--out`
 //! may be, the locks, the checkpoint rules, the validation split's checks and the saving
-//! are read-planner's [`read_planner::training_files`], which `read_rs.train` shares.
+//! are read-planner's [`read_train::training_files`], which `read_rs.train` shares.
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,14 +15,12 @@ use anyhow::Context;
 use read_dataset::Dataset;
 use read_eval::{SimulatedJudge, TestSplit};
 use read_nets::Preset;
-use read_planner::training_files::{
+use read_train::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output,
     save_trained, start_trainer,
 };
-use read_planner::{
-    Method, ModelDir, ModelInput, PlannerConfig, Progress, Recipe, ReverseSolver, ScheduleKind,
-    Selection, TrainConfig, TrainOptions, TrainingSet, check_something_to_train,
-};
+use read_planner::{Method, ModelDir, ModelInput, PlannerConfig, ReverseSolver, TrainingSet};
+use read_train::{Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions, check_something_to_train};
 
 use crate::output::{note, outln};
 
@@ -66,7 +64,7 @@ pub struct Args {
     #[arg(long, value_parser = crate::flags::preset(), default_value = "small")]
     preset: Preset,
     /// A named training schedule, exactly as `cargo xtask ablate`'s profiles train
-    /// (read_planner::Recipe); flags given explicitly override it.
+    /// (read_train::Recipe); flags given explicitly override it.
     #[arg(long, long_help = recipe_help())]
     recipe: Option<Recipe>,
     /// The model directory to write. A previous model there is replaced once the new one is
@@ -209,7 +207,7 @@ pub struct Args {
 }
 
 impl Args {
-    /// The flags as read-planner's options (the same as `read_rs.train`'s keywords).
+    /// The flags as read-train's options (the same as `read_rs.train`'s keywords).
     fn options(&self) -> TrainOptions {
         TrainOptions {
             recipe: self.recipe,
@@ -279,7 +277,7 @@ fn recipe_help() -> String {
     format!(
         "A named training schedule, exactly as `cargo xtask ablate`'s profiles train (quick: \
          --quick, standard: the default profile, full: --full), validating ten times with \
-         --validation (read_planner::Recipe); flags given explicitly override it. The motion \
+         --validation (read_train::Recipe); flags given explicitly override it. The motion \
          VAE's steps and KL weight apply to READ and READ-L only.\n{}",
         recipes.join("\n")
     )
@@ -481,7 +479,7 @@ mod tests {
     fn the_checkpoint_sits_beside_the_model() {
         assert_eq!(parse(&[]).checkpoint_path(), Path::new("./.m.checkpoint.safetensors"));
         assert_eq!(
-            read_planner::training_files::sibling(Path::new("runs/rt"), "x"),
+            read_train::training_files::sibling(Path::new("runs/rt"), "x"),
             Path::new("runs/.rt.x"),
             "hidden file in the model's parent"
         );

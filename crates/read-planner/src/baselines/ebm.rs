@@ -90,7 +90,7 @@ impl EbmSettings {
 /// random offset per pose value drawn at three knots (the first, middle and last pose) and
 /// interpolated linearly between them, scaled by a per-copy standard deviation drawn
 /// log-uniformly from `[std_min, std_max]`. Returns `[B, per, S, 10]`.
-pub(crate) fn perturbed(
+pub fn perturbed(
     motions: &Tensor,
     per: usize,
     [std_min, std_max]: [f64; 2],
@@ -119,7 +119,7 @@ pub(crate) fn perturbed(
 
 /// Indices of `count` other motions for each row `rows[i]` of a set of `n` (drawn
 /// uniformly, never the row's own motion when `same_set`).
-pub(crate) fn other_motions(
+pub fn other_motions(
     rows: &[usize],
     n: usize,
     count: usize,
@@ -150,11 +150,7 @@ pub(crate) fn other_motions(
 /// InfoNCE over candidates `[B, Q, S, 10]` whose first is the positive: the cross-entropy
 /// of `softmax(-E)` against candidate 0, `mean_b (E_b0 + log sum_q exp(-E_bq))`, written
 /// with primitives (candle's fused softmax drops gradients).
-pub(crate) fn info_nce(
-    network: &EnergyNet,
-    images: &Tensor,
-    candidates: &Tensor,
-) -> Result<Tensor> {
+pub fn info_nce(network: &EnergyNet, images: &Tensor, candidates: &Tensor) -> Result<Tensor> {
     let energy = network.energy(images, candidates)?;
     let negated = energy.neg()?;
     let max = negated.max_keepdim(1)?.detach();
@@ -166,7 +162,7 @@ pub(crate) fn info_nce(
 /// The contrastive loss of a batch: positives `clean [B, S, 10]`, the other motions
 /// `others [B * other_negatives, S, 10]` (row-major by positive) and perturbations of
 /// each positive drawn from `rng`.
-pub(crate) fn contrastive_loss(
+pub fn contrastive_loss(
     network: &EnergyNet,
     settings: &EbmSettings,
     images: &Tensor,

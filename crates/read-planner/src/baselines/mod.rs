@@ -102,15 +102,16 @@ mod vinn;
 use crate::error::{PlannerError, Result};
 
 pub use ebm::EbmSettings;
-pub(crate) use ebm::{contrastive_loss, descend, other_motions};
-pub(crate) use objective::{fit_r2diff_schedule, guided_loss, loss};
+pub(crate) use ebm::descend;
+pub use ebm::{contrastive_loss, other_motions};
+pub use objective::{fit_r2diff_schedule, guided_loss, loss};
 pub(crate) use sample::{GuidedPredictor, plan, plan_guided};
 pub use settings::{BaselineSettings, DMO_EBM_DESCENT_STEPS, R2DiffSettings};
 pub use vinn::{VinnSettings, augmented_view, locally_weighted_mean};
-pub(crate) use vinn::{byol_objective, two_views};
+pub use vinn::{byol_objective, two_views};
 
 /// The mean of flat motions of `per_motion` values each (Deterministic's query).
-pub(crate) fn mean_of(motions: &[f32], per_motion: usize) -> Result<Vec<f32>> {
+pub fn mean_of(motions: &[f32], per_motion: usize) -> Result<Vec<f32>> {
     let n = motions.len() / per_motion.max(1);
     if n == 0 || motions.len() != n * per_motion {
         return Err(PlannerError::InvalidData(format!(

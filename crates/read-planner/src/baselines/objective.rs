@@ -33,7 +33,7 @@ fn column(values: &[f32], device: &Device) -> Result<Tensor> {
 /// times `t` (one per row, in (0, 1)), noise from `rng`. `query [S, 10]` is Deterministic's
 /// fixed input motion (the training set's mean).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn loss(
+pub fn loss(
     method: Method,
     settings: &BaselineSettings,
     network: &ReverseNet,
@@ -94,7 +94,7 @@ pub(crate) fn loss(
 /// [B, S, 10]` as a condition that is kept for the whole batch with probability
 /// `settings.condition_rate` and dropped otherwise (the image stays).
 #[allow(clippy::too_many_arguments)]
-pub(crate) fn guided_loss(
+pub fn guided_loss(
     settings: &BaselineSettings,
     network: &GuidedReverseNet,
     images: &Tensor,
@@ -124,10 +124,7 @@ pub(crate) fn guided_loss(
 /// with `alpha_bar_K = sigma^2 / (sigma^2 + d)`, `d` the largest squared difference in u,
 /// v or z between a training motion and its `rank`-th nearest other motion (motion
 /// distance of ALGORITHMS.md section 1).
-pub(crate) fn fit_r2diff_schedule(
-    set: &TrainingSet,
-    settings: &BaselineSettings,
-) -> Result<DdpmConfig> {
+pub fn fit_r2diff_schedule(set: &TrainingSet, settings: &BaselineSettings) -> Result<DdpmConfig> {
     let r = &settings.r2diff;
     if set.len() <= r.rank {
         return Err(PlannerError::InvalidData(format!(

@@ -205,7 +205,7 @@ pub fn augmented_view(
 }
 
 /// Two augmented views of each image of `images` (flat `[B, h, w, 4]`), as two tensors.
-pub(crate) fn two_views(
+pub fn two_views(
     images: &[f32],
     size: [usize; 2],
     settings: &VinnSettings,
@@ -226,7 +226,7 @@ pub(crate) fn two_views(
 
 /// BYOL's symmetric loss of the online network against the target on two views:
 /// `L(q(g(y1)), g'(y2')) + L(q(g(y2)), g'(y1'))`.
-pub(crate) fn byol_objective(
+pub fn byol_objective(
     online: &ByolNet,
     target: &ByolNet,
     first: &Tensor,

@@ -4,9 +4,9 @@
 use read_nets::Preset;
 use read_planner::diagnostics::diagnose;
 use read_planner::{
-    DiffusionPlanner, Method, PlannerConfig, Progress, RetrievalDatabase, TrainConfig, TrainingSet,
-    synthetic, train,
+    DiffusionPlanner, Method, PlannerConfig, RetrievalDatabase, TrainingSet, synthetic,
 };
+use read_train::{Progress, TrainConfig, train};
 
 fn planner(method: Method, set: &TrainingSet) -> DiffusionPlanner {
     let config = PlannerConfig::new(method, Preset::Tiny);

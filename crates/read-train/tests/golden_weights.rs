@@ -6,9 +6,10 @@
 
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, LrSchedule, Method, Model, Observation, Planner, PlannerConfig, Progress,
-    RetrievalDatabase, TrainConfig, WarmupCosine, synthetic, train,
+    DiffusionPlanner, Method, Model, Observation, Planner, PlannerConfig, RetrievalDatabase,
+    synthetic,
 };
+use read_train::{LrSchedule, Progress, TrainConfig, WarmupCosine, train};
 
 fn weights_crc(model: &Model) -> u32 {
     let mut hasher = crc32fast::Hasher::new();

@@ -2,10 +2,8 @@
 //! held-out set, the choice of the best validation's weights, and their exact resume.
 
 use read_nets::Preset;
-use read_planner::{
-    LrSchedule, Method, PlannerConfig, Progress, Selection, TrainConfig, Trainer, TrainingSet,
-    WarmupCosine, synthetic,
-};
+use read_planner::{Method, PlannerConfig, TrainingSet, synthetic};
+use read_train::{LrSchedule, Progress, Selection, TrainConfig, Trainer, WarmupCosine};
 
 fn sets() -> (TrainingSet, TrainingSet) {
     // Different generator seeds: the validation scenes are not the training scenes.
@@ -80,10 +78,10 @@ fn validation_records_every_k_steps_and_the_model_is_the_best_ones_weights() {
         let chosen = history.chosen.clone().unwrap();
         assert_eq!((chosen.selection, chosen.step), (Selection::BestValidation, best.step));
         // The chosen model, validated again, measures what its record says.
-        let (plans, _) = read_planner::validation::plan_distances(model, &set, &val).unwrap();
+        let (plans, _) = read_train::validation::plan_distances(model, &set, &val).unwrap();
         let mean = plans.iter().sum::<f64>() / plans.len() as f64;
         assert!((mean - best.plan_distance).abs() < 1e-6, "{method}: {mean} vs {best:?}");
-        let (plans, _) = read_planner::validation::plan_distances(last, &set, &val).unwrap();
+        let (plans, _) = read_train::validation::plan_distances(last, &set, &val).unwrap();
         let mean = plans.iter().sum::<f64>() / plans.len() as f64;
         let recorded = history.records.last().unwrap().plan_distance;
         assert!((mean - recorded).abs() < 1e-6, "{method}: last {mean} vs {recorded}");
@@ -284,12 +282,12 @@ fn best_success_chooses_the_validation_whose_plans_succeeded_most() {
     let (model, history) = t.finish_with_history().unwrap();
     let successes: Vec<Option<f64>> = history.records.iter().map(|r| r.success).collect();
     assert_eq!(successes, [Some(0.2), Some(0.8), Some(0.5), Some(0.4)]);
-    assert_eq!(history.criterion, read_planner::validation::SUCCESS_CRITERION);
+    assert_eq!(history.criterion, read_train::validation::SUCCESS_CRITERION);
     let chosen = history.chosen.clone().unwrap();
     assert_eq!((chosen.selection, chosen.step), (Selection::BestSuccess, 4));
     assert!(chosen.reason.contains("highest validation success rate, 0.800"), "{}", chosen.reason);
     // The model holds step 4's weights: validated again, it measures step 4's record.
-    let (plans, _) = read_planner::validation::plan_distances(model, &set, &val).unwrap();
+    let (plans, _) = read_train::validation::plan_distances(model, &set, &val).unwrap();
     let mean = plans.iter().sum::<f64>() / plans.len() as f64;
     let step4 = history.records[1].plan_distance;
     assert!((mean - step4).abs() < 1e-6, "{mean} vs {step4}");

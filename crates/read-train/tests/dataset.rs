@@ -5,9 +5,9 @@
 use read_dataset::Dataset;
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
-    TrainConfig, TrainingSet, train,
+    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, RetrievalDatabase, TrainingSet,
 };
+use read_train::{Progress, TrainConfig, train};
 
 mod common;
 

@@ -20,11 +20,10 @@ use std::path::{Path, PathBuf};
 use read_dataset::Dataset;
 use read_fs::{Lock, remove_stale_temporaries, resolve};
 
+use crate::Trainer;
 use crate::config::{PlannerConfig, Selection, TrainConfig};
 use crate::error::{PlannerError, Result, io_error};
-use crate::{
-    Model, ModelDir, ModelInput, RetrievalDatabase, Trainer, TrainingSet, ValidationJudge,
-};
+use read_planner::{Model, ModelDir, ModelInput, RetrievalDatabase, TrainingSet, ValidationJudge};
 
 /// The validation curve and the choice of weights, in a model directory trained with a
 /// validation split.
@@ -349,7 +348,7 @@ pub fn save_trained(
     input: &ModelInput,
     checkpoint: &Path,
 ) -> Result<Saved> {
-    let (selection, steps) = (trainer.model().train.selection, trainer.model().train.steps);
+    let (selection, steps) = (trainer.schedule().selection, trainer.schedule().steps);
     // The model not chosen, kept beside the chosen one when validation ran.
     let other = match (validated, selection) {
         (false, _) => None,

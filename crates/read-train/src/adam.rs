@@ -104,7 +104,7 @@ impl Adam {
     ) -> Result<()> {
         for (i, (name, var)) in self.params.iter().enumerate() {
             for (slot, key) in [(0, format!("adam.m.{name}")), (1, format!("adam.v.{name}"))] {
-                let t = crate::model::stored_tensor(
+                let t = read_planner::stored_tensor(
                     tensors,
                     key,
                     var.dims(),

@@ -1,13 +1,13 @@
 //! Training-step throughput and plan latency on the synthetic reaching task.
 //!
-//! `cargo bench -p read-planner`; `examples/timing.rs` measures the same in a dev build.
+//! `cargo bench -p read-train --bench train`; `examples/timing.rs` measures the same in a dev build.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
-    TrainConfig, Trainer, synthetic,
+    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, RetrievalDatabase, synthetic,
 };
+use read_train::{Progress, TrainConfig, Trainer};
 
 fn sizes(preset: Preset) -> ([usize; 2], usize) {
     match preset {

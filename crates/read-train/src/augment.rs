@@ -16,8 +16,8 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use read_motion::{POSE_DIM, POSE_UV};
 
-use crate::data::IMAGE_CHANNELS;
 use crate::error::{PlannerError, Result};
+use read_planner::IMAGE_CHANNELS;
 
 /// The integer shift of one training image's content, in pixels: `dx` to the right, `dy`
 /// down.

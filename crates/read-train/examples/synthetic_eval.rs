@@ -3,14 +3,15 @@
 //! ground truth for retrieval alone (N = 0), N = 1, 10 and 100, and for refinement from the
 //! "Cheat" retrieval (the training motion nearest the truth).
 //!
-//! `cargo run -p read-planner --example synthetic_eval -- [steps] [seed]`
+//! `cargo run -p read-train --example synthetic_eval -- [steps] [seed]`
 
 use read_motion::Motion;
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, Method, Observation, PlannerConfig, Progress, RetrievalDatabase,
-    RetrievalMode, ReverseSolver, TrainConfig, synthetic, train,
+    DiffusionPlanner, Method, Observation, PlannerConfig, RetrievalDatabase, RetrievalMode,
+    ReverseSolver, synthetic,
 };
+use read_train::{Progress, TrainConfig, train};
 
 /// Mean over poses of the Euclidean error in (u, v, z).
 fn error(a: &Motion, b: &Motion) -> f64 {

@@ -2,10 +2,8 @@
 //! with exactly the weights of an uninterrupted run.
 
 use read_nets::Preset;
-use read_planner::{
-    Method, PlannerConfig, PlannerError, Progress, TrainConfig, Trainer, TrainingSet, synthetic,
-    train,
-};
+use read_planner::{Method, PlannerConfig, PlannerError, TrainingSet, synthetic};
+use read_train::{Progress, TrainConfig, Trainer, train};
 
 fn tiny_set() -> TrainingSet {
     synthetic::reaching_set(10, [16, 16], 8, 7).unwrap()

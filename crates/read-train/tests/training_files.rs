@@ -6,13 +6,13 @@ use std::path::Path;
 
 use read_dataset::Dataset;
 use read_nets::Preset;
-use read_planner::training_files::{
+use read_planner::{Method, ModelDir, ModelInput, PlannerConfig, PlannerError, TrainingSet};
+use read_train::training_files::{
     BEST_MODEL_DIR, CheckpointUse, LAST_MODEL_DIR, Spelling, VALIDATION_FILE, default_checkpoint,
     open_validation, prepare_output, save_trained,
 };
-use read_planner::{
-    LrSchedule, Method, ModelDir, ModelInput, PlannerConfig, PlannerError, Progress, Recipe,
-    ScheduleKind, Selection, TrainConfig, TrainOptions, Trainer, TrainingSet,
+use read_train::{
+    LrSchedule, Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions, Trainer,
     check_something_to_train,
 };
 
@@ -23,7 +23,7 @@ fn prepare(
     inputs: &[(&str, &Path)],
     use_: CheckpointUse,
     spelling: Spelling,
-) -> read_planner::Result<read_planner::training_files::OutputGuard> {
+) -> read_planner::Result<read_train::training_files::OutputGuard> {
     prepare_output(out, &default_checkpoint(out), inputs, use_, spelling)
 }
 
@@ -148,7 +148,8 @@ fn a_validated_run_saves_the_chosen_model_the_other_one_and_the_record() {
     assert!(out.join(VALIDATION_FILE).is_file());
     assert!(!checkpoint.exists(), "a saved run's checkpoint is removed");
     let (model, database) = ModelDir::load(&out).unwrap();
-    assert_eq!((model.train.seed, database.len()), (3, 6));
+    let seed = read_train::TrainConfig::from_record(&model.train).unwrap().seed;
+    assert_eq!((seed, database.len()), (3, 6));
     if best == 4 {
         assert_eq!(saved.other, None, "the best is the last step: nothing beside it");
     } else {
@@ -174,7 +175,7 @@ fn options_resolve_over_the_preset_and_the_recipe() {
     assert_eq!((alone.steps, alone.learning_rate), (1200, 1e-3));
     // The recipe's KL weight reaches READ's VAE, and a method without a VAE gets none (the
     // trainer refuses a KL weight without a VAE).
-    assert_eq!(alone.vae_kl_weight, Some(read_planner::RECIPE_VAE_KL_WEIGHT));
+    assert_eq!(alone.vae_kl_weight, Some(read_train::RECIPE_VAE_KL_WEIGHT));
     let (_, read_o) = quick.resolve(Method::ReadO, Preset::Small, 2, false);
     assert_eq!(read_o.vae_kl_weight, None);
 

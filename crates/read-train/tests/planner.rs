@@ -5,9 +5,9 @@ use read_nets::Preset;
 use read_planner::baselines::BaselineSettings;
 use read_planner::{
     DiffusionPlanner, INDEX_DIR, Method, ModelDir, ModelInput, Observation, Planner, PlannerConfig,
-    PlannerError, Progress, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainConfig,
-    TrainingSet, synthetic, train,
+    PlannerError, RetrievalDatabase, RetrievalMode, ReverseSolver, TrainingSet, synthetic,
 };
+use read_train::{Progress, TrainConfig, train};
 
 fn set() -> TrainingSet {
     synthetic::reaching_set(12, [16, 16], 8, 21).unwrap()

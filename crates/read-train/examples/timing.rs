@@ -1,6 +1,6 @@
 //! Measures training throughput and plan latency on the synthetic reaching task.
 //!
-//! `cargo run -p read-planner --example timing -- [tiny|small] [steps]`
+//! `cargo run -p read-train --example timing -- [tiny|small] [steps]`
 //! prints, per method, denoiser training steps per second and the median plan latency for
 //! N = 0, 1 and 10 (a baseline: at its own N), with the network calls of the plan (one plan
 //! at a time, a 64-entry database).
@@ -9,9 +9,9 @@ use std::time::Instant;
 
 use read_nets::Preset;
 use read_planner::{
-    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, Progress, RetrievalDatabase,
-    TrainConfig, Trainer, synthetic,
+    DiffusionPlanner, Method, Observation, Planner, PlannerConfig, RetrievalDatabase, synthetic,
 };
+use read_train::{Progress, TrainConfig, Trainer};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().collect();

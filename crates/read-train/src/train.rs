@@ -29,19 +29,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
 use crate::augment::{ImageShift, shift_images, shift_motions};
-use crate::baselines;
 use crate::config::{Method, NetworkConfigs, PlannerConfig, Selection, TrainConfig};
-use crate::data::TrainingSet;
 use crate::error::{PlannerError, Result};
-use crate::forward::{latent_forward, marginal};
-use crate::model::{Model, Phase, Weights};
-use crate::objective::pose_loss;
 use crate::retrieval_loss::{candidate_targets, retrieval_info_nce};
-use crate::safetensors_io::{data_crc32, read_safetensors, serialize_safetensors};
 use crate::validation::{
-    ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationJudge,
-    ValidationRecord, check_compatible, mean_and_median, planned_distances, validation_planner,
+    ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationRecord,
+    check_compatible, mean_and_median, planned_distances, validation_planner,
 };
+use read_planner::TrainingSet;
+use read_planner::baselines;
+use read_planner::pose_loss;
+use read_planner::safetensors_io::{data_crc32, read_safetensors, serialize_safetensors};
+use read_planner::{Model, Phase, ValidationJudge, Weights};
+use read_planner::{latent_forward, marginal};
 
 /// Version of the training-checkpoint layout.
 pub const CHECKPOINT_VERSION: u32 = 2;
@@ -102,6 +102,8 @@ struct ValidationState<'a> {
 pub struct Trainer<'a> {
     set: &'a TrainingSet,
     model: Model,
+    /// The schedule (the model keeps its record, [`read_planner::TrainingRecord`]).
+    train: TrainConfig,
     sde: IrSde,
     neighbours: Vec<u32>,
     k: usize,
@@ -237,7 +239,7 @@ impl<'a> Trainer<'a> {
         let weights = Weights::initial(config.method, &networks, &device, train.seed)?;
         let model = Model {
             config: config.clone(),
-            train: *train,
+            train: train.record()?,
             networks,
             fingerprint: set.fingerprint(),
             weights,
@@ -249,6 +251,7 @@ impl<'a> Trainer<'a> {
         };
         let mut trainer = Trainer {
             set,
+            train: *train,
             sde: config.irsde()?,
             adam: Adam::new(model.weights.varmap(phase)?)?,
             adam_phase: phase,
@@ -288,7 +291,7 @@ impl<'a> Trainer<'a> {
         if meta.config != trainer.model.config {
             return Err(mismatch("planner config"));
         }
-        if meta.train != trainer.model.train {
+        if meta.train != trainer.train {
             return Err(mismatch("training config"));
         }
         if meta.networks != trainer.model.networks {
@@ -340,11 +343,11 @@ impl<'a> Trainer<'a> {
 
     /// Steps of the whole run: VAE steps (if the method has a VAE) plus denoiser steps.
     pub fn total_steps(&self) -> u64 {
-        self.vae_steps() + self.model.train.steps
+        self.vae_steps() + self.train.steps
     }
 
     fn vae_steps(&self) -> u64 {
-        if self.model.config.method.uses_vae() { self.model.train.vae_steps } else { 0 }
+        if self.model.config.method.uses_vae() { self.train.vae_steps } else { 0 }
     }
 
     /// The loss of every step so far, in order (VAE steps first).
@@ -372,7 +375,8 @@ impl<'a> Trainer<'a> {
         if self.model.weights.vae().is_none() || source.weights.vae().is_none() {
             return refuse("the method (both need a motion VAE)");
         }
-        let (mine, other) = (&self.model.train, &source.train);
+        let other = TrainConfig::from_record(&source.train)?;
+        let mine = &self.train;
         if source.fingerprint != self.model.fingerprint {
             return refuse("the training data (fingerprint)");
         }
@@ -402,7 +406,7 @@ impl<'a> Trainer<'a> {
                 .map_err(|_| PlannerError::InvalidData("VarMap lock poisoned".into()))?;
             for (name, var) in data.iter() {
                 let key = format!("vae.{name}");
-                let value = crate::model::stored_tensor(
+                let value = read_planner::stored_tensor(
                     &tensors,
                     key,
                     var.dims(),
@@ -442,7 +446,7 @@ impl<'a> Trainer<'a> {
             .collect();
         self.history.episodes = validation.len();
         self.history.fingerprint = fingerprint;
-        self.history.criterion = match self.model.train.selection {
+        self.history.criterion = match self.train.selection {
             Selection::BestSuccess => SUCCESS_CRITERION,
             Selection::Last | Selection::BestValidation => SELECTION_CRITERION,
         }
@@ -481,6 +485,11 @@ impl<'a> Trainer<'a> {
         &self.model
     }
 
+    /// The run's schedule (the model records it as [`read_planner::TrainingRecord`]).
+    pub fn schedule(&self) -> &TrainConfig {
+        &self.train
+    }
+
     fn enter_phase(&mut self, phase: Phase) -> Result<()> {
         // Recomputed on every entry: the VAE may have changed since any earlier encoding.
         if phase == Phase::Denoiser && self.model.config.method.uses_vae() {
@@ -488,7 +497,7 @@ impl<'a> Trainer<'a> {
         }
         self.adam = Adam::new(self.model.weights.varmap(phase)?)?;
         self.adam_phase = phase;
-        if phase == Phase::Denoiser && self.model.train.ema_decay.is_some() && self.ema.is_none() {
+        if phase == Phase::Denoiser && self.train.ema_decay.is_some() && self.ema.is_none() {
             self.ema = Some(deep_copy(self.denoiser_tensors()?)?);
         }
         if phase == Phase::Denoiser
@@ -515,7 +524,7 @@ impl<'a> Trainer<'a> {
 
     /// Folds the current denoiser weights into the average.
     fn update_ema(&mut self) -> Result<()> {
-        let Some(decay) = self.model.train.ema_decay else { return Ok(()) };
+        let Some(decay) = self.train.ema_decay else { return Ok(()) };
         let current = self.denoiser_tensors()?;
         let Some(ema) = &mut self.ema else { return Ok(()) };
         let n = self.ema_updates as f64;
@@ -561,7 +570,7 @@ impl<'a> Trainer<'a> {
         weights.load_from(&tensors, Path::new("<training snapshot>"))?;
         Ok(Model {
             config: m.config.clone(),
-            train: m.train,
+            train: m.train.clone(),
             networks: m.networks.clone(),
             fingerprint: m.fingerprint.clone(),
             weights,
@@ -626,9 +635,9 @@ impl<'a> Trainer<'a> {
             success,
         };
         tracing::info!(?record, "validation");
-        let previous = self.history.best_by(self.model.train.selection).map(|r| r.step);
+        let previous = self.history.best_by(self.train.selection).map(|r| r.step);
         self.history.records.push(record);
-        let best = self.history.best_by(self.model.train.selection).map(|r| r.step);
+        let best = self.history.best_by(self.train.selection).map(|r| r.step);
         if best != previous {
             self.best = Some(deep_copy(planning)?);
         }
@@ -641,8 +650,8 @@ impl<'a> Trainer<'a> {
         let k = v.neighbours.len() / v.set.len().max(1);
         let indices: Vec<usize> = (0..v.set.len()).collect();
         let (mut total, mut count) = (0.0f64, 0usize);
-        for (b, chunk) in indices.chunks(self.model.train.batch_size).enumerate() {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
+        for (b, chunk) in indices.chunks(self.train.batch_size).enumerate() {
+            let mut rng = ChaCha8Rng::seed_from_u64(self.train.seed);
             rng.set_stream((u64::MAX / 2).wrapping_add(b as u64));
             let partners: Vec<usize> = chunk
                 .iter()
@@ -695,14 +704,14 @@ impl<'a> Trainer<'a> {
             if phase != self.adam_phase {
                 self.enter_phase(phase)?;
             }
-            if phase == Phase::Denoiser && self.model.train.validate_every > 0 {
+            if phase == Phase::Denoiser && self.train.validate_every > 0 {
                 // Checked here, not at construction: a run may be built, then given its set.
                 if self.validation.is_none() {
                     return Err(PlannerError::InvalidData(
                         "validate_every is set but the run has no validation set".into(),
                     ));
                 }
-                if self.model.train.selection == Selection::BestSuccess && self.judge.is_none() {
+                if self.train.selection == Selection::BestSuccess && self.judge.is_none() {
                     return Err(PlannerError::InvalidData(
                         "best-success selection needs a validation judge (read-cli train \
                          --validation-success)"
@@ -729,7 +738,7 @@ impl<'a> Trainer<'a> {
             self.step += 1;
             if phase == Phase::Denoiser {
                 self.update_ema()?;
-                let every = self.model.train.validate_every;
+                let every = self.train.validate_every;
                 let denoiser_step = self.step - self.vae_steps();
                 if every > 0
                     && (denoiser_step.is_multiple_of(every) || self.step == self.total_steps())
@@ -740,7 +749,7 @@ impl<'a> Trainer<'a> {
             bar.set_prefix(phase.name());
             bar.set_message(format!("{loss:.5}"));
             bar.inc(1);
-            let every = self.model.train.checkpoint_every;
+            let every = self.train.checkpoint_every;
             let phase_end = self.step == self.vae_steps() || self.step == self.total_steps();
             if let Some(path) = checkpoint
                 && ((every > 0 && self.step.is_multiple_of(every)) || phase_end)
@@ -763,21 +772,21 @@ impl<'a> Trainer<'a> {
     }
 
     fn step_rng(&self) -> ChaCha8Rng {
-        let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(self.train.seed);
         rng.set_stream(self.step);
         rng
     }
 
     fn batch_indices(&self, rng: &mut ChaCha8Rng) -> Vec<usize> {
-        (0..self.model.train.batch_size).map(|_| rng.random_range(0..self.set.len())).collect()
+        (0..self.train.batch_size).map(|_| rng.random_range(0..self.set.len())).collect()
     }
 
     fn learning_rate(&self) -> f64 {
         let (phase_step, phase_total) = match self.phase_of(self.step) {
             Phase::Vae => (self.step, self.vae_steps()),
-            Phase::Denoiser => (self.step - self.vae_steps(), self.model.train.steps),
+            Phase::Denoiser => (self.step - self.vae_steps(), self.train.steps),
         };
-        self.model.train.schedule.rate(self.model.train.learning_rate, phase_step, phase_total)
+        self.train.schedule.rate(self.train.learning_rate, phase_step, phase_total)
     }
 
     fn vae_step(&mut self) -> Result<f32> {
@@ -824,7 +833,7 @@ impl<'a> Trainer<'a> {
         mut rng: ChaCha8Rng,
         shard_loss: impl Fn(Range<usize>, &mut ChaCha8Rng) -> Result<Tensor> + Sync,
     ) -> Result<(f32, Vec<GradStore>)> {
-        let shards = self.model.train.shards.clamp(1, b.max(1));
+        let shards = self.train.shards.clamp(1, b.max(1));
         if shards == 1 {
             let loss = shard_loss(0..b, &mut rng)?;
             let value = loss.to_scalar::<f32>()?;
@@ -858,7 +867,7 @@ impl<'a> Trainer<'a> {
         };
         let mut total = 0.0f32;
         for b in 0..batches {
-            let mut rng = ChaCha8Rng::seed_from_u64(self.model.train.seed);
+            let mut rng = ChaCha8Rng::seed_from_u64(self.train.seed);
             rng.set_stream(u64::MAX - b);
             let batch = self.draw_batch(&mut rng, false);
             let rows = 0..batch.indices.len();
@@ -881,8 +890,8 @@ impl<'a> Trainer<'a> {
         let mut t: Vec<f32> =
             indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
         let starts = self.clean_starts(&mut t, rng);
-        let shifts = ImageShift::draw(self.model.train.augment_shift, indices.len(), rng);
-        let retrieval = training && self.model.train.retrieval_loss_weight > 0.0;
+        let shifts = ImageShift::draw(self.train.augment_shift, indices.len(), rng);
+        let retrieval = training && self.train.retrieval_loss_weight > 0.0;
         DenoiserBatch { indices, partners, t, starts, shifts, retrieval }
     }
 
@@ -918,7 +927,7 @@ impl<'a> Trainer<'a> {
     /// time to 1). Draws nothing when the fraction is 0, so the paper's runs keep their
     /// random streams.
     fn clean_starts(&self, t: &mut [f32], rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let Some(starts) = row_mask(self.model.train.clean_start_fraction, t.len(), rng) else {
+        let Some(starts) = row_mask(self.train.clean_start_fraction, t.len(), rng) else {
             return vec![0.0; t.len()];
         };
         for (ti, &start) in t.iter_mut().zip(&starts) {
@@ -1025,7 +1034,7 @@ impl<'a> Trainer<'a> {
             let partner_images = pairs.retrieved.images_tensor(partners, dev)?;
             let own_partners = network.encode_image_at(&partner_images, &partner_uv)?;
             let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
-            let train = &self.model.train;
+            let train = &self.train;
             let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
             let pose = pose_loss(&prediction, &clean)?;
             Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
@@ -1133,7 +1142,7 @@ impl<'a> Trainer<'a> {
             adam_phase: self.adam_phase,
             adam_steps,
             config: self.model.config.clone(),
-            train: self.model.train,
+            train: self.train,
             networks: self.model.networks.clone(),
             fingerprint: self.model.fingerprint.clone(),
             ema_updates: self.ema_updates,
@@ -1175,9 +1184,9 @@ impl<'a> Trainer<'a> {
         if self.step < self.total_steps() {
             return Err(PlannerError::Unfinished { step: self.step, total: self.total_steps() });
         }
-        let last_step = self.model.train.steps;
+        let last_step = self.train.steps;
         let averaged = if self.ema.is_some() { " (weight average)" } else { "" };
-        let selection = self.model.train.selection;
+        let selection = self.train.selection;
         let last = self.history.records.last();
         let (chosen, tensors) = match (&self.best, self.history.best_by(selection)) {
             (Some(best), Some(record)) if selection != Selection::Last => {
@@ -1305,7 +1314,7 @@ fn restore_named(
     for (name, value) in named.iter_mut() {
         let key = format!("{prefix}.{name}");
         let stored =
-            crate::model::stored_tensor(tensors, key, value.dims(), path, "missing tensor")?;
+            read_planner::stored_tensor(tensors, key, value.dims(), path, "missing tensor")?;
         *value = stored.copy()?;
     }
     Ok(())
@@ -1327,7 +1336,7 @@ fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tenso
             supported: CHECKPOINT_VERSION,
         });
     }
-    crate::retired::strip(&mut value, "config")
+    read_planner::retired::strip(&mut value, "config")
         .map_err(|reason| PlannerError::Inconsistent { path: path.to_path_buf(), reason })?;
     let meta: CheckpointMeta = serde_json::from_value(value)
         .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
@@ -1383,7 +1392,7 @@ mod tests {
     /// the whole batch's, for even and uneven splits: the weighting by share is right.
     #[test]
     fn sharded_gradients_sum_to_the_whole_batch_gradient() {
-        let set = crate::synthetic::reaching_set(10, [16, 16], 8, 7).unwrap();
+        let set = read_planner::synthetic::reaching_set(10, [16, 16], 8, 7).unwrap();
         let config = PlannerConfig::new(Method::Read, Preset::Tiny);
         let batch = 6;
         let run = |shards: usize| {

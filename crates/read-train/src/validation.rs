@@ -9,8 +9,8 @@
 //! recorded beside them. The test split is never seen: choosing weights here is model
 //! selection on held-out data.
 //!
-//! A [`ValidationJudge`] adds what the motion distance cannot see: whether the plans
-//! *succeed*. The planner crate knows no simulator; its user (read-cli, with read-sim)
+//! A [`read_planner::ValidationJudge`] adds what the motion distance cannot see: whether the plans
+//! *succeed*. Training knows no simulator; its user (read-cli, with read-eval and read-sim)
 //! passes one in, and [`Selection::BestSuccess`] chooses by it.
 
 use read_motion::Motion;
@@ -18,11 +18,11 @@ use read_motion::distance::motion_distance;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Selection;
-use crate::data::TrainingSet;
-use crate::database::RetrievalDatabase;
 use crate::error::{PlannerError, Result};
-use crate::model::Model;
-use crate::planner::{DiffusionPlanner, Observation, Planner};
+use read_planner::Model;
+use read_planner::RetrievalDatabase;
+use read_planner::TrainingSet;
+use read_planner::{DiffusionPlanner, Observation, Planner};
 
 /// Validation images planned per batch.
 const PLAN_BATCH: usize = 16;
@@ -35,13 +35,6 @@ pub const SELECTION_CRITERION: &str = "the lowest mean motion distance from the 
 pub const SUCCESS_CRITERION: &str = "the highest success rate of the plans (at the model's N, \
     retrieving from the training set) executed on the validation split, the lower mean plan \
     distance among equals";
-
-/// Judges a candidate model by executing its plans on held-out episodes (for example in
-/// read-sim): the success rate in `[0, 1]`.
-pub trait ValidationJudge {
-    /// The success rate of `planner`'s plans on the judge's episodes.
-    fn success_rate(&mut self, planner: &DiffusionPlanner) -> Result<f64>;
-}
 
 /// One validation of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
