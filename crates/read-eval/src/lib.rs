@@ -55,6 +55,7 @@
 //! `tests/evaluate.rs` runs the same with a split built from read-sim's expert.
 #![deny(missing_docs)]
 
+pub mod diagnostics;
 mod error;
 mod evaluate;
 mod judge;

@@ -34,6 +34,8 @@
 //! - [`ReferencePlanner`]: the rows a learned method must beat, with no network at all: the
 //!   mean training motion, a random training demonstration, and the demonstration of the
 //!   nearest training image by pixel distance ([`ReferenceKind`]).
+//! - [`refine`]: the reverse loops and the networks as denoisers, for code that measures
+//!   them (read-eval's diagnostics) or adds a sampler.
 //! - [`retired`]: the options the project measured and removed, which old files and flags
 //!   are checked against.
 //! - `embedded` (feature `embedded-model`): the default model of `fixtures/` compiled in,
@@ -67,7 +69,6 @@ pub mod baselines;
 mod config;
 mod data;
 mod database;
-pub mod diagnostics;
 #[cfg(feature = "embedded-model")]
 pub mod embedded;
 pub mod error;
@@ -79,7 +80,7 @@ mod model_dir;
 mod objective;
 mod planner;
 mod reference;
-mod refine;
+pub mod refine;
 pub mod retired;
 pub mod safetensors_io;
 pub mod synthetic;

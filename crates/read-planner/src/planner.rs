@@ -374,7 +374,7 @@ impl DiffusionPlanner {
 
     /// Image retrieval for one image's features: VINN's nearest embedding, the
     /// trajectory-aligned retrieval for every other method.
-    pub(crate) fn retrieve(&self, features: &ImageFeatures) -> Result<Retrieved> {
+    pub fn retrieve(&self, features: &ImageFeatures) -> Result<Retrieved> {
         if self.model.config.method != Method::Vinn {
             return self.database.retrieve(features);
         }
@@ -566,7 +566,7 @@ fn assemble(
 }
 
 /// `[B, S, 10]` -> motions, grip clamped to [0, 1].
-pub(crate) fn to_motions(motions: &Tensor, horizon: usize) -> Result<Vec<Motion>> {
+pub fn to_motions(motions: &Tensor, horizon: usize) -> Result<Vec<Motion>> {
     let b = motions.dim(0)?;
     let mut flat = motions.flatten_all()?.to_vec1::<f32>()?;
     for pose in flat.chunks_exact_mut(POSE_DIM) {

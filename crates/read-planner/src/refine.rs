@@ -13,15 +13,19 @@ use read_sde::IrSde;
 
 use crate::error::Result;
 use crate::forward::marginal;
+pub use crate::planner::to_motions;
 
 /// Predicts the clean sample of a batch `x [B, ..]` at per-row times `t [B]`.
-pub(crate) trait Denoiser {
+pub trait Denoiser {
+    /// The predicted clean sample, the shape of `x`.
     fn predict_clean(&self, x: &Tensor, t: &Tensor) -> Result<Tensor>;
 }
 
 /// The motion VAE's two directions: motions `[B, S, 10]` <-> latents `[B, d]`.
-pub(crate) trait Codec {
+pub trait Codec {
+    /// `Enc^M`: motions to latents.
     fn encode(&self, motions: &Tensor) -> Result<Tensor>;
+    /// `Dec^M`: latents to motions.
     fn decode(&self, latents: &Tensor) -> Result<Tensor>;
 }
 
@@ -38,12 +42,13 @@ impl Codec for MotionVae {
 /// The VAE with its decoder's query block ([`MotionVae::decoder_queries`]) computed once:
 /// it depends on the weights alone, which a plan never changes, so the refinement's
 /// decodes share it.
-pub(crate) struct PlanningVae<'a> {
+pub struct PlanningVae<'a> {
     vae: &'a MotionVae,
     queries: DecoderQueries,
 }
 
 impl<'a> PlanningVae<'a> {
+    /// The VAE with its query block computed.
     pub fn new(vae: &'a MotionVae) -> Result<Self> {
         Ok(PlanningVae { vae, queries: vae.decoder_queries()?.detach() })
     }
@@ -60,8 +65,10 @@ impl Codec for PlanningVae<'_> {
 }
 
 /// The task-space reverse network with a batch's image feature map bound in.
-pub(crate) struct TaskSpaceReverse<'a> {
+pub struct TaskSpaceReverse<'a> {
+    /// The network.
     pub network: &'a ReverseNet,
+    /// The batch's feature map, `[B, H, W, C]`.
     pub features: &'a Tensor,
 }
 
@@ -75,8 +82,10 @@ impl Denoiser for TaskSpaceReverse<'_> {
 }
 
 /// READ-L's latent reverse network with a batch's image tokens bound in.
-pub(crate) struct LatentReverse<'a> {
+pub struct LatentReverse<'a> {
+    /// The network.
     pub network: &'a LatentReverseNet,
+    /// The batch's pooled image tokens.
     pub tokens: &'a Tensor,
 }
 
@@ -88,7 +97,7 @@ impl Denoiser for LatentReverse<'_> {
 
 /// What READ's first reverse call reads. Used only with a codec.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub(crate) enum FirstInput {
+pub enum FirstInput {
     /// The retrieved motion `MR` itself (Alg. 1).
     #[default]
     Retrieved,
@@ -103,7 +112,7 @@ pub(crate) enum FirstInput {
 /// task space towards `MR`. The first call reads `MR` (Alg. 1), or with
 /// [`FirstInput::Decoded`] and a codec its decoding `Dec(Enc(MR))`. Returns the last
 /// prediction; the denoiser is called once per grid step, at `times[0..N]`.
-pub(crate) fn cold_diffusion(
+pub fn cold_diffusion(
     denoiser: &dyn Denoiser,
     codec: Option<&dyn Codec>,
     sde: &IrSde,
@@ -146,7 +155,7 @@ pub(crate) fn cold_diffusion(
 /// in the latent), from `start` at `times[0]`, with the score implied by the denoiser's
 /// clean prediction. The last step adds no noise (it returns the transition's mean, the
 /// usual final denoising).
-pub(crate) fn euler_maruyama(
+pub fn euler_maruyama(
     denoiser: &dyn Denoiser,
     sde: &IrSde,
     start: &Tensor,
@@ -167,7 +176,7 @@ pub(crate) fn euler_maruyama(
 }
 
 /// READ-L: Euler-Maruyama in the VAE latent from `Enc(MR)`, decoded at the end.
-pub(crate) fn latent_euler_maruyama(
+pub fn latent_euler_maruyama(
     denoiser: &dyn Denoiser,
     codec: &dyn Codec,
     sde: &IrSde,
@@ -234,7 +243,7 @@ fn euler_maruyama_step(
 
 /// Per-row standard normal noise of shape `[B, rest..]`, each row from its own generator,
 /// on the device of `like`.
-pub(crate) fn row_noise(rngs: &mut [ChaCha8Rng], rest: &[usize], like: &Tensor) -> Result<Tensor> {
+pub fn row_noise(rngs: &mut [ChaCha8Rng], rest: &[usize], like: &Tensor) -> Result<Tensor> {
     let rows = rngs
         .iter_mut()
         .map(|rng| Ok(standard_normal(rest, rng, like.device())?.unsqueeze(0)?))

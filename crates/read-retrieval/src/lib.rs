@@ -30,12 +30,12 @@
 //!
 //! ## Features
 //!
-//! Both are on by default; a plain k-NN user can turn them off
+//! `motion` is on by default; a plain k-NN user can turn it off
 //! (`default-features = false`) and build neither nalgebra nor the rand crates:
 //!
-//! * `motion`: [`MotionIndex`] (needs read-motion, hence nalgebra);
-//! * `synthetic`: [`ClusteredGaussian`] and [`recall_at_k`], seeded test data and recall
-//!   (needs rand, rand_chacha and rand_distr).
+//! * `motion`: `MotionIndex` (needs read-motion, hence nalgebra);
+//! * `synthetic` (off by default: test data): `ClusteredGaussian` and `recall_at_k`, seeded
+//!   test data and recall (needs rand, rand_chacha and rand_distr).
 //!
 //! ## Build it optimised, also in your dev profile
 //!

@@ -72,7 +72,7 @@ pub mod task;
 pub use error::SimError;
 pub use execute::{ExecuteConfig, InvalidPose, Outcome, Verdict, execute, execute_world};
 pub use expert::{Demonstration, ExpertConfig, demonstrate};
-pub use render::{Observation, RayScene, RenderConfig, render_scene, render_scene_at};
+pub use render::{RayScene, RenderConfig, RgbdImage, render_scene, render_scene_at};
 pub use robot::{IkConfig, IkSolution, Joints, Panda};
 pub use scene::{Dynamics, GraspRegion, Part, Scene, SceneObject, Shape, front_camera};
 pub use stats::SuccessRate;

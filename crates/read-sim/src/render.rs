@@ -59,7 +59,7 @@ impl Default for RenderConfig {
 
 /// An RGB-D image with the camera that took it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Observation {
+pub struct RgbdImage {
     /// Image width (pixels).
     pub width: u32,
     /// Image height (pixels).
@@ -132,7 +132,7 @@ impl RayScene {
     }
 
     /// Renders an RGB-D image through `camera`.
-    pub fn render(&self, camera: &Camera, cfg: &RenderConfig) -> Observation {
+    pub fn render(&self, camera: &Camera, cfg: &RenderConfig) -> RgbdImage {
         let width = camera.intrinsics.width;
         let height = camera.intrinsics.height;
         let light = Vector3::from(cfg.light_direction).normalize();
@@ -176,12 +176,12 @@ impl RayScene {
             rgb.extend(r);
             depth.extend(d);
         }
-        Observation { width, height, rgb, depth, camera: *camera }
+        RgbdImage { width, height, rgb, depth, camera: *camera }
     }
 }
 
 /// Renders a scene's start observation through its camera.
-pub fn render_scene(scene: &Scene, cfg: &RenderConfig) -> Observation {
+pub fn render_scene(scene: &Scene, cfg: &RenderConfig) -> RgbdImage {
     RayScene::from_scene(scene).render(&scene.camera, cfg)
 }
 
@@ -193,7 +193,7 @@ pub fn render_scene_at(
     scene: &Scene,
     resolution: u32,
     cfg: &RenderConfig,
-) -> Result<Observation, SimError> {
+) -> Result<RgbdImage, SimError> {
     let camera = crate::scene::front_camera(resolution)?;
     Ok(RayScene::from_scene(scene).render(&camera, cfg))
 }

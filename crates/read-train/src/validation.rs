@@ -58,7 +58,7 @@ pub struct ValidationRecord {
     /// Median of the same.
     pub retrieval_distance_median: f64,
     /// The success rate of the plans executed on the validation split, when the run has a
-    /// [`ValidationJudge`].
+    /// [`read_planner::ValidationJudge`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub success: Option<f64>,
 }

@@ -1,12 +1,12 @@
 //! `read-cli diagnose`: where a READ-family model's plans lose precision, on held-out
-//! episodes and without the simulator (`read_planner::diagnostics`).
+//! episodes and without the simulator (`read_eval::diagnostics`).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{Context, bail};
 use read_planner::TrainingSet;
-use read_planner::diagnostics::{DEFAULT_TIMES, Diagnosis, MotionErrors, diagnose};
+use read_eval::diagnostics::{DEFAULT_TIMES, Diagnosis, MotionErrors, diagnose};
 use read_fs::write_atomic;
 
 use super::infer::{load_model, open_dataset_for};

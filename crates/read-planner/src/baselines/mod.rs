@@ -69,7 +69,7 @@
 //!   scale 0.6 to 1, colour jitter 0.8 with probability 0.3, greyscale 0.2, 3x3 blur 0.2; the
 //!   jitter has no hue term), the online prediction of one view against the target
 //!   projection of the other, symmetrised. The target network is the trainer's weight
-//!   average ([`crate::TrainConfig::ema_decay`], [`VinnSettings::target_decay`] 0.99 when
+//!   average (read-train's `TrainConfig::ema_decay`, [`VinnSettings::target_decay`] 0.99 when
 //!   the run gives none), and that average is what the model keeps. Planning embeds the
 //!   image, finds the k = 5 nearest database images by mean squared embedding difference
 //!   and returns the mean of their motions weighted by `softmax(-d)` ([`locally_weighted_mean`];

@@ -26,13 +26,10 @@ use read_motion::{Camera, Motion, MotionError};
 use read_nets::{POSE_DIM, standard_normal};
 use serde::{Deserialize, Serialize};
 
-use crate::config::Method;
-use crate::data::TrainingSet;
-use crate::error::{PlannerError, Result};
-use crate::features::ImageFeatures;
-use crate::forward::marginal;
-use crate::planner::{DiffusionPlanner, to_motions};
-use crate::refine::{Denoiser, LatentReverse, TaskSpaceReverse};
+use read_planner::refine::{Denoiser, LatentReverse, TaskSpaceReverse, to_motions};
+use read_planner::{
+    DiffusionPlanner, ImageFeatures, Method, PlannerError, Result, TrainingSet, marginal,
+};
 
 /// Episodes encoded and denoised per batch.
 const BATCH: usize = 16;
@@ -378,7 +375,7 @@ fn latent_usage(mus: &[Vec<f32>], sigmas: &[Vec<f32>]) -> LatentUsage {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::synthetic;
+    use read_planner::synthetic;
 
     fn motion(z_offset: f32, grip: f32) -> Motion {
         let flat: Vec<f32> = (0..5)

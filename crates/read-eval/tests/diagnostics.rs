@@ -1,8 +1,8 @@
 //! `diagnostics::diagnose` on tiny trained models: what it measures is wired to the
 //! model's own forward process, VAE and reverse network.
 
+use read_eval::diagnostics::diagnose;
 use read_nets::Preset;
-use read_planner::diagnostics::diagnose;
 use read_planner::{
     DiffusionPlanner, Method, PlannerConfig, RetrievalDatabase, TrainingSet, synthetic,
 };
