@@ -38,6 +38,12 @@ pub fn solver() -> impl TypedValueParser<Value = ReverseSolver> {
     named(&ReverseSolver::ALL, ReverseSolver::name, ReverseSolver::summary)
 }
 
+/// `--select`: read-train's choices of the model's weights, by name.
+pub fn selection() -> impl TypedValueParser<Value = read_train::Selection> {
+    use read_train::Selection;
+    named(&Selection::ALL, Selection::name, Selection::summary)
+}
+
 fn whole(s: &str, min: u64, max: u64, meaning: &str) -> Result<u64, String> {
     let n: u64 = s.trim().parse().map_err(|_| {
         format!("`{s}` is not a whole number: {meaning} is a count from {min} to {max}")

@@ -153,18 +153,7 @@ pub fn train<'py>(
         final_lr_fraction,
         ema,
         validate_every,
-        select: match select {
-            None => None,
-            Some("last") => Some(Selection::Last),
-            Some("best") => Some(Selection::BestValidation),
-            Some("best-success") => Some(Selection::BestSuccess),
-            Some(other) => {
-                return Err(invalid(
-                    py,
-                    format!("select `{other}`: use \"last\", \"best\" or \"best-success\""),
-                ));
-            }
-        },
+        select: select.map(|s| parse(py, s, "select")).transpose()?,
         clean_start_fraction,
         augment_shift,
         retrieval_loss_weight,

@@ -7,7 +7,7 @@ use read_planner::TrainingRecord;
 pub(crate) use read_planner::{Method, NetworkConfigs, PlannerConfig, ReverseSolver};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, invalid};
+use crate::error::{PlannerError, Result, invalid};
 
 /// The largest training batch, far above the presets': at 256 x 256 a batch of 1024
 /// images is 1 GiB of input before any activation.
@@ -110,7 +110,8 @@ impl LrSchedule {
     }
 }
 
-/// Which weights a finished run hands out as its model.
+/// Which weights a finished run hands out as its model: `last`, `best` or `best-success`,
+/// spelt so in configs, on the command line and in Python.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Selection {
@@ -119,12 +120,58 @@ pub enum Selection {
     Last,
     /// The weights at the validation with the lowest mean motion distance from the plans
     /// (at the model's N) to the expert motions of the validation split; needs a
-    /// validation set and `validate_every > 0`.
+    /// validation set and `validate_every > 0`. (Files before this spelling say
+    /// `best-validation`.)
+    #[serde(rename = "best", alias = "best-validation")]
     BestValidation,
     /// The weights at the validation whose plans succeeded most often when executed on the
     /// validation split (a [`read_planner::ValidationJudge`], e.g. read-sim through `read-cli
     /// train --validation-success`); needs `validate_every > 0`.
     BestSuccess,
+}
+
+impl Selection {
+    /// Every choice.
+    pub const ALL: [Selection; 3] =
+        [Selection::Last, Selection::BestValidation, Selection::BestSuccess];
+
+    /// The name in configs, on the command line and in Python.
+    pub fn name(self) -> &'static str {
+        match self {
+            Selection::Last => "last",
+            Selection::BestValidation => "best",
+            Selection::BestSuccess => "best-success",
+        }
+    }
+
+    /// What the choice keeps, in a few words (command-line help).
+    pub fn summary(self) -> &'static str {
+        match self {
+            Selection::Last => "The last step's weights",
+            Selection::BestValidation => {
+                "The validation with the lowest mean plan distance to the experts (needs --validation)"
+            }
+            Selection::BestSuccess => {
+                "The validation whose plans succeeded most often in read-sim (needs --validation-success)"
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Selection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Selection {
+    type Err = PlannerError;
+    fn from_str(s: &str) -> Result<Self> {
+        Selection::ALL.into_iter().find(|c| c.name() == s).ok_or_else(|| {
+            let names: Vec<&str> = Selection::ALL.iter().map(|c| c.name()).collect();
+            invalid("select", format!("unknown choice `{s}` ({})", names.join(", ")))
+        })
+    }
 }
 
 /// Training hyper-parameters (ALGORITHMS.md sections 2 and 5).
@@ -445,5 +492,17 @@ mod tests {
         let bad = read_planner::TrainingRecord(serde_json::json!({ "steps": "many" }));
         let e = TrainConfig::from_record(&bad).unwrap_err().to_string();
         assert!(e.contains("train"), "{e}");
+    }
+
+    #[test]
+    fn selections_are_spelt_alike_in_serde_and_from_str() {
+        for choice in Selection::ALL {
+            let json = serde_json::to_string(&choice).unwrap();
+            assert_eq!(json, format!("\"{}\"", choice.name()));
+            assert_eq!(choice.name().parse::<Selection>().unwrap(), choice);
+        }
+        let old: Selection = serde_json::from_str("\"best-validation\"").unwrap();
+        assert_eq!(old, Selection::BestValidation, "files written before read the same");
+        assert!("best-validation".parse::<Selection>().is_err(), "one spelling for users");
     }
 }

@@ -33,19 +33,6 @@ pub enum ScheduleArg {
     Cosine,
 }
 
-/// Which weights become the model, as clap values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum SelectArg {
-    /// The last step's weights.
-    Last,
-    /// The weights of the validation with the lowest mean plan distance to the validation
-    /// experts (needs --validation).
-    Best,
-    /// The weights of the validation whose plans succeeded most often when executed on the
-    /// validation split in read-sim (needs --validation-success).
-    BestSuccess,
-}
-
 /// Train a planner: motion-VAE pretraining, then the reverse network (Alg. 2).
 ///
 /// Every hyper-parameter not given takes the preset's (or the paper's) value; the model's
@@ -139,8 +126,8 @@ pub struct Args {
     validate_every: Option<u64>,
     /// Which weights become the model [default: last]; with --validation the other one is
     /// kept too, in OUT/best or OUT/last, when they differ.
-    #[arg(long, value_enum)]
-    select: Option<SelectArg>,
+    #[arg(long, value_parser = crate::flags::selection())]
+    select: Option<Selection>,
     /// Fraction of training samples drawn at t = 1 with the retrieved motion itself as
     /// input, as Alg. 1's first call sees it (a departure from Alg. 2) [default: 0, the
     /// paper's].
@@ -229,11 +216,7 @@ impl Args {
             final_lr_fraction: self.final_lr_fraction,
             ema: self.ema,
             validate_every: self.validate_every,
-            select: self.select.map(|s| match s {
-                SelectArg::Last => Selection::Last,
-                SelectArg::Best => Selection::BestValidation,
-                SelectArg::BestSuccess => Selection::BestSuccess,
-            }),
+            select: self.select,
             clean_start_fraction: self.clean_start_fraction,
             augment_shift: self.augment_shift,
             retrieval_loss_weight: self.retrieval_loss_weight,
