@@ -15,9 +15,7 @@ use read_train::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output, save_trained,
     start_trainer,
 };
-use read_train::{
-    Progress, Recipe, ScheduleKind, Selection, TrainOptions, check_something_to_train,
-};
+use read_train::{Progress, Recipe, ScheduleKind, TrainOptions, check_something_to_train};
 
 use crate::error::{IntoPyResult, invalid};
 
