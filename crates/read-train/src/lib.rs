@@ -61,6 +61,7 @@ mod adam;
 pub mod augment;
 mod config;
 mod error;
+mod objective;
 mod options;
 mod recipe;
 pub mod retrieval_loss;

@@ -31,6 +31,7 @@ use crate::adam::Adam;
 use crate::augment::{ImageShift, shift_images, shift_motions};
 use crate::config::{Method, NetworkConfigs, PlannerConfig, Selection, TrainConfig};
 use crate::error::{PlannerError, Result};
+use crate::objective;
 use crate::retrieval_loss::{candidate_targets, retrieval_info_nce};
 use crate::validation::{
     ChosenWeights, SELECTION_CRITERION, SUCCESS_CRITERION, ValidationHistory, ValidationRecord,
@@ -41,7 +42,6 @@ use read_planner::baselines;
 use read_planner::pose_loss;
 use read_planner::safetensors_io::{data_crc32, read_safetensors, serialize_safetensors};
 use read_planner::{Model, Phase, ValidationJudge, Weights};
-use read_planner::{latent_forward, marginal};
 
 /// Version of the training-checkpoint layout.
 pub const CHECKPOINT_VERSION: u32 = 2;
@@ -997,64 +997,30 @@ impl<'a> Trainer<'a> {
                 vae.encode(&retrieved_motions()?)?.detach(),
             ))
         };
-        // READ's and READ-O's loss from the noisy input: the pose loss, plus the retrieval
-        // objective when the draw has it (crate::retrieval_loss). Its candidates are the
-        // batch's episodes (with their images' shifts) and their partners (as stored: a
-        // database entry is an unshifted image with its own motion).
-        let task_space_loss = |network: &ReverseNet, noisy: &Tensor| -> Result<Tensor> {
+        // Lines 5 and 6 of Alg. 2 for READ and READ-O, with the retrieval objective added
+        // when the draw has it (a departure: crate::retrieval_loss).
+        let task_space = |network: &ReverseNet, input: &Tensor| -> Result<Tensor> {
             let clean = clean_motions()?;
-            if !retrieval {
-                let prediction = network.forward(&images, noisy, &t_tensor)?;
-                return pose_loss(&prediction, &clean);
+            if retrieval {
+                let batch = RetrievalBatch { pairs, indices, partners, images: &images };
+                return self.with_retrieval_objective(network, batch, input, &t_tensor, &clean);
             }
-            if !std::ptr::eq(pairs.clean, pairs.retrieved) {
-                return Err(PlannerError::InvalidData(
-                    "the retrieval objective scores training episodes among training episodes"
-                        .into(),
-                ));
-            }
-            let candidates: Vec<usize> = indices.iter().chain(partners).copied().collect();
-            let per_motion = FEATURES_PER_POSE * self.set.horizon();
-            let targets =
-                candidate_targets(indices, &candidates, &self.motion_features, per_motion)?;
-            let partner_uv = pairs.retrieved.motions_tensor(partners, dev)?.narrow(2, 0, 2)?;
-            let (c, s) = (candidates.len(), self.set.horizon());
-            let candidate_uv = Tensor::cat(&[&clean.narrow(2, 0, 2)?, &partner_uv], 0)?;
-            let probe_uv =
-                candidate_uv.reshape((1, c * s, 2))?.broadcast_as((b, c * s, 2))?.contiguous()?;
-            let (prediction, probed) =
-                network.forward_probed(&images, noisy, &t_tensor, &probe_uv)?;
-            let d = probed.dim(2)?;
-            let probed = probed.reshape((b, c, s, d))?;
-            // Each batch episode's own features along its own trajectory: probe (i, i).
-            let diagonal: Vec<u32> = (0..b).map(|i| (i * c + i) as u32).collect();
-            let own_batch = probed
-                .reshape((b * c, s, d))?
-                .index_select(&Tensor::new(diagonal.as_slice(), dev)?, 0)?;
-            let partner_images = pairs.retrieved.images_tensor(partners, dev)?;
-            let own_partners = network.encode_image_at(&partner_images, &partner_uv)?;
-            let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
-            let train = &self.train;
-            let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
-            let pose = pose_loss(&prediction, &clean)?;
-            Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
+            objective::task_space_loss(network, &images, input, &t_tensor, &clean)
         };
         let loss = match weights {
             Weights::Read { vae, reverse } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let noisy = latent_forward(&vae.network, &self.sde, &z0, &zr, t, &noise)?.detach();
-                let noisy =
-                    if any_start { with_starts(noisy, &retrieved_motions()?)? } else { noisy };
-                task_space_loss(&reverse.network, &noisy)?
+                let input = objective::read_input(&vae.network, &self.sde, (&z0, &zr), t, &noise)?;
+                let input =
+                    if any_start { with_starts(input, &retrieved_motions()?)? } else { input };
+                task_space(&reverse.network, &input)?
             }
             Weights::ReadO { reverse } => {
-                let clean = clean_motions()?;
-                let retrieved = retrieved_motions()?;
+                let (clean, retrieved) = (clean_motions()?, retrieved_motions()?);
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
-                let noisy =
-                    with_starts(marginal(&self.sde, &clean, &retrieved, t, &noise)?, &retrieved)?;
-                task_space_loss(&reverse.network, &noisy)?
+                let input = objective::read_o_input(&self.sde, (&clean, &retrieved), t, &noise)?;
+                task_space(&reverse.network, &with_starts(input, &retrieved)?)?
             }
             Weights::Baseline { method, reverse } => {
                 let clean = clean_motions()?;
@@ -1123,12 +1089,57 @@ impl<'a> Trainer<'a> {
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let noisy = with_starts(marginal(&self.sde, &z0, &zr, t, &noise)?, &zr)?;
-                let predicted = latent.network.forward(&images, &noisy, &t_tensor)?;
-                (predicted - &z0)?.sqr()?.mean_all()?
+                let input = objective::read_l_input(&self.sde, (&z0, &zr), t, &noise)?;
+                let input = with_starts(input, &zr)?;
+                objective::read_l_loss(&latent.network, &images, &input, &t_tensor, &z0)?
             }
         };
         Ok(loss)
+    }
+
+    /// READ's and READ-O's loss with the retrieval objective (a departure from Alg. 2,
+    /// [`TrainConfig::retrieval_loss_weight`]): the pose loss of the prediction from
+    /// `input`, plus the weighted InfoNCE of [`crate::retrieval_loss`]. Its candidates are
+    /// the batch's episodes (with their images' shifts, as `clean` has them) and their
+    /// partners (as stored: a database entry is an unshifted image with its own motion).
+    fn with_retrieval_objective(
+        &self,
+        network: &ReverseNet,
+        batch: RetrievalBatch<'_>,
+        input: &Tensor,
+        t: &Tensor,
+        clean: &Tensor,
+    ) -> Result<Tensor> {
+        let RetrievalBatch { pairs, indices, partners, images } = batch;
+        if !std::ptr::eq(pairs.clean, pairs.retrieved) {
+            return Err(PlannerError::InvalidData(
+                "the retrieval objective scores training episodes among training episodes".into(),
+            ));
+        }
+        let (b, dev) = (indices.len(), &self.device);
+        let candidates: Vec<usize> = indices.iter().chain(partners).copied().collect();
+        let per_motion = FEATURES_PER_POSE * self.set.horizon();
+        let targets = candidate_targets(indices, &candidates, &self.motion_features, per_motion)?;
+        let partner_uv = pairs.retrieved.motions_tensor(partners, dev)?.narrow(2, 0, 2)?;
+        let (c, s) = (candidates.len(), self.set.horizon());
+        let candidate_uv = Tensor::cat(&[&clean.narrow(2, 0, 2)?, &partner_uv], 0)?;
+        let probe_uv =
+            candidate_uv.reshape((1, c * s, 2))?.broadcast_as((b, c * s, 2))?.contiguous()?;
+        let (prediction, probed) = network.forward_probed(images, input, t, &probe_uv)?;
+        let d = probed.dim(2)?;
+        let probed = probed.reshape((b, c, s, d))?;
+        // Each batch episode's own features along its own trajectory: probe (i, i).
+        let diagonal: Vec<u32> = (0..b).map(|i| (i * c + i) as u32).collect();
+        let own_batch = probed
+            .reshape((b * c, s, d))?
+            .index_select(&Tensor::new(diagonal.as_slice(), dev)?, 0)?;
+        let partner_images = pairs.retrieved.images_tensor(partners, dev)?;
+        let own_partners = network.encode_image_at(&partner_images, &partner_uv)?;
+        let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
+        let train = &self.train;
+        let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
+        let pose = pose_loss(&prediction, clean)?;
+        Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
     }
 
     /// Writes the run's state to `path` (one safetensors file, written to a temporary
@@ -1259,6 +1270,15 @@ struct Draw<'a> {
     /// Whether the task-space loss adds the retrieval objective (training steps of a run
     /// with a retrieval weight).
     retrieval: bool,
+}
+
+/// What the retrieval objective scores: a batch's episodes, their partners and their images.
+#[derive(Clone, Copy)]
+struct RetrievalBatch<'a> {
+    pairs: &'a Pairs<'a>,
+    indices: &'a [usize],
+    partners: &'a [usize],
+    images: &'a Tensor,
 }
 
 /// Where the two sides of a training pair come from: the clean episode (image, motion,
