@@ -124,7 +124,14 @@ fn retired_flag(args: impl Iterator<Item = std::ffi::OsString>) -> Option<String
     args.map_while(|arg| arg.into_string().ok().filter(|a| a != "--")).find_map(|arg| {
         let flag = arg.strip_prefix("--")?;
         let name = flag.split_once('=').map_or(flag, |(name, _)| name);
-        read_planner::retired::by_flag(name).map(|option| option.message(&format!("--{name}")))
+        if let Some(option) = read_planner::retired::by_flag(name) {
+            return Some(option.message(&format!("--{name}")));
+        }
+        // The experiments had flags of their own before read-train grouped them.
+        let key = name.replace('-', "_");
+        read_train::Experimental::keys().contains(&key).then(|| {
+            format!("--{name} is now `--experimental {key}=VALUE` (read-cli train --help)")
+        })
     })
 }
 
@@ -194,9 +201,9 @@ mod tests {
             assert!(message.starts_with(&format!("{name} was retired")), "{message}");
             assert!(message.contains(read_planner::retired::LAST_COMMIT), "{message}");
         }
-        assert!(
-            retired_flag(args(&["train", "--clean-start-fraction", "0.5"]).into_iter()).is_none()
-        );
+        let moved = retired_flag(args(&["train", "--clean-start-fraction", "0.5"]).into_iter());
+        assert!(moved.unwrap().contains("--experimental clean_start_fraction=VALUE"));
+        assert!(retired_flag(args(&["train", "--vae-kl-weight", "0.01"]).into_iter()).is_none());
         // After `--` an argument is a value, not a flag.
         assert!(retired_flag(args(&["train", "--", "--vae-linear"]).into_iter()).is_none());
     }

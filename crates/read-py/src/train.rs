@@ -15,7 +15,9 @@ use read_train::training_files::{
     CheckpointUse, Spelling, default_checkpoint, open_validation, prepare_output, save_trained,
     start_trainer,
 };
-use read_train::{Progress, Recipe, ScheduleKind, TrainOptions, check_something_to_train};
+use read_train::{
+    Experimental, Progress, Recipe, ScheduleKind, TrainOptions, check_something_to_train,
+};
 
 use crate::error::{IntoPyResult, invalid};
 
@@ -28,11 +30,39 @@ struct SameThread<T>(T);
 // anything else can reach the value; the value is never sent to another thread.
 unsafe impl<T> Send for SameThread<T> {}
 
+/// `experimental={...}`: read-train's [`Experimental`] settings by name, numbers (or `None`)
+/// as values; an unknown name or a value of the wrong type is refused by name.
+fn experiments(py: Python<'_>, given: &Bound<'_, PyDict>) -> PyResult<Experimental> {
+    let mut settings = Experimental::default();
+    for (key, value) in given.iter() {
+        let key: String = key.extract()?;
+        let json = if value.is_none() {
+            serde_json::Value::Null
+        } else if value.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(invalid(py, format!("experimental[{key:?}]: a number, not a bool")));
+        } else if let Ok(n) = value.extract::<i64>() {
+            serde_json::Value::from(n)
+        } else if let Ok(x) = value.extract::<f64>() {
+            serde_json::Value::from(x)
+        } else {
+            return Err(invalid(py, format!("experimental[{key:?}]: a number or None")));
+        };
+        settings = settings.with(&key, json).py(py)?;
+    }
+    Ok(settings)
+}
+
 /// Refuses the keywords of retired options with what happened to them (read-planner's
 /// table), and any other unknown keyword as Python does.
 fn refuse_retired(py: Python<'_>, extra: Option<&Bound<'_, PyDict>>) -> PyResult<()> {
     let Some((key, _)) = extra.and_then(|extra| extra.iter().next()) else { return Ok(()) };
     let key: String = key.extract()?;
+    if read_train::Experimental::keys().contains(&key) {
+        return Err(invalid(
+            py,
+            format!("{key} is now experimental={{\"{key}\": ...}} (read_rs.train's docstring)"),
+        ));
+    }
     match read_planner::retired::by_key(&key) {
         Some(option) => Err(invalid(py, option.message(&key))),
         None => Err(pyo3::exceptions::PyTypeError::new_err(format!(
@@ -71,8 +101,7 @@ where
     final_lr_fraction = None, ema = None, inference_steps = None, neighbours = None,
     lambda_ = None, theta_max = None, theta0 = None, solver = None, validation = None,
     validation_success = false, validate_every = None, select = None,
-    clean_start_fraction = None, augment_shift = None, retrieval_loss_weight = None,
-    retrieval_temperature = None, vae_kl_weight = None, vae_depth_weight = None,
+    experimental = None, vae_kl_weight = None,
     guidance_weight = None, shards = None, vae_from = None, seed = 0, checkpoint_every = None,
     checkpoint = None, resume = false, discard_checkpoint = false, progress = true,
     callback = None, **retired
@@ -103,12 +132,8 @@ pub fn train<'py>(
     validation_success: bool,
     validate_every: Option<u64>,
     select: Option<&str>,
-    clean_start_fraction: Option<f64>,
-    augment_shift: Option<u32>,
-    retrieval_loss_weight: Option<f64>,
-    retrieval_temperature: Option<f64>,
+    experimental: Option<Bound<'py, PyDict>>,
     vae_kl_weight: Option<f64>,
-    vae_depth_weight: Option<f64>,
     guidance_weight: Option<f32>,
     shards: Option<usize>,
     vae_from: Option<PathBuf>,
@@ -152,12 +177,8 @@ pub fn train<'py>(
         ema,
         validate_every,
         select: select.map(|s| parse(py, s, "select")).transpose()?,
-        clean_start_fraction,
-        augment_shift,
-        retrieval_loss_weight,
-        retrieval_temperature,
+        experimental: experimental.as_ref().map(|e| experiments(py, e)).transpose()?,
         vae_kl_weight,
-        vae_depth_weight,
         guidance_weight,
         checkpoint_every,
         shards,

@@ -112,13 +112,14 @@ def test_the_same_run_from_python_and_read_cli_writes_the_same_weights(sim_datas
     import subprocess
 
     options = dict(preset="tiny", steps=3, vae_steps=2, batch_size=2, ema=0.9, warmup_steps=1,
-                   clean_start_fraction=0.5, augment_shift=1, seed=4)
+                   experimental={"clean_start_fraction": 0.5, "augment_shift": 1}, seed=4)
     read_rs.train("read", sim_dataset, tmp_path / "py", progress=False, **options)
     subprocess.run(
         [read_cli, "train", "--method", "read", "--data", str(sim_dataset), "--out",
          str(tmp_path / "cli"), "--preset", "tiny", "--train-steps", "3", "--vae-steps", "2",
          "--batch-size", "2", "--ema", "0.9", "--warmup-steps", "1",
-         "--clean-start-fraction", "0.5", "--augment-shift", "1", "--seed", "4",
+         "--experimental", "clean_start_fraction=0.5", "--experimental", "augment_shift=1",
+         "--seed", "4",
          "--quiet"],
         check=True, capture_output=True,
     )
@@ -150,6 +151,19 @@ def test_shards_are_recorded_and_refused_for_the_baselines(sim_dataset, tmp_path
         read_rs.train("ddpm", sim_dataset, tmp_path / "d", shards=2, **TINY)
     with pytest.raises(read_rs.InvalidInputError, match="batch size"):
         read_rs.train("read", sim_dataset, tmp_path / "b", shards=3, **TINY)
+
+
+def test_experiments_are_set_by_name_and_old_keywords_say_where_they_went(sim_dataset, tmp_path):
+    read_rs.train("read", sim_dataset, tmp_path / "m", experimental={"augment_shift": 1}, **TINY)
+    train = json.loads((tmp_path / "m" / "config.json").read_text())["train"]
+    assert train["experimental"]["augment_shift"] == 1
+    with pytest.raises(read_rs.InvalidInputError, match="experimental.no_such"):
+        read_rs.train("read", sim_dataset, tmp_path / "n", experimental={"no_such": 1}, **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match="augment_shift"):
+        read_rs.train("read", sim_dataset, tmp_path / "n", experimental={"augment_shift": 0.5},
+                      **TINY)
+    with pytest.raises(read_rs.InvalidInputError, match='is now experimental='):
+        read_rs.train("read", sim_dataset, tmp_path / "n", clean_start_fraction=0.5, **TINY)
 
 
 @pytest.mark.parametrize("keyword", ["own_prediction_fraction", "depth_loss_weight",

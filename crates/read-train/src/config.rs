@@ -174,6 +174,124 @@ impl std::str::FromStr for Selection {
     }
 }
 
+/// Moves the experiments of a training config written before they had their own object
+/// (`clean_start_fraction` and the others at the top) into `experimental`.
+pub(crate) fn nest_experiments(train: &mut serde_json::Value) {
+    let Some(object) = train.as_object_mut() else { return };
+    let mut moved = serde_json::Map::new();
+    for key in Experimental::keys() {
+        if let Some(value) = object.remove(&key) {
+            moved.insert(key, value);
+        }
+    }
+    if !moved.is_empty() && !object.contains_key("experimental") {
+        object.insert("experimental".into(), serde_json::Value::Object(moved));
+    }
+}
+
+/// `value` with every object's keys in order (whatever serde_json's `preserve_order`).
+fn sorted(value: serde_json::Value) -> serde_json::Value {
+    match value {
+        serde_json::Value::Object(map) => {
+            let mut fields: Vec<(String, serde_json::Value)> = map.into_iter().collect();
+            fields.sort_by(|a, b| a.0.cmp(&b.0));
+            serde_json::Value::Object(fields.into_iter().map(|(k, v)| (k, sorted(v))).collect())
+        }
+        other => other,
+    }
+}
+
+/// The experiments a training run may add to Alg. 2, each measured in docs/results and each
+/// off (the paper's training) by default. One struct, so that the command line
+/// (`read-cli train --experimental KEY=VALUE`) and Python (`experimental={...}`) reach every
+/// field by its name without a flag or keyword of its own.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Experimental {
+    /// Fraction of training samples drawn as the first inference call sees them: at t = 1
+    /// with the retrieved motion itself as input, instead of Alg. 2's noisy interpolation
+    /// (at t = 1 Alg. 2's input still holds 37 % of the clean latent plus noise, while
+    /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
+    pub clean_start_fraction: f64,
+    /// Largest random shift of a training image's content, in pixels (uniform in
+    /// `[-n, n]` on each axis, border replicated), with the sample's motions shifted alike
+    /// in the image plane ([`crate::augment`]); 0 (the paper's setting) trains on the
+    /// images as they are. Planning never shifts.
+    pub augment_shift: u32,
+    /// Weight of a retrieval objective on the reverse network's image encoder (READ,
+    /// READ-O), added to the pose loss: InfoNCE on the trajectory-aligned retrieval score,
+    /// each training image scoring lowest on the candidate demonstration whose motion is
+    /// nearest its own ([`crate::retrieval_loss`]). 0 is the paper's: the encoder learns
+    /// from the reverse objective alone, and retrieval reads whatever features that gives.
+    /// The training losses a run records include the weighted term; the evaluation and
+    /// validation losses are the reverse objective's alone, comparable across weights.
+    pub retrieval_loss_weight: f64,
+    /// The retrieval objective's temperature, on scores divided by their mean over each
+    /// image's candidates (so it does not depend on the features' scale).
+    pub retrieval_temperature: f64,
+    /// Weight of the depth term in the motion VAE's loss (READ, READ-L), in place of the
+    /// authors' 1 ([`read_nets::MotionVaeConfig::depth_weight`]); recorded in the model's
+    /// VAE config. `None` keeps 1.
+    pub vae_depth_weight: Option<f64>,
+}
+
+impl Default for Experimental {
+    /// The paper's training: no clean starts, no shifts, no retrieval objective, the
+    /// authors' VAE depth weight.
+    fn default() -> Self {
+        Experimental {
+            clean_start_fraction: 0.0,
+            augment_shift: 0,
+            retrieval_loss_weight: 0.0,
+            retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
+            vae_depth_weight: None,
+        }
+    }
+}
+
+impl Experimental {
+    /// The field names, sorted.
+    pub fn keys() -> Vec<String> {
+        let mut keys: Vec<String> = match serde_json::to_value(Experimental::default()) {
+            Ok(serde_json::Value::Object(map)) => map.keys().cloned().collect(),
+            _ => Vec::new(),
+        };
+        keys.sort_unstable();
+        keys
+    }
+
+    /// These settings with `key` set to `value` (JSON: a number, `null`), refusing an
+    /// unknown key or a value of the wrong type by name.
+    pub fn with(self, key: &str, value: serde_json::Value) -> Result<Self> {
+        let field = format!("experimental.{key}");
+        let mut map = match serde_json::to_value(self) {
+            Ok(serde_json::Value::Object(map)) => map,
+            _ => return Err(invalid(field, "the settings are not an object")),
+        };
+        if !map.contains_key(key) {
+            let known = Experimental::keys().join(", ");
+            return Err(invalid(field, format!("no such experiment (the keys: {known})")));
+        }
+        map.insert(key.to_string(), value.clone());
+        serde_json::from_value(serde_json::Value::Object(map))
+            .map_err(|e| invalid(field, format!("{value}: {e}")))
+    }
+
+    /// These settings with each `KEY=VALUE` of `pairs` applied in turn (`VALUE` read as JSON).
+    pub fn with_pairs<S: AsRef<str>>(self, pairs: &[S]) -> Result<Self> {
+        pairs.iter().try_fold(self, |settings, pair| {
+            let pair = pair.as_ref();
+            let (key, value) = pair
+                .split_once('=')
+                .ok_or_else(|| invalid("experimental", format!("`{pair}` is not KEY=VALUE")))?;
+            let value = serde_json::from_str(value.trim()).map_err(|_| {
+                invalid(format!("experimental.{key}"), format!("`{value}` is not a number"))
+            })?;
+            settings.with(key.trim(), value)
+        })
+    }
+}
+
 /// Training hyper-parameters (ALGORITHMS.md sections 2 and 5).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -204,41 +322,15 @@ pub struct TrainConfig {
     /// Which weights become the model.
     #[serde(default)]
     pub selection: Selection,
-    /// Fraction of training samples drawn as the first inference call sees them: at t = 1
-    /// with the retrieved motion itself as input, instead of Alg. 2's noisy interpolation
-    /// (at t = 1 Alg. 2's input still holds 37 % of the clean latent plus noise, while
-    /// Alg. 1's first call gets the clean retrieved motion). 0 is the paper's algorithm.
+    /// The departures from Alg. 2 that the project measured and keeps as options
+    /// ([`Experimental`]); the default is the paper's training.
     #[serde(default)]
-    pub clean_start_fraction: f64,
-    /// Largest random shift of a training image's content, in pixels (uniform in
-    /// `[-n, n]` on each axis, border replicated), with the sample's motions shifted alike
-    /// in the image plane ([`crate::augment`]); 0 (the paper's setting) trains on the
-    /// images as they are. Planning never shifts.
-    #[serde(default)]
-    pub augment_shift: u32,
-    /// Weight of a retrieval objective on the reverse network's image encoder (READ,
-    /// READ-O), added to the pose loss: InfoNCE on the trajectory-aligned retrieval score,
-    /// each training image scoring lowest on the candidate demonstration whose motion is
-    /// nearest its own ([`crate::retrieval_loss`]). 0 is the paper's: the encoder learns
-    /// from the reverse objective alone, and retrieval reads whatever features that gives.
-    /// The training losses a run records include the weighted term; the evaluation and
-    /// validation losses are the reverse objective's alone, comparable across weights.
-    #[serde(default)]
-    pub retrieval_loss_weight: f64,
-    /// The retrieval objective's temperature, on scores divided by their mean over each
-    /// image's candidates (so it does not depend on the features' scale).
-    #[serde(default = "default_retrieval_temperature")]
-    pub retrieval_temperature: f64,
+    pub experimental: Experimental,
     /// Weight of the KL term in the motion VAE's loss (READ, READ-L), in place of the
     /// preset's ([`read_nets::MotionVaeConfig::kl_weight`], the authors' 0.01); the model records
     /// the weight it was trained with in its VAE config. `None` keeps the preset's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub vae_kl_weight: Option<f64>,
-    /// Weight of the depth term in the motion VAE's loss (READ, READ-L), in place of the
-    /// authors' 1 ([`read_nets::MotionVaeConfig::depth_weight`]); recorded in the model's
-    /// VAE config. `None` keeps 1.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub vae_depth_weight: Option<f64>,
     /// Data-parallel shards of each step's batch: the batch is drawn as one, cut into this
     /// many contiguous parts of (nearly) equal size, each part's loss weighted by its share
     /// of the batch and differentiated on its own (on as many threads as rayon has), and
@@ -259,29 +351,22 @@ fn is_one_shard(shards: &usize) -> bool {
     *shards == 1
 }
 
-/// See [`TrainConfig::retrieval_temperature`].
+/// See [`Experimental::retrieval_temperature`].
 pub const DEFAULT_RETRIEVAL_TEMPERATURE: f64 = 0.1;
-
-fn default_retrieval_temperature() -> f64 {
-    DEFAULT_RETRIEVAL_TEMPERATURE
-}
 
 impl TrainConfig {
     /// The model directory's record of this schedule (the planner keeps it as data),
     /// written with its keys in order so that it does not depend on serde_json's features.
     pub fn record(&self) -> Result<TrainingRecord> {
         let value = serde_json::to_value(self).map_err(|e| invalid("train", e.to_string()))?;
-        let mut fields: Vec<(String, serde_json::Value)> = match value {
-            serde_json::Value::Object(map) => map.into_iter().collect(),
-            other => return Err(invalid("train", format!("not an object: {other}"))),
-        };
-        fields.sort_by(|a, b| a.0.cmp(&b.0));
-        Ok(TrainingRecord(serde_json::Value::Object(fields.into_iter().collect())))
+        Ok(TrainingRecord(sorted(value)))
     }
 
     /// The schedule a model's record holds (strictly: every field known, none retired).
     pub fn from_record(record: &TrainingRecord) -> Result<Self> {
-        serde_json::from_value(record.0.clone()).map_err(|e| invalid("train", e.to_string()))
+        let mut value = record.0.clone();
+        nest_experiments(&mut value);
+        serde_json::from_value(value).map_err(|e| invalid("train", e.to_string()))
     }
 
     /// Named sizes: `tiny` trains in well under a second, `small` is a CPU run, `paper`
@@ -303,12 +388,8 @@ impl TrainConfig {
             ema_decay: None,
             validate_every: 0,
             selection: Selection::Last,
-            clean_start_fraction: 0.0,
-            augment_shift: 0,
-            retrieval_loss_weight: 0.0,
-            retrieval_temperature: DEFAULT_RETRIEVAL_TEMPERATURE,
+            experimental: Experimental::default(),
             vae_kl_weight: None,
-            vae_depth_weight: None,
             shards: 1,
         }
     }
@@ -333,24 +414,34 @@ impl TrainConfig {
         {
             return Err(invalid("train.ema_decay", format!("must be in [0, 1), got {d}")));
         }
-        if !(self.clean_start_fraction.is_finite()
-            && (0.0..=1.0).contains(&self.clean_start_fraction))
+        if !(self.experimental.clean_start_fraction.is_finite()
+            && (0.0..=1.0).contains(&self.experimental.clean_start_fraction))
         {
             return Err(invalid(
-                "train.clean_start_fraction",
-                format!("must be in [0, 1], got {}", self.clean_start_fraction),
+                "train.experimental.clean_start_fraction",
+                format!("must be in [0, 1], got {}", self.experimental.clean_start_fraction),
             ));
         }
-        if !(self.retrieval_loss_weight.is_finite() && self.retrieval_loss_weight >= 0.0) {
+        if !(self.experimental.retrieval_loss_weight.is_finite()
+            && self.experimental.retrieval_loss_weight >= 0.0)
+        {
             return Err(invalid(
-                "train.retrieval_loss_weight",
-                format!("must be finite and non-negative, got {}", self.retrieval_loss_weight),
+                "train.experimental.retrieval_loss_weight",
+                format!(
+                    "must be finite and non-negative, got {}",
+                    self.experimental.retrieval_loss_weight
+                ),
             ));
         }
-        if !(self.retrieval_temperature.is_finite() && self.retrieval_temperature > 0.0) {
+        if !(self.experimental.retrieval_temperature.is_finite()
+            && self.experimental.retrieval_temperature > 0.0)
+        {
             return Err(invalid(
-                "train.retrieval_temperature",
-                format!("must be finite and positive, got {}", self.retrieval_temperature),
+                "train.experimental.retrieval_temperature",
+                format!(
+                    "must be finite and positive, got {}",
+                    self.experimental.retrieval_temperature
+                ),
             ));
         }
         if let Some(w) = self.vae_kl_weight
@@ -361,11 +452,11 @@ impl TrainConfig {
                 format!("must be finite and non-negative, got {w}"),
             ));
         }
-        if let Some(w) = self.vae_depth_weight
+        if let Some(w) = self.experimental.vae_depth_weight
             && !(w.is_finite() && w > 0.0)
         {
             return Err(invalid(
-                "train.vae_depth_weight",
+                "train.experimental.vae_depth_weight",
                 format!("must be finite and positive, got {w}"),
             ));
         }
@@ -378,17 +469,20 @@ impl TrainConfig {
                 ),
             ));
         }
-        if self.shards > 1 && self.retrieval_loss_weight > 0.0 {
+        if self.shards > 1 && self.experimental.retrieval_loss_weight > 0.0 {
             return Err(invalid(
                 "train.shards",
                 "the retrieval objective's negatives are the whole batch, so its steps cannot \
                  be sharded",
             ));
         }
-        if self.augment_shift > MAX_AUGMENT_SHIFT {
+        if self.experimental.augment_shift > MAX_AUGMENT_SHIFT {
             return Err(invalid(
-                "train.augment_shift",
-                format!("{} pixels is more than {MAX_AUGMENT_SHIFT}", self.augment_shift),
+                "train.experimental.augment_shift",
+                format!(
+                    "{} pixels is more than {MAX_AUGMENT_SHIFT}",
+                    self.experimental.augment_shift
+                ),
             ));
         }
         if self.selection != Selection::Last && self.validate_every == 0 {
@@ -504,5 +598,18 @@ mod tests {
         let old: Selection = serde_json::from_str("\"best-validation\"").unwrap();
         assert_eq!(old, Selection::BestValidation, "files written before read the same");
         assert!("best-validation".parse::<Selection>().is_err(), "one spelling for users");
+    }
+
+    #[test]
+    fn records_written_before_the_experiments_had_their_own_object_still_read() {
+        let flat = serde_json::json!({
+            "vae_steps": 4, "steps": 4, "batch_size": 3, "learning_rate": 0.001,
+            "schedule": { "step_size": 5000, "gamma": 0.99 }, "seed": 0, "checkpoint_every": 10,
+            "clean_start_fraction": 0.25, "augment_shift": 2, "retrieval_loss_weight": 0.0,
+            "retrieval_temperature": 0.1,
+        });
+        let t = TrainConfig::from_record(&TrainingRecord(flat)).unwrap();
+        assert_eq!((t.experimental.clean_start_fraction, t.experimental.augment_shift), (0.25, 2));
+        assert_eq!(t.experimental.vae_depth_weight, None);
     }
 }

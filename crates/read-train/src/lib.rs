@@ -71,7 +71,8 @@ pub mod validation;
 
 pub use adam::Adam;
 pub use config::{
-    LrSchedule, MAX_AUGMENT_SHIFT, MAX_BATCH_SIZE, Selection, StepLr, TrainConfig, WarmupCosine,
+    Experimental, LrSchedule, MAX_AUGMENT_SHIFT, MAX_BATCH_SIZE, Selection, StepLr, TrainConfig,
+    WarmupCosine,
 };
 pub use options::{ScheduleKind, TrainOptions, check_something_to_train};
 pub use recipe::{RECIPE_VAE_KL_WEIGHT, RECIPE_VAE_STEPS, Recipe};

@@ -4,7 +4,8 @@
 //! recipe's) values, and refused the same way where an option would be silently ignored.
 
 use crate::config::{
-    LrSchedule, Method, PlannerConfig, ReverseSolver, Selection, StepLr, TrainConfig, WarmupCosine,
+    Experimental, LrSchedule, Method, PlannerConfig, ReverseSolver, Selection, StepLr, TrainConfig,
+    WarmupCosine,
 };
 use crate::error::{PlannerError, Result};
 use crate::recipe::Recipe;
@@ -60,18 +61,11 @@ pub struct TrainOptions {
     pub validate_every: Option<u64>,
     /// Which weights become the model.
     pub select: Option<Selection>,
-    /// Fraction of samples drawn as Alg. 1's first call sees them.
-    pub clean_start_fraction: Option<f64>,
-    /// Random image shifts of up to this many pixels.
-    pub augment_shift: Option<u32>,
-    /// Weight of the retrieval objective on the image encoder (READ, READ-O).
-    pub retrieval_loss_weight: Option<f64>,
-    /// The retrieval objective's temperature.
-    pub retrieval_temperature: Option<f64>,
+    /// The experiments beyond Alg. 2 ([`Experimental`]: `read-cli train --experimental
+    /// KEY=VALUE`, `read_rs.train(experimental={...})`).
+    pub experimental: Option<Experimental>,
     /// Weight of the KL term in the motion VAE's loss (READ, READ-L).
     pub vae_kl_weight: Option<f64>,
-    /// Weight of the depth term in the motion VAE's loss (READ, READ-L).
-    pub vae_depth_weight: Option<f64>,
     /// VPSDE+CG's guidance weight.
     pub guidance_weight: Option<f32>,
     /// Steps between checkpoints.
@@ -156,23 +150,11 @@ impl TrainOptions {
         if let Some(decay) = self.ema {
             train.ema_decay = Some(decay);
         }
-        if let Some(fraction) = self.clean_start_fraction {
-            train.clean_start_fraction = fraction;
-        }
-        if let Some(pixels) = self.augment_shift {
-            train.augment_shift = pixels;
-        }
-        if let Some(weight) = self.retrieval_loss_weight {
-            train.retrieval_loss_weight = weight;
-        }
-        if let Some(temperature) = self.retrieval_temperature {
-            train.retrieval_temperature = temperature;
+        if let Some(experimental) = self.experimental {
+            train.experimental = experimental;
         }
         if let Some(weight) = self.vae_kl_weight {
             train.vae_kl_weight = Some(weight);
-        }
-        if let Some(weight) = self.vae_depth_weight {
-            train.vae_depth_weight = Some(weight);
         }
         if let Some(shards) = self.shards {
             train.shards = shards;
@@ -220,18 +202,22 @@ impl TrainOptions {
                 name("guidance_weight")
             ));
         }
-        if self.augment_shift.is_some_and(|s| s > 0)
-            && matches!(method, Method::Vinn | Method::DmoEbm)
-        {
+        let (experimental, paper) =
+            (self.experimental.unwrap_or_default(), Experimental::default());
+        let experiment = |key: &str| spelling.experiment(key);
+        if experimental.augment_shift > 0 && matches!(method, Method::Vinn | Method::DmoEbm) {
             return refuse(format!(
                 "{} shifts READ's training images; {method} draws its own variations (BYOL's \
                  augmentations, the energy's negatives)",
-                name("augment_shift")
+                experiment("augment_shift")
             ));
         }
         let retrieval_options = [
-            ("retrieval_loss_weight", self.retrieval_loss_weight.is_some_and(|w| w != 0.0)),
-            ("retrieval_temperature", self.retrieval_temperature.is_some()),
+            ("retrieval_loss_weight", experimental.retrieval_loss_weight != 0.0),
+            (
+                "retrieval_temperature",
+                experimental.retrieval_temperature != paper.retrieval_temperature,
+            ),
         ];
         if !matches!(method, Method::Read | Method::ReadO)
             && let Some((option, _)) = retrieval_options.iter().find(|(_, given)| *given)
@@ -239,21 +225,25 @@ impl TrainOptions {
             return refuse(format!(
                 "{} trains the task-space reverse network's image encoder to retrieve (read, \
                  read-o); {method} has none",
-                name(option)
+                experiment(option)
             ));
         }
-        for (option, given, what) in [
-            ("vae_kl_weight", self.vae_kl_weight.is_some(), "weighs the motion VAE's KL term"),
+        let vae_options = [
             (
-                "vae_depth_weight",
-                self.vae_depth_weight.is_some(),
+                name("vae_kl_weight"),
+                self.vae_kl_weight.is_some(),
+                "weighs the motion VAE's KL term",
+            ),
+            (
+                experiment("vae_depth_weight"),
+                experimental.vae_depth_weight.is_some(),
                 "weighs the motion VAE's depth term",
             ),
-        ] {
+        ];
+        for (option, given, what) in vae_options {
             if given && !method.uses_vae() {
                 return refuse(format!(
-                    "{} {what} (read, read-l); {method} has no motion VAE",
-                    name(option)
+                    "{option} {what} (read, read-l); {method} has no motion VAE"
                 ));
             }
         }
@@ -327,11 +317,17 @@ pub fn check_something_to_train(
 mod tests {
     use super::*;
 
+    /// Options with the experiments of `pairs` (`KEY=VALUE`).
+    fn experiments(pairs: &[&str]) -> TrainOptions {
+        let experimental = Experimental::default().with_pairs(pairs).unwrap();
+        TrainOptions { experimental: Some(experimental), ..Default::default() }
+    }
+
     #[test]
     fn the_retrieval_options_are_refused_where_no_task_space_encoder_takes_them() {
-        let weighted = TrainOptions { retrieval_loss_weight: Some(1.0), ..Default::default() };
-        let tempered = TrainOptions { retrieval_temperature: Some(0.2), ..Default::default() };
-        let zero = TrainOptions { retrieval_loss_weight: Some(0.0), ..Default::default() };
+        let weighted = experiments(&["retrieval_loss_weight=1"]);
+        let tempered = experiments(&["retrieval_temperature=0.2"]);
+        let zero = experiments(&["retrieval_loss_weight=0"]);
         for method in Method::ALL {
             let check = |o: &TrainOptions| o.check(method, false, false, false, Spelling::Cli);
             if matches!(method, Method::Read | Method::ReadO) {
@@ -339,35 +335,70 @@ mod tests {
                 check(&tempered).unwrap();
             } else {
                 let e = check(&weighted).unwrap_err().to_string();
-                assert!(e.contains("retrieval-loss-weight"), "{method}: {e}");
+                assert!(e.contains("--experimental retrieval_loss_weight="), "{method}: {e}");
                 let e = check(&tempered).unwrap_err().to_string();
-                assert!(e.contains("retrieval-temperature"), "{method}: {e}");
+                assert!(e.contains("--experimental retrieval_temperature="), "{method}: {e}");
             }
             // A zero weight asks for nothing: the paper's training.
             check(&zero).unwrap();
             let (_, train) = weighted.resolve(method, Preset::Tiny, 0, false);
-            assert_eq!(train.retrieval_loss_weight, 1.0);
+            assert_eq!(train.experimental.retrieval_loss_weight, 1.0);
         }
     }
 
     #[test]
     fn the_vae_weights_are_refused_without_a_motion_vae() {
         let kl = TrainOptions { vae_kl_weight: Some(0.001), ..Default::default() };
-        let depth = TrainOptions { vae_depth_weight: Some(40.0), ..Default::default() };
+        let depth = experiments(&["vae_depth_weight=40"]);
         for method in Method::ALL {
-            for (options, flag) in [(&kl, "--vae-kl-weight"), (&depth, "--vae-depth-weight")] {
+            let cases = [(&kl, "--vae-kl-weight"), (&depth, "--experimental vae_depth_weight=")];
+            for (options, flag) in cases {
                 let checked = options.check(method, false, false, false, Spelling::Cli);
                 if method.uses_vae() {
                     checked.unwrap();
                     let (_, train) = options.resolve(method, Preset::Tiny, 0, false);
-                    let given = (options.vae_kl_weight, options.vae_depth_weight);
-                    assert_eq!((train.vae_kl_weight, train.vae_depth_weight), given, "{method}");
+                    let given = (options.vae_kl_weight, options.experimental.unwrap_or_default());
+                    assert_eq!((train.vae_kl_weight, train.experimental), given, "{method}");
                 } else {
                     let e = checked.unwrap_err().to_string();
                     assert!(e.contains(flag), "{method}: {e}");
                 }
             }
         }
+    }
+
+    #[test]
+    fn experiments_are_set_by_name_and_refused_by_name() {
+        let e = Experimental::default()
+            .with_pairs(&["clean_start_fraction=0.25", "augment_shift=2"])
+            .unwrap();
+        assert_eq!((e.clean_start_fraction, e.augment_shift), (0.25, 2));
+        assert_eq!(
+            Experimental::default().with_pairs::<&str>(&[]).unwrap(),
+            Experimental::default()
+        );
+        let unknown = Experimental::default().with_pairs(&["contact_loss_weight=1"]).unwrap_err();
+        let unknown = unknown.to_string();
+        assert!(unknown.contains("experimental.contact_loss_weight"), "{unknown}");
+        assert!(
+            unknown.contains("augment_shift, clean_start_fraction"),
+            "lists the keys: {unknown}"
+        );
+        let wrong = Experimental::default().with_pairs(&["augment_shift=1.5"]).unwrap_err();
+        assert!(wrong.to_string().contains("experimental.augment_shift"), "{wrong}");
+        assert!(Experimental::default().with_pairs(&["augment_shift"]).is_err(), "no value");
+        assert!(Experimental::default().with_pairs(&["augment_shift=two"]).is_err());
+        let keys = Experimental::keys();
+        assert_eq!(
+            keys,
+            [
+                "augment_shift",
+                "clean_start_fraction",
+                "retrieval_loss_weight",
+                "retrieval_temperature",
+                "vae_depth_weight"
+            ]
+        );
     }
 
     #[test]

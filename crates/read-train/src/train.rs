@@ -149,9 +149,9 @@ impl<'a> Trainer<'a> {
                 set.len()
             )));
         }
-        if config.method.is_baseline() && train.clean_start_fraction > 0.0 {
+        if config.method.is_baseline() && train.experimental.clean_start_fraction > 0.0 {
             return Err(PlannerError::InvalidConfig {
-                field: "train.clean_start_fraction".into(),
+                field: "train.experimental.clean_start_fraction".into(),
                 reason: format!(
                     "clean starts are READ's (a retrieved motion as input at t = 1); {} has none",
                     config.method
@@ -171,10 +171,10 @@ impl<'a> Trainer<'a> {
             });
         }
         if !matches!(config.method, Method::Read | Method::ReadO)
-            && train.retrieval_loss_weight > 0.0
+            && train.experimental.retrieval_loss_weight > 0.0
         {
             return Err(PlannerError::InvalidConfig {
-                field: "train.retrieval_loss_weight".into(),
+                field: "train.experimental.retrieval_loss_weight".into(),
                 reason: format!(
                     "the retrieval objective trains the task-space reverse network's image \
                      encoder (READ, READ-O); {} has none",
@@ -184,7 +184,7 @@ impl<'a> Trainer<'a> {
         }
         for (field, given) in [
             ("vae_kl_weight", train.vae_kl_weight.is_some()),
-            ("vae_depth_weight", train.vae_depth_weight.is_some()),
+            ("experimental.vae_depth_weight", train.experimental.vae_depth_weight.is_some()),
         ] {
             if given && !config.method.uses_vae() {
                 return Err(PlannerError::InvalidConfig {
@@ -196,9 +196,11 @@ impl<'a> Trainer<'a> {
                 });
             }
         }
-        if matches!(config.method, Method::Vinn | Method::DmoEbm) && train.augment_shift > 0 {
+        if matches!(config.method, Method::Vinn | Method::DmoEbm)
+            && train.experimental.augment_shift > 0
+        {
             return Err(PlannerError::InvalidConfig {
-                field: "train.augment_shift".into(),
+                field: "train.experimental.augment_shift".into(),
                 reason: format!(
                     "{} does not shift its training images ({})",
                     config.method,
@@ -226,7 +228,7 @@ impl<'a> Trainer<'a> {
         if let Some(weight) = train.vae_kl_weight {
             networks.vae.kl_weight = weight;
         }
-        if let Some(weight) = train.vae_depth_weight {
+        if let Some(weight) = train.experimental.vae_depth_weight {
             networks.vae.depth_weight = weight;
         }
         let features = set.motion_features()?;
@@ -890,8 +892,8 @@ impl<'a> Trainer<'a> {
         let mut t: Vec<f32> =
             indices.iter().map(|_| rng.random_range(MIN_TRAIN_TIME..1.0)).collect();
         let starts = self.clean_starts(&mut t, rng);
-        let shifts = ImageShift::draw(self.train.augment_shift, indices.len(), rng);
-        let retrieval = training && self.train.retrieval_loss_weight > 0.0;
+        let shifts = ImageShift::draw(self.train.experimental.augment_shift, indices.len(), rng);
+        let retrieval = training && self.train.experimental.retrieval_loss_weight > 0.0;
         DenoiserBatch { indices, partners, t, starts, shifts, retrieval }
     }
 
@@ -927,7 +929,8 @@ impl<'a> Trainer<'a> {
     /// time to 1). Draws nothing when the fraction is 0, so the paper's runs keep their
     /// random streams.
     fn clean_starts(&self, t: &mut [f32], rng: &mut ChaCha8Rng) -> Vec<f32> {
-        let Some(starts) = row_mask(self.train.clean_start_fraction, t.len(), rng) else {
+        let Some(starts) = row_mask(self.train.experimental.clean_start_fraction, t.len(), rng)
+        else {
             return vec![0.0; t.len()];
         };
         for (ti, &start) in t.iter_mut().zip(&starts) {
@@ -1098,7 +1101,7 @@ impl<'a> Trainer<'a> {
     }
 
     /// READ's and READ-O's loss with the retrieval objective (a departure from Alg. 2,
-    /// [`TrainConfig::retrieval_loss_weight`]): the pose loss of the prediction from
+    /// [`crate::Experimental::retrieval_loss_weight`]): the pose loss of the prediction from
     /// `input`, plus the weighted InfoNCE of [`crate::retrieval_loss`]. Its candidates are
     /// the batch's episodes (with their images' shifts, as `clean` has them) and their
     /// partners (as stored: a database entry is an unshifted image with its own motion).
@@ -1137,9 +1140,10 @@ impl<'a> Trainer<'a> {
         let own_partners = network.encode_image_at(&partner_images, &partner_uv)?;
         let own = Tensor::cat(&[&own_batch, &own_partners], 0)?;
         let train = &self.train;
-        let term = retrieval_info_nce(&probed, &own, &targets, train.retrieval_temperature)?;
+        let term =
+            retrieval_info_nce(&probed, &own, &targets, train.experimental.retrieval_temperature)?;
         let pose = pose_loss(&prediction, clean)?;
-        Ok((pose + term.affine(train.retrieval_loss_weight, 0.0)?)?)
+        Ok((pose + term.affine(train.experimental.retrieval_loss_weight, 0.0)?)?)
     }
 
     /// Writes the run's state to `path` (one safetensors file, written to a temporary
@@ -1358,6 +1362,9 @@ fn read_checkpoint(path: &Path) -> Result<(CheckpointMeta, HashMap<String, Tenso
     }
     read_planner::retired::strip(&mut value, "config")
         .map_err(|reason| PlannerError::Inconsistent { path: path.to_path_buf(), reason })?;
+    if let Some(train) = value.get_mut("train") {
+        crate::config::nest_experiments(train);
+    }
     let meta: CheckpointMeta = serde_json::from_value(value)
         .map_err(|source| PlannerError::Json { path: path.to_path_buf(), source })?;
     let found = data_crc32(path, &bytes)?;

@@ -87,6 +87,15 @@ impl Spelling {
         }
     }
 
+    /// The experiment `key` of [`crate::Experimental`]: `--experimental key=...` or
+    /// `experimental={"key": ...}`.
+    pub fn experiment(self, key: &str) -> String {
+        match self {
+            Spelling::Cli => format!("--experimental {key}=..."),
+            Spelling::Python => format!("experimental={{\"{key}\": ...}}"),
+        }
+    }
+
     /// The yes/no option `name` given: `--resume` or `resume=True`.
     pub fn flag(self, name: &str) -> String {
         match self {

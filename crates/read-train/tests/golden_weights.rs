@@ -9,7 +9,7 @@ use read_planner::{
     DiffusionPlanner, Method, Model, Observation, Planner, PlannerConfig, RetrievalDatabase,
     synthetic,
 };
-use read_train::{LrSchedule, Progress, TrainConfig, WarmupCosine, train};
+use read_train::{Experimental, LrSchedule, Progress, TrainConfig, WarmupCosine, train};
 
 fn weights_crc(model: &Model) -> u32 {
     let mut hasher = crc32fast::Hasher::new();
@@ -76,11 +76,14 @@ fn every_method_trains_to_the_pinned_weights() {
 fn the_experimental_options_that_stay_train_to_the_pinned_weights() {
     let config = PlannerConfig::new(Method::Read, Preset::Tiny);
     let schedule = TrainConfig {
-        clean_start_fraction: 0.5,
-        augment_shift: 1,
-        retrieval_loss_weight: 0.3,
+        experimental: Experimental {
+            clean_start_fraction: 0.5,
+            augment_shift: 1,
+            retrieval_loss_weight: 0.3,
+            vae_depth_weight: Some(2.0),
+            ..Experimental::default()
+        },
         vae_kl_weight: Some(0.001),
-        vae_depth_weight: Some(2.0),
         ema_decay: Some(0.9),
         schedule: LrSchedule::WarmupCosine(WarmupCosine { warmup_steps: 1, final_fraction: 0.1 }),
         ..tiny_schedule()
@@ -91,7 +94,9 @@ fn the_experimental_options_that_stay_train_to_the_pinned_weights() {
         "READ with the experiments on"
     );
     let config = PlannerConfig::new(Method::ReadO, Preset::Tiny);
-    let schedule = TrainConfig { clean_start_fraction: 0.5, augment_shift: 2, ..tiny_schedule() };
+    let experimental =
+        Experimental { clean_start_fraction: 0.5, augment_shift: 2, ..Experimental::default() };
+    let schedule = TrainConfig { experimental, ..tiny_schedule() };
     assert_eq!(
         trained_crc(&config, &schedule),
         (2938907037, 2654154411),

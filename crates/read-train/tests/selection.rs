@@ -3,7 +3,9 @@
 
 use read_nets::Preset;
 use read_planner::{Method, PlannerConfig, TrainingSet, synthetic};
-use read_train::{LrSchedule, Progress, Selection, TrainConfig, Trainer, WarmupCosine};
+use read_train::{
+    Experimental, LrSchedule, Progress, Selection, TrainConfig, Trainer, WarmupCosine,
+};
 
 fn sets() -> (TrainingSet, TrainingSet) {
     // Different generator seeds: the validation scenes are not the training scenes.
@@ -25,12 +27,8 @@ fn schedule() -> TrainConfig {
         ema_decay: Some(0.9),
         validate_every: 2,
         selection: Selection::BestValidation,
-        clean_start_fraction: 0.0,
-        augment_shift: 0,
-        retrieval_loss_weight: 0.0,
-        retrieval_temperature: 0.1,
+        experimental: Experimental::default(),
         vae_kl_weight: None,
-        vae_depth_weight: None,
         shards: 1,
     }
 }
@@ -127,7 +125,10 @@ fn a_resumed_run_with_validation_an_average_and_image_shifts_ends_bit_identical(
     let (set, val) = sets();
     let config =
         PlannerConfig { inference_steps: 2, ..PlannerConfig::new(Method::Read, Preset::Tiny) };
-    let schedule = TrainConfig { augment_shift: 2, ..schedule() };
+    let schedule = TrainConfig {
+        experimental: Experimental { augment_shift: 2, ..Experimental::default() },
+        ..schedule()
+    };
     let (whole, whole_history) = {
         let mut t = Trainer::new(&set, &config, &schedule).unwrap().with_validation(&val).unwrap();
         t.run(u64::MAX, None, Progress::Hidden).unwrap();
@@ -211,8 +212,14 @@ fn a_read_variant_with_reads_vae_is_bit_identical_to_the_variant_trained_alone()
     let mut variant = read_config.clone();
     variant.neighbours = 1;
     variant.sde.lambda = 0.1;
-    let variant_schedule =
-        TrainConfig { clean_start_fraction: 0.25, retrieval_loss_weight: 0.3, ..schedule };
+    let variant_schedule = TrainConfig {
+        experimental: Experimental {
+            clean_start_fraction: 0.25,
+            retrieval_loss_weight: 0.3,
+            ..Experimental::default()
+        },
+        ..schedule
+    };
     let mut t = Trainer::new(&set, &variant, &variant_schedule).unwrap();
     t.run(u64::MAX, None, Progress::Hidden).unwrap();
     let alone = t.finish().unwrap();
@@ -236,7 +243,10 @@ fn clean_starts_feed_the_retrieved_motion_itself_at_t_one() {
             let schedule = TrainConfig {
                 validate_every: 0,
                 selection: Selection::Last,
-                clean_start_fraction: fraction,
+                experimental: Experimental {
+                    clean_start_fraction: fraction,
+                    ..Experimental::default()
+                },
                 ..schedule()
             };
             let t = Trainer::new(&set, &config, &schedule).unwrap();
@@ -313,7 +323,10 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
     // refuse shifts.
     for method in [Method::Vinn, Method::DmoEbm] {
         let config = PlannerConfig::new(method, Preset::Tiny);
-        let schedule = TrainConfig { augment_shift: 2, ..schedule() };
+        let schedule = TrainConfig {
+            experimental: Experimental { augment_shift: 2, ..Experimental::default() },
+            ..schedule()
+        };
         let e = Trainer::new(&set, &config, &schedule).unwrap_err().to_string();
         assert!(e.contains("augment_shift"), "{method}: {e}");
     }
@@ -332,7 +345,7 @@ fn image_shifts_change_the_training_draws_but_validation_sees_the_images_unshift
                 learning_rate: 1e-30,
                 ema_decay: None,
                 selection: Selection::Last,
-                augment_shift: shift,
+                experimental: Experimental { augment_shift: shift, ..Experimental::default() },
                 ..schedule()
             };
             let mut t =
@@ -365,7 +378,10 @@ fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_e
                 steps: 3,
                 validate_every: 0,
                 selection: Selection::Last,
-                retrieval_loss_weight: weight,
+                experimental: Experimental {
+                    retrieval_loss_weight: weight,
+                    ..Experimental::default()
+                },
                 ..schedule()
             };
             Trainer::new(&set, &config, &schedule)
@@ -391,7 +407,10 @@ fn the_retrieval_objective_adds_to_the_task_space_training_loss_and_is_refused_e
             assert!(e.contains("retrieval_loss_weight"), "{method}: {e}");
         }
     }
-    let bad = TrainConfig { retrieval_temperature: 0.0, ..schedule() };
+    let bad = TrainConfig {
+        experimental: Experimental { retrieval_temperature: 0.0, ..Experimental::default() },
+        ..schedule()
+    };
     assert!(bad.validate().unwrap_err().to_string().contains("retrieval_temperature"));
 }
 
@@ -450,5 +469,10 @@ fn the_vae_kl_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a
 
 #[test]
 fn the_vae_depth_weight_reaches_the_vae_loss_and_the_model_and_is_refused_without_a_vae() {
-    check_vae_weight("vae_depth_weight", |t, w| t.vae_depth_weight = w, |v| v.depth_weight, 1.0);
+    check_vae_weight(
+        "vae_depth_weight",
+        |t, w| t.experimental.vae_depth_weight = w,
+        |v| v.depth_weight,
+        1.0,
+    );
 }

@@ -3,7 +3,7 @@
 
 use read_nets::Preset;
 use read_planner::{Method, PlannerConfig, PlannerError, TrainingSet, synthetic};
-use read_train::{Progress, TrainConfig, Trainer, train};
+use read_train::{Experimental, Progress, TrainConfig, Trainer, train};
 
 fn tiny_set() -> TrainingSet {
     synthetic::reaching_set(10, [16, 16], 8, 7).unwrap()
@@ -272,7 +272,10 @@ fn baselines_resumed_match_an_uninterrupted_run() {
 #[test]
 fn a_baseline_refuses_clean_starts() {
     let set = tiny_set();
-    let schedule = TrainConfig { clean_start_fraction: 0.5, ..tiny_train() };
+    let schedule = TrainConfig {
+        experimental: Experimental { clean_start_fraction: 0.5, ..Experimental::default() },
+        ..tiny_train()
+    };
     let e = Trainer::new(&set, &PlannerConfig::new(Method::Ddpm, Preset::Tiny), &schedule)
         .unwrap_err()
         .to_string();
@@ -314,7 +317,14 @@ fn shards_are_refused_where_they_would_change_the_objective() {
         let e = refused(&read, TrainConfig { shards, ..tiny_train() });
         assert!(e.contains("train.shards") && e.contains("batch size (3)"), "{e}");
     }
-    let e = refused(&read, TrainConfig { shards: 2, retrieval_loss_weight: 0.3, ..tiny_train() });
+    let e = refused(
+        &read,
+        TrainConfig {
+            experimental: Experimental { retrieval_loss_weight: 0.3, ..Experimental::default() },
+            shards: 2,
+            ..tiny_train()
+        },
+    );
     assert!(e.contains("train.shards") && e.contains("retrieval objective"), "{e}");
     let ddpm = PlannerConfig::new(Method::Ddpm, Preset::Tiny);
     let e = refused(&ddpm, TrainConfig { shards: 2, ..tiny_train() });

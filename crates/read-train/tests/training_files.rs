@@ -12,8 +12,8 @@ use read_train::training_files::{
     open_validation, prepare_output, save_trained,
 };
 use read_train::{
-    LrSchedule, Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions, Trainer,
-    check_something_to_train,
+    Experimental, LrSchedule, Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions,
+    Trainer, check_something_to_train,
 };
 
 mod common;
@@ -213,11 +213,15 @@ fn options_a_method_would_ignore_are_refused_in_the_users_words() {
         .check(Method::Vpsde, true, false, false, Spelling::Cli)
         .unwrap_err();
     assert!(e.to_string().starts_with("--vae-from"), "{e}");
-    let shift = TrainOptions { augment_shift: Some(2), ..TrainOptions::default() };
+    let experimental = Experimental { augment_shift: 2, ..Experimental::default() };
+    let shift = TrainOptions { experimental: Some(experimental), ..TrainOptions::default() };
     assert!(shift.check(Method::Read, false, false, false, Spelling::Cli).is_ok());
     for method in [Method::Vinn, Method::DmoEbm] {
         let e = shift.check(method, false, false, false, Spelling::Cli).unwrap_err();
-        assert!(e.to_string().starts_with("--augment-shift shifts"), "{method}: {e}");
+        assert!(
+            e.to_string().starts_with("--experimental augment_shift=... shifts"),
+            "{method}: {e}"
+        );
     }
     let best = TrainOptions { select: Some(Selection::BestValidation), ..TrainOptions::default() };
     let e = best.check(Method::Read, false, false, false, Spelling::Cli).unwrap_err();

@@ -116,7 +116,8 @@ pub const SWEEP_THETA_MAX: [f64; 2] = [0.1, 20.0];
 /// The clean-start fraction tried, and the N it is evaluated at besides the default.
 pub const SWEEP_CLEAN_START: f64 = 0.25;
 pub const CLEAN_START_N: [usize; 1] = [1];
-/// The retrieval objective's weight tried (`read-cli train --retrieval-loss-weight`):
+/// The retrieval objective's weight tried (`read-cli train --experimental
+/// retrieval_loss_weight=W`):
 /// chosen on the validation split of the default profile's data (seed 0; its retrieval
 /// succeeded on 166 of 300 validation episodes at 0.3, 159 at 1 and 115 without the
 /// objective; docs/results/README.md).
@@ -169,8 +170,12 @@ impl Variant {
             Variant::K(k) => vec!["--neighbours".into(), k.to_string()],
             Variant::Lambda(l) => vec!["--lambda".into(), l.to_string()],
             Variant::ThetaMax(t) => vec!["--theta-max".into(), t.to_string()],
-            Variant::CleanStart(f) => vec!["--clean-start-fraction".into(), f.to_string()],
-            Variant::RetrievalLoss(w) => vec!["--retrieval-loss-weight".into(), w.to_string()],
+            Variant::CleanStart(f) => {
+                vec!["--experimental".into(), format!("clean_start_fraction={f}")]
+            }
+            Variant::RetrievalLoss(w) => {
+                vec!["--experimental".into(), format!("retrieval_loss_weight={w}")]
+            }
         }
     }
 
@@ -510,11 +515,14 @@ mod tests {
         let retrieval =
             r.trainings.iter().find(|t| t.variant == Variant::RetrievalLoss(0.3)).unwrap();
         assert_eq!(retrieval.slug(), "read-retrieval-loss0.3");
-        assert_eq!(retrieval.variant.train_flags(), ["--retrieval-loss-weight", "0.3"]);
+        assert_eq!(
+            retrieval.variant.train_flags(),
+            ["--experimental", "retrieval_loss_weight=0.3"]
+        );
         assert_eq!(Variant::RetrievalLoss(1.0).hyper_parameters().retrieval_loss, 1.0);
         let clean = r.trainings.iter().find(|t| t.variant == Variant::CleanStart(0.25)).unwrap();
         assert_eq!(clean.slug(), "read-clean-start0.25");
-        assert_eq!(clean.variant.train_flags(), ["--clean-start-fraction", "0.25"]);
+        assert_eq!(clean.variant.train_flags(), ["--experimental", "clean_start_fraction=0.25"]);
         let k1 = r.trainings.iter().find(|t| t.variant == Variant::K(1)).unwrap();
         assert_eq!(k1.slug(), "read-k1");
         assert_eq!(Variant::ThetaMax(20.0).train_flags(), ["--theta-max", "20"]);

@@ -20,7 +20,10 @@ use read_train::training_files::{
     save_trained, start_trainer,
 };
 use read_planner::{Method, ModelDir, ModelInput, PlannerConfig, ReverseSolver, TrainingSet};
-use read_train::{Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions, check_something_to_train};
+use read_train::{
+    Experimental, Progress, Recipe, ScheduleKind, Selection, TrainConfig, TrainOptions,
+    check_something_to_train,
+};
 
 use crate::output::{note, outln};
 
@@ -128,34 +131,19 @@ pub struct Args {
     /// kept too, in OUT/best or OUT/last, when they differ.
     #[arg(long, value_parser = crate::flags::selection())]
     select: Option<Selection>,
-    /// Fraction of training samples drawn at t = 1 with the retrieved motion itself as
-    /// input, as Alg. 1's first call sees it (a departure from Alg. 2) [default: 0, the
-    /// paper's].
-    #[arg(long)]
-    clean_start_fraction: Option<f64>,
-    /// Shift each training image by up to this many pixels (uniform on each axis, border
-    /// replicated), with its motions shifted alike in the image plane: augmentation against
-    /// memorising a small dataset [default: 0, the paper's; planning never shifts].
-    #[arg(long, value_name = "PIXELS")]
-    augment_shift: Option<u32>,
-    /// Weight of a retrieval objective on the image encoder (read, read-o): InfoNCE on the
-    /// trajectory-aligned retrieval score, each training image scoring lowest on the
-    /// candidate whose motion is nearest its own [default: 0, the paper's].
-    #[arg(long, value_name = "W")]
-    retrieval_loss_weight: Option<f64>,
-    /// The retrieval objective's temperature, on scores divided by their mean [default: 0.1].
-    #[arg(long, value_name = "T")]
-    retrieval_temperature: Option<f64>,
+    /// An experiment beyond the paper's Alg. 2, KEY=VALUE, repeatable (each off by
+    /// default; docs/results measures them): clean_start_fraction=F (training samples at
+    /// t = 1 with the retrieved motion as input, as Alg. 1's first call sees it),
+    /// augment_shift=PIXELS (image shifts with the motions shifted alike),
+    /// retrieval_loss_weight=W and retrieval_temperature=T (an InfoNCE retrieval objective
+    /// on the image encoder, read and read-o), vae_depth_weight=W (the motion VAE's depth
+    /// term, read and read-l).
+    #[arg(long = "experimental", value_name = "KEY=VALUE", value_parser = experiment)]
+    experimental: Vec<(String, serde_json::Value)>,
     /// Weight of the KL term in the motion VAE's loss (read, read-l), stored in the model's
     /// VAE config [default: the preset's, the authors' 0.01].
     #[arg(long, value_name = "W")]
     vae_kl_weight: Option<f64>,
-    /// Weight of the depth term in the motion VAE's loss (read, read-l), stored in the
-    /// model's VAE config: depth is in metres and u, v in normalised image units, so at 1
-    /// a centimetre of depth costs about 40 times less than one across the image
-    /// [default: 1, the authors'].
-    #[arg(long, value_name = "W")]
-    vae_depth_weight: Option<f64>,
     /// VPSDE+CG's guidance weight w, stored in the model: eps = w eps(x | image, retrieved)
     /// + (1 - w) eps(x | image) [default: 1, the conditional prediction alone].
     #[arg(long, allow_hyphen_values = true)]
@@ -217,16 +205,19 @@ impl Args {
             ema: self.ema,
             validate_every: self.validate_every,
             select: self.select,
-            clean_start_fraction: self.clean_start_fraction,
-            augment_shift: self.augment_shift,
-            retrieval_loss_weight: self.retrieval_loss_weight,
-            retrieval_temperature: self.retrieval_temperature,
+            experimental: (!self.experimental.is_empty()).then_some(self.experimental()),
             vae_kl_weight: self.vae_kl_weight,
-            vae_depth_weight: self.vae_depth_weight,
             guidance_weight: self.guidance_weight,
             checkpoint_every: self.checkpoint_every,
             shards: self.shards,
         }
+    }
+
+    /// The experiments of `--experimental`, each checked alone by its parser.
+    fn experimental(&self) -> Experimental {
+        self.experimental.iter().fold(Experimental::default(), |settings, (key, value)| {
+            settings.with(key, value.clone()).unwrap_or(settings)
+        })
     }
 
     /// The planner and training configs: the preset's (or the recipe's), with the flags on
@@ -255,6 +246,19 @@ impl Args {
 
 /// `--recipe`'s long help, from the recipes themselves (`Recipe::describe`), so it cannot
 /// drift from what they train.
+/// `--experimental KEY=VALUE`: a key of read-train's [`Experimental`] and a value of its
+/// type (checked here, so that the settings fold without errors).
+fn experiment(pair: &str) -> Result<(String, serde_json::Value), String> {
+    let settings = Experimental::default().with_pairs(&[pair]).map_err(|e| e.to_string())?;
+    let (key, _) = pair.split_once('=').unwrap_or((pair, ""));
+    let key = key.trim().to_string();
+    let value = serde_json::to_value(settings)
+        .ok()
+        .and_then(|v| v.get(&key).cloned())
+        .ok_or_else(|| format!("no experiment `{key}`"))?;
+    Ok((key, value))
+}
+
 fn recipe_help() -> String {
     let recipes: Vec<String> = Recipe::ALL.iter().map(|r| format!("- {}", r.describe())).collect();
     format!(
