@@ -15,8 +15,8 @@
 //! each episode, one of its motion's K nearest other motions (`Trainer::draw_batch`).
 //! The functions here are lines 4 to 6 given that draw: READ's forward process runs in the
 //! motion VAE's latent and is decoded ([`read_input`]), READ-O's runs in task space
-//! ([`read_o_input`]), both are scored by the pose loss ([`task_space_loss`]); READ-L
-//! runs the whole procedure in the latent ([`read_l_loss`]). The departures from Alg. 2
+//! ([`direct_input`]), both are scored by the pose loss ([`task_space_loss`]); READ-L
+//! runs the whole procedure in the latent ([`direct_input`], [`read_l_loss`]). The departures from Alg. 2
 //! (clean starts, image shifts, the retrieval objective) are applied by the trainer
 //! around these functions, each only when a run asks for it.
 
@@ -40,15 +40,16 @@ pub(crate) fn read_input(
     Ok(latent_forward(vae, sde, z0, zr, t, noise)?.detach())
 }
 
-/// READ-O, line 4 in task space: `M(t)`, the IR-SDE's marginal from `M0` towards `MR`
-/// (`noise [B, S, 10]`).
-pub(crate) fn read_o_input(
+/// READ-O and READ-L, line 4 where the forward process runs in the reverse network's own
+/// space: the IR-SDE's marginal from `x0` towards `xR` (READ-O: motions `M0`, `MR` and
+/// `noise [B, S, 10]`; READ-L: latents `z0`, `zR` and `noise [B, d]`).
+pub(crate) fn direct_input(
     sde: &IrSde,
-    (m0, mr): (&Tensor, &Tensor),
+    (x0, xr): (&Tensor, &Tensor),
     t: &[f32],
     noise: &Tensor,
 ) -> Result<Tensor> {
-    marginal(sde, m0, mr, t, noise)
+    marginal(sde, x0, xr, t, noise)
 }
 
 /// READ and READ-O, lines 5 and 6: `M^(0) = Reverse(M(t), I, t)` and the loss, the sum
@@ -62,16 +63,6 @@ pub(crate) fn task_space_loss(
     m0: &Tensor,
 ) -> Result<Tensor> {
     pose_loss(&reverse.forward(images, input, t)?, m0)
-}
-
-/// READ-L, line 4 in the latent: `z(t)`, the IR-SDE's marginal from `z0` towards `zR`.
-pub(crate) fn read_l_input(
-    sde: &IrSde,
-    (z0, zr): (&Tensor, &Tensor),
-    t: &[f32],
-    noise: &Tensor,
-) -> Result<Tensor> {
-    marginal(sde, z0, zr, t, noise)
 }
 
 /// READ-L, lines 5 and 6: `z^(0) = Reverse(z(t), I, t)` and its mean squared error

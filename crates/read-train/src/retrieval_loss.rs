@@ -4,7 +4,7 @@
 //! image's features sampled along a database entry's uv trajectory, against the entry's own
 //! image features along the same trajectory, by mean squared difference. In the paper the
 //! encoder learns from the reverse objective alone, so nothing asks those features to rank
-//! scenes. [`TrainConfig::retrieval_loss_weight`](crate::TrainConfig::retrieval_loss_weight)
+//! scenes. [`Experimental::retrieval_loss_weight`](crate::Experimental::retrieval_loss_weight)
 //! adds an InfoNCE term that does (a departure from the paper, off by default).
 //!
 //! The candidates of a batch are its B training episodes and their B partners (the motion

@@ -1022,7 +1022,7 @@ impl<'a> Trainer<'a> {
             Weights::ReadO { reverse } => {
                 let (clean, retrieved) = (clean_motions()?, retrieved_motions()?);
                 let noise = standard_normal((b, self.set.horizon(), POSE_DIM), rng, dev)?;
-                let input = objective::read_o_input(&self.sde, (&clean, &retrieved), t, &noise)?;
+                let input = objective::direct_input(&self.sde, (&clean, &retrieved), t, &noise)?;
                 task_space(&reverse.network, &with_starts(input, &retrieved)?)?
             }
             Weights::Baseline { method, reverse } => {
@@ -1092,7 +1092,7 @@ impl<'a> Trainer<'a> {
             Weights::ReadL { latent, .. } => {
                 let (z0, zr) = latent_pair()?;
                 let noise = standard_normal(z0.dims(), rng, dev)?;
-                let input = objective::read_l_input(&self.sde, (&z0, &zr), t, &noise)?;
+                let input = objective::direct_input(&self.sde, (&z0, &zr), t, &noise)?;
                 let input = with_starts(input, &zr)?;
                 objective::read_l_loss(&latent.network, &images, &input, &t_tensor, &z0)?
             }
