@@ -9,6 +9,9 @@ exception inside the `with` block leaves no dataset. The arrays are the made-up 
 write_dataset_numpy.py beside this file, the format's numpy-only reference, which writes
 the same dataset by hand. Check the result with `read-cli dataset validate OUT_DIR` or
 `read_rs.validate_dataset(OUT_DIR)`.
+
+`write_dataset` (the numpy-only writer, which lived here before it moved to
+write_dataset_numpy.py) can still be imported from this module, without read_rs.
 """
 
 import sys
@@ -16,13 +19,13 @@ from pathlib import Path
 
 import numpy as np
 
-import read_rs
-
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from write_dataset_numpy import made_up_data  # noqa: E402
+from write_dataset_numpy import made_up_data, write_dataset  # noqa: E402, F401
 
 
 def main(out_dir):
+    import read_rs
+
     data = made_up_data()
     k = data["intrinsics"]
     camera = read_rs.Camera(k["fx"], k["fy"], k["cx"], k["cy"], k["width"], k["height"],

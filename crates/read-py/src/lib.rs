@@ -52,6 +52,7 @@ fn _read_rs(m: &Bound<'_, PyModule>) -> PyResult<()> {
     dataset::register(m)?;
     planner::register(m)?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
+    m.add_function(wrap_pyfunction!(train::train_config_routes, m)?)?;
     sim::register(m)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -30,6 +30,19 @@ struct SameThread<T>(T);
 // anything else can reach the value; the value is never sent to another thread.
 unsafe impl<T> Send for SameThread<T> {}
 
+/// Each field of the training config and the keywords of `train` that set it (read-train's
+/// `CONFIG_ROUTES` in Python's spelling), for the test that every field has a keyword.
+#[pyfunction]
+pub fn train_config_routes() -> Vec<(String, Vec<String>)> {
+    read_train::CONFIG_ROUTES
+        .iter()
+        .map(|(field, options)| {
+            let keywords = options.iter().map(|o| Spelling::Python.option(o)).collect();
+            (field.to_string(), keywords)
+        })
+        .collect()
+}
+
 /// `experimental={...}`: read-train's [`Experimental`] settings by name, numbers (or `None`)
 /// as values; an unknown name or a value of the wrong type is refused by name.
 fn experiments(py: Python<'_>, given: &Bound<'_, PyDict>) -> PyResult<Experimental> {

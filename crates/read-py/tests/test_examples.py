@@ -54,3 +54,14 @@ def test_the_pca_example_reconstructs_its_own_training_motions_exactly_at_full_r
             for line in done.stdout.splitlines()[2:]}
     assert rows[0][0] > 1e-3, "the mean motion is not every motion"
     assert all(e < 1e-6 for k in rows if k >= 6 for e in rows[k]), rows
+
+
+def test_write_dataset_is_still_importable_from_its_old_module_without_read_rs():
+    probe = (
+        "import sys; sys.modules['read_rs'] = None; "
+        f"sys.path.insert(0, {str(EXAMPLES)!r}); "
+        "from write_dataset import write_dataset; import write_dataset_numpy; "
+        "assert write_dataset is write_dataset_numpy.write_dataset; print('ok')"
+    )
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr

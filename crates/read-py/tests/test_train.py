@@ -153,6 +153,21 @@ def test_shards_are_recorded_and_refused_for_the_baselines(sim_dataset, tmp_path
         read_rs.train("read", sim_dataset, tmp_path / "b", shards=3, **TINY)
 
 
+def test_every_training_config_field_has_a_keyword(sim_dataset, tmp_path):
+    import inspect
+
+    keywords = inspect.signature(read_rs.train).parameters
+    routes = dict(read_rs.train_config_routes())
+    for field, names in routes.items():
+        for name in names:
+            assert name in keywords, f"{field}: no keyword {name}"
+    # The table names every field a model records.
+    read_rs.train("read", sim_dataset, tmp_path / "m", **TINY)
+    train = json.loads((tmp_path / "m" / "config.json").read_text())["train"]
+    optional = {"ema_decay", "vae_kl_weight", "shards"}  # left out at their defaults
+    assert set(train) <= set(routes) and set(routes) - set(train) <= optional, train.keys()
+
+
 def test_experiments_are_set_by_name_and_old_keywords_say_where_they_went(sim_dataset, tmp_path):
     read_rs.train("read", sim_dataset, tmp_path / "m", experimental={"augment_shift": 1}, **TINY)
     train = json.loads((tmp_path / "m" / "config.json").read_text())["train"]

@@ -74,7 +74,7 @@ pub use config::{
     Experimental, LrSchedule, MAX_AUGMENT_SHIFT, MAX_BATCH_SIZE, Selection, StepLr, TrainConfig,
     WarmupCosine,
 };
-pub use options::{ScheduleKind, TrainOptions, check_something_to_train};
+pub use options::{CONFIG_ROUTES, ScheduleKind, TrainOptions, check_something_to_train};
 pub use recipe::{RECIPE_VAE_KL_WEIGHT, RECIPE_VAE_STEPS, Recipe};
 pub use train::{CHECKPOINT_VERSION, MIN_TRAIN_TIME, Progress, Trainer, train};
 pub use validation::{ValidationHistory, ValidationRecord};

@@ -74,6 +74,25 @@ pub struct TrainOptions {
     pub shards: Option<usize>,
 }
 
+/// Each field of [`TrainConfig`] (its serde key) and the options that set it, named as
+/// [`Spelling::option`] takes them: every field has a route from `read-cli train` and from
+/// `read_rs.train`, and the tests hold the two to this table.
+pub const CONFIG_ROUTES: &[(&str, &[&str])] = &[
+    ("batch_size", &["batch_size"]),
+    ("checkpoint_every", &["checkpoint_every"]),
+    ("ema_decay", &["ema"]),
+    ("experimental", &["experimental"]),
+    ("learning_rate", &["learning_rate"]),
+    ("schedule", &["lr_schedule", "warmup_steps", "final_lr_fraction"]),
+    ("seed", &["seed"]),
+    ("selection", &["select"]),
+    ("shards", &["shards"]),
+    ("steps", &["train_steps"]),
+    ("vae_kl_weight", &["vae_kl_weight"]),
+    ("vae_steps", &["vae_steps"]),
+    ("validate_every", &["validate_every"]),
+];
+
 impl TrainOptions {
     /// The planner and training configs of `method` at `preset`: the preset's (or the
     /// recipe's) with the options on top, `seed` the run's; `validated`: whether the run
@@ -419,5 +438,24 @@ mod tests {
         }
         let (_, train) = TrainOptions::default().resolve(Method::Read, Preset::Small, 0, false);
         assert_eq!(train.shards, 1, "unsharded unless asked");
+    }
+
+    #[test]
+    fn every_training_config_field_has_a_route() {
+        // Every optional field given, so that every key is written.
+        let config = TrainConfig {
+            ema_decay: Some(0.9),
+            vae_kl_weight: Some(0.01),
+            shards: 2,
+            ..TrainConfig::preset(Preset::Tiny)
+        };
+        let keys: Vec<String> = match serde_json::to_value(config).unwrap() {
+            serde_json::Value::Object(map) => map.keys().cloned().collect(),
+            other => panic!("{other}"),
+        };
+        let mut keys = keys;
+        keys.sort_unstable();
+        let routed: Vec<&str> = CONFIG_ROUTES.iter().map(|(field, _)| *field).collect();
+        assert_eq!(keys, routed, "a TrainConfig field without a route in CONFIG_ROUTES");
     }
 }

@@ -407,6 +407,22 @@ mod tests {
     }
 
     #[test]
+    fn every_training_config_field_has_a_flag() {
+        use clap::CommandFactory;
+        let command = Cli::command();
+        let flags: Vec<String> = command
+            .get_arguments()
+            .filter_map(|a| a.get_long().map(|l| format!("--{l}")))
+            .collect();
+        for (field, options) in read_train::CONFIG_ROUTES {
+            for option in *options {
+                let flag = read_train::training_files::Spelling::Cli.option(option);
+                assert!(flags.contains(&flag), "{field}: no {flag} among {flags:?}");
+            }
+        }
+    }
+
+    #[test]
     fn flags_override_the_preset_and_the_papers_values() {
         let (planner, train) = parse(&[
             "--preset",

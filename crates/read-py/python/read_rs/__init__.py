@@ -38,6 +38,7 @@ from ._read_rs import (  # noqa: E402
     matrix_from_rot6d,
     rot6d_from_matrix,
     train,
+    train_config_routes,
     validate_dataset,
 )
 from . import sim
@@ -57,5 +58,6 @@ __all__ = [
     "rot6d_from_matrix",
     "sim",
     "train",
+    "train_config_routes",
     "validate_dataset",
 ]

@@ -210,6 +210,10 @@ class Planner:
     @property
     def database_len(self) -> int: ...
 
+def train_config_routes() -> list[tuple[str, list[str]]]:
+    """Each field of the training config and the keywords of `train` that set it."""
+    ...
+
 def train(
     method: str,
     data: _Path,
