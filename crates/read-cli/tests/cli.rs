@@ -1,23 +1,17 @@
 //! `read-cli dataset inspect|validate` as a user runs them: exit codes and messages.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-use nalgebra::{Point3, Rotation3, Vector3};
-use ndarray::{Array2, Array3};
-use read_dataset::{DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions};
-use read_motion::{Camera, WorldMotion, WorldPose};
+use nalgebra::{Point3, Vector3};
+use read_dataset::DepthRange;
+use read_motion::Camera;
 
-fn read_cli(args: &[&std::ffi::OsStr]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_read-cli")).args(args).output().unwrap()
-}
+mod common;
+use common::*;
 
 fn dataset_command(sub: &str, dir: &Path) -> Output {
     read_cli(&["dataset".as_ref(), sub.as_ref(), dir.as_os_str()])
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
 }
 
 /// Three episodes of 6 x 8 pixels and 4 poses, in shards of 2.
@@ -31,36 +25,7 @@ fn write_dataset(dir: &Path) {
         6,
     )
     .unwrap();
-    let header = DatasetHeader {
-        task: "push_button".into(),
-        split: Split::Test,
-        camera,
-        depth_range: DepthRange { near: 0.2, far: 2.0 },
-        horizon: 4,
-    };
-    let options = WriterOptions { shard_episodes: 2, ..WriterOptions::default() };
-    let mut writer = DatasetWriter::create(dir, header, options).unwrap();
-    for seed in 0..3u64 {
-        let poses = (0..4)
-            .map(|i| {
-                let z = 0.3 - 0.05 * i as f64;
-                WorldPose::new(Point3::new(0.5, 0.1 * seed as f64, z), Rotation3::identity(), 0.5)
-            })
-            .collect();
-        let rgb = Array3::from_elem((6, 8, 3), 10 * seed as u8);
-        let depth = Array2::from_elem((6, 8), 1.5f32);
-        let episode = Episode::from_world_motion(
-            &camera,
-            rgb,
-            depth,
-            &WorldMotion::new(poses),
-            seed,
-            "a button",
-        )
-        .unwrap();
-        writer.push(&episode).unwrap();
-    }
-    writer.finish().unwrap();
+    common::write_dataset(dir, "push_button", 3, camera, DepthRange { near: 0.2, far: 2.0 });
 }
 
 #[test]
@@ -147,5 +112,5 @@ fn a_directory_that_is_not_a_dataset_is_an_error_not_a_panic() {
     assert_eq!(out.status.code(), Some(1));
     assert!(text(&out.stderr).contains("manifest.json"), "{}", text(&out.stderr));
     // A usage error is clap's exit status 2.
-    assert_eq!(read_cli(&["dataset".as_ref()]).status.code(), Some(2));
+    assert_eq!(read_cli(&["dataset"]).status.code(), Some(2));
 }

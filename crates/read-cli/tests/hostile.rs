@@ -4,39 +4,16 @@
 //! message naming the problem, without a panic and without touching what it must not.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 
-use nalgebra::{Point3, Rotation3};
-use ndarray::{Array2, Array3};
-use read_dataset::{DatasetHeader, DatasetWriter, DepthRange, Episode, Split, WriterOptions};
-use read_motion::{WorldMotion, WorldPose};
+use read_dataset::DepthRange;
 
-/// The committed default model (READ, small, reach_target at 64 x 64) and its test image.
-fn fixtures() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../fixtures")
-}
-
-fn read_cli<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_read-cli")).args(args).output().unwrap()
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+mod common;
+use common::*;
 
 /// Runs `read-cli`, expecting exit 1 and `needle` in stderr, and returns stderr.
 fn fails<S: AsRef<std::ffi::OsStr>>(args: &[S], needle: &str) -> String {
     exits(args, 1, needle)
-}
-
-/// Runs `read-cli`, expecting exit `code` and `needle` in stderr, and returns stderr.
-fn exits<S: AsRef<std::ffi::OsStr>>(args: &[S], code: i32, needle: &str) -> String {
-    let out = read_cli(args);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "stderr: {stderr}");
-    assert!(stderr.contains(needle), "expected `{needle}` in: {stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    stderr
 }
 
 /// A dataset of `count` episodes of `task` seen by read-sim's 64 x 64 front camera (the
@@ -47,30 +24,7 @@ fn write_dataset(dir: &Path, task: &str, count: u64) {
 
 /// [`write_dataset`] with another camera.
 fn write_dataset_from(dir: &Path, task: &str, count: u64, camera: read_motion::Camera) {
-    let header = DatasetHeader {
-        task: task.into(),
-        split: Split::Test,
-        camera,
-        depth_range: DepthRange { near: 0.3, far: 3.0 },
-        horizon: 4,
-    };
-    let options = WriterOptions { shard_episodes: 2, ..WriterOptions::default() };
-    let mut writer = DatasetWriter::create(dir, header, options).unwrap();
-    for seed in 0..count {
-        let poses = (0..4)
-            .map(|i| {
-                let z = 0.3 - 0.05 * i as f64;
-                WorldPose::new(Point3::new(0.5, 0.05 * seed as f64, z), Rotation3::identity(), 0.5)
-            })
-            .collect();
-        let rgb = Array3::from_elem((64, 64, 3), 10 * seed as u8);
-        let depth = Array2::from_elem((64, 64), 1.5f32);
-        let motion = WorldMotion::new(poses);
-        let episode =
-            Episode::from_world_motion(&camera, rgb, depth, &motion, seed, "a scene").unwrap();
-        writer.push(&episode).unwrap();
-    }
-    writer.finish().unwrap();
+    common::write_dataset(dir, task, count, camera, DepthRange { near: 0.3, far: 3.0 });
 }
 
 /// A copy of the default model in `dir/name`.

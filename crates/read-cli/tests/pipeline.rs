@@ -3,7 +3,6 @@
 //! command is run as a user runs it. Bad inputs exit non-zero with a message, never a panic.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
 use ndarray::{Array2, Array3};
@@ -12,32 +11,11 @@ use read_dataset::{
 };
 use read_sim::{ExpertConfig, RenderConfig, Scene, SimError, Task, demonstrate, render_scene};
 
+mod common;
+use common::*;
+
 /// Image size of the test datasets (the tiny encoder's smallest).
 const RESOLUTION: u32 = 16;
-
-fn read_cli<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_read-cli")).args(args).output().unwrap()
-}
-
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
-
-/// Runs `read-cli` and returns stdout, failing the test with stderr on a non-zero exit.
-fn ok<S: AsRef<std::ffi::OsStr>>(args: &[S]) -> String {
-    let out = read_cli(args);
-    assert!(out.status.success(), "exit {:?}: {}", out.status, text(&out.stderr));
-    text(&out.stdout)
-}
-
-/// Runs `read-cli`, expecting failure with exit status `code` and `needle` in stderr.
-fn fails<S: AsRef<std::ffi::OsStr>>(args: &[S], code: i32, needle: &str) {
-    let out = read_cli(args);
-    let stderr = text(&out.stderr);
-    assert_eq!(out.status.code(), Some(code), "stderr: {stderr}");
-    assert!(stderr.contains(needle), "expected `{needle}` in: {stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
-}
 
 /// A dataset of `count` reach_target episodes from read-sim's expert, seeds from `first_seed`
 /// (seeds whose expert fails are skipped, as `cargo xtask datasets` does).
@@ -196,8 +174,8 @@ fn train_shards_a_batch_for_the_paper_methods_and_records_it() {
     // An unsharded model's config does not name the field (older readers stay able to read it).
     let unsharded = json(&std::fs::read_to_string(f.model.join("config.json")).unwrap());
     assert!(unsharded["train"].get("shards").is_none(), "{}", unsharded["train"]);
-    fails(&train("read", "3", &dir.path().join("m3")), 1, "between 1 and the batch size (2)");
-    fails(&train("ddpm", "2", &dir.path().join("m4")), 1, "--shards");
+    exits(&train("read", "3", &dir.path().join("m3")), 1, "between 1 and the batch size (2)");
+    exits(&train("ddpm", "2", &dir.path().join("m4")), 1, "--shards");
 }
 
 #[test]
@@ -235,7 +213,7 @@ fn validation_success_executes_each_validations_plans_and_best_success_chooses_b
         args.extend(extra.iter().map(Into::into));
         args
     };
-    fails(&train(&["--select", "best-success"]), 1, "needs --validation-success");
+    exits(&train(&["--select", "best-success"]), 1, "needs --validation-success");
     ok(&train(&["--validation-success", "--select", "best-success"]));
     let history = json(&std::fs::read_to_string(out.join("validation.json")).unwrap());
     let records = history["records"].as_array().unwrap();
@@ -348,7 +326,7 @@ fn infer_on_png_images_matches_the_model_size_and_rejects_others() {
 
     let small = f.root.join("small.png");
     image::RgbImage::new(8, 8).save(&small).unwrap();
-    fails(
+    exits(
         &[
             "infer".as_ref(),
             "--model".as_ref(),
@@ -361,7 +339,7 @@ fn infer_on_png_images_matches_the_model_size_and_rejects_others() {
         1,
         "the image is 8x8 (width x height) but the model takes 16x16",
     );
-    fails(
+    exits(
         &[
             "infer".as_ref(),
             "--model".as_ref(),
@@ -445,7 +423,7 @@ fn eval_executes_every_plan_and_writes_the_report() {
     }
     for bad in ["0", "1.5", "nan", "soon"] {
         let args = ["eval", "--model", "m", "--data", "d", "--start-time", bad];
-        fails(&args, 2, "--start-time");
+        exits(&args, 2, "--start-time");
     }
 
     // Planned as one batch: the same episodes in order, the plans equal up to the last
@@ -512,7 +490,7 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
             assert_eq!(r["retrieved_index"].as_u64().unwrap() as usize, ranked[t][rank - 1]);
         }
     }
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--model".as_ref(),
@@ -526,7 +504,7 @@ fn eval_from_the_truths_neighbours_starts_at_the_motion_space_ranks() {
         "counts from 1",
     );
     // READ's loop is fixed by the method: a solver is refused, not silently ignored.
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--model".as_ref(),
@@ -589,7 +567,7 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
             if kind == "random" { 0.into() } else { serde_json::Value::Null }
         );
     }
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--database".as_ref(),
@@ -600,7 +578,7 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
         2,
         "--reference",
     );
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--reference".as_ref(),
@@ -616,7 +594,7 @@ fn eval_of_a_reference_planner_answers_from_the_training_set() {
         "cannot be used with",
     );
     let missing = f.root.join("no-such-data");
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--reference".as_ref(),
@@ -644,7 +622,7 @@ fn eval_refuses_a_dataset_whose_scenes_do_not_match_their_seeds() {
         writer.push(&episode).unwrap();
     }
     writer.finish().unwrap();
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--model".as_ref(),
@@ -662,7 +640,7 @@ fn eval_refuses_a_dataset_whose_scenes_do_not_match_their_seeds() {
 fn bad_inputs_exit_non_zero_with_a_clear_message() {
     let f = fixture();
     let missing = f.root.join("no-such-model");
-    fails(
+    exits(
         &[
             "infer".as_ref(),
             "--model".as_ref(),
@@ -673,7 +651,7 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         1,
         "does not exist",
     );
-    fails(
+    exits(
         &[
             "eval".as_ref(),
             "--model".as_ref(),
@@ -684,7 +662,7 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         1,
         "does not exist",
     );
-    fails(
+    exits(
         &[
             "train".as_ref(),
             "--method".as_ref(),
@@ -697,7 +675,7 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         2,
         "invalid value 'read-x'",
     );
-    fails(
+    exits(
         &[
             "infer".as_ref(),
             "--model".as_ref(),
@@ -710,7 +688,7 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         1,
         "--episode 7 does not exist",
     );
-    fails(
+    exits(
         &[
             "train".as_ref(),
             "--method".as_ref(),
@@ -726,7 +704,7 @@ fn bad_inputs_exit_non_zero_with_a_clear_message() {
         1,
         "there is no checkpoint",
     );
-    fails(
+    exits(
         &[
             "train".as_ref(),
             "--method".as_ref(),
@@ -756,9 +734,9 @@ fn infer_with_no_arguments_plans_with_the_embedded_default_model() {
     assert_eq!(report["method"], "read");
     assert_eq!(rows(&report["motion"]["camera"]).len(), read_motion::DEFAULT_HORIZON);
     // Half an invocation is an error, not the default.
-    fails(&["infer", "--image", "x.png", "--depth", "y.png"], 1, "--model is needed");
+    exits(&["infer", "--image", "x.png", "--depth", "y.png"], 1, "--model is needed");
     let f = fixture();
-    fails(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 1, "give an observation");
+    exits(&["infer".as_ref(), "--model".as_ref(), f.model.as_os_str()], 1, "give an observation");
 }
 
 #[test]
@@ -820,7 +798,7 @@ fn samples_are_the_plans_of_consecutive_seeds_in_infer_and_plan() {
     }
     assert_ne!(rows(&samples[0]["camera"]), rows(&samples[1]["camera"]), "draws differ");
     assert!(infer(&[]).get("samples").is_none(), "one plan has no samples list");
-    fails(
+    exits(
         &[
             "infer".as_ref(),
             "--model".as_ref(),
@@ -901,7 +879,7 @@ fn diagnose_reports_the_retrieval_the_vae_and_the_reverse_network_by_t() {
     assert_eq!(report["denoiser"].as_array().unwrap().len(), 2);
     assert_eq!(report["denoiser"][1]["t"], 1.0);
     assert!(report["vae"]["reconstruction"]["distance"].as_f64().unwrap() > 0.0);
-    fails(
+    exits(
         &[
             "diagnose".as_ref(),
             "--model".as_ref(),

@@ -19,6 +19,10 @@
 //! validation split (`read-cli train --validation-success`). `read-cli eval` is a thin
 //! command-line front end to this crate.
 //!
+//! [`diagnostics`] measures, without the simulator, where a READ-family plan's error comes
+//! from on held-out episodes: the retrieval, the motion VAE and the reverse network at each
+//! time (`read-cli diagnose`).
+//!
 //! Episodes are planned in order, one at a time by default, so a result does not depend on
 //! a batch size it was not asked for, and the whole evaluation is deterministic given the
 //! planner; [`EvalOptions::batch_size`] plans several per batch of network calls (1.7
